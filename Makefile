@@ -1,0 +1,42 @@
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+MAKEFLAGS += --warn-undefined-variables --no-builtin-rules
+.DELETE_ON_ERROR:
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+MECH ?= fourbar
+ARGS ?=
+
+.PHONY: help venv optimize build check report test bench clean
+
+help: ## list the targets
+	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | column -t -s $$'\t'
+
+$(VENV)/.stamp: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+venv: $(VENV)/.stamp ## create .venv and install the project with its test extras
+
+optimize: venv ## certified optimal build pose of models/$(MECH).yaml
+	$(PY) -m pipeline optimize models/$(MECH).yaml $(ARGS)
+
+build: venv ## optimize, build CAD, export, check and report models/$(MECH).yaml into out/$(MECH)/
+	$(PY) -m pipeline build models/$(MECH).yaml $(ARGS)
+
+check: venv ## re-run the clearance checks on out/$(MECH)/
+	$(PY) -m pipeline check out/$(MECH) $(ARGS)
+
+test: venv ## run the test suite
+	$(PY) -m pytest tests
+
+bench: venv ## benchmarks (ratios against baselines from the same run)
+	$(PY) -m pipeline.bench
+
+clean: ## remove generated output
+	rm -rf out/*/ .pytest_cache

@@ -1,0 +1,66 @@
+"""One exception hierarchy for the whole pipeline.
+
+Every error carries the offending object (``obj``) so callers and tests can inspect it; the CLI turns
+any :class:`PipelineError` into a one-line message (exit status 2, or 1 for :class:`CheckError`).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "PipelineError",
+    "SpecError",
+    "RegionError",
+    "KinematicsError",
+    "InfeasibleError",
+    "FabricationError",
+    "CheckError",
+]
+
+
+class PipelineError(Exception):
+    """Base of every error the pipeline raises on purpose."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, obj: Any = None):
+        super().__init__(message)
+        self.message = message
+        self.obj = obj
+
+
+class SpecError(PipelineError):
+    """Bad input in a spec file: names the file and the field path."""
+
+    def __init__(self, file: Any, path: str, message: str, obj: Any = None):
+        self.file = str(file)
+        self.path = path
+        text = f"{self.file}: {path}: {message}" if path else f"{self.file}: {message}"
+        super().__init__(text, obj)
+        self.detail = message
+
+
+class FabricationError(SpecError):
+    """Impossible fabrication parameters, refused before any CAD runs."""
+
+
+class RegionError(PipelineError):
+    """A tolerance region or field that is not well formed (message starts with its sub-path)."""
+
+
+class KinematicsError(PipelineError):
+    """A mechanism that cannot be assembled or solved; ``links`` names the links involved."""
+
+    def __init__(self, message: str, links: Any = ()):
+        super().__init__(message, links)
+        self.links = tuple(links)
+
+
+class InfeasibleError(PipelineError):
+    """No pose satisfies the constraints; ``obj`` holds the constraint and how close the best came."""
+
+
+class CheckError(PipelineError):
+    """A clearance or interference check failed (exit status 1)."""
+
+    exit_code = 1
