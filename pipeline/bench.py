@@ -1,0 +1,137 @@
+"""``make bench``: timings from one run, each beside a baseline measured in the same run.
+
+Baselines: a dense 0.01 degree scan for single links; for mechanisms, a dense grid over the pose variables
+refined until its best feasible value reaches the certified optimum (within the gap), or a time budget
+runs out (then the grid's shortfall is printed). Nothing here is asserted: it prints figures.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .optimizer import TWO_PI, Problem, optimize
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _time(fn, repeat=3):
+    best = math.inf
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def _spec(tmp: Path, name: str, text: str):
+    from .spec import load_spec
+
+    p = tmp / f"{name}.yaml"
+    p.write_text(text)
+    return load_spec(p)
+
+
+LINK = """name: {name}
+units: mm
+process:
+  bed: [200, 200]
+  tolerance: {tol}
+{field}
+joints:
+  A: {{}}
+  B: {{tolerance: {tol_b}}}
+links:
+  bar: {{joints: [A, B], length: 50}}
+"""
+
+SINGLE = {
+    "box": ("{box: [0.10, 0.025]}", "{box: [0.05, 0.02]}"),
+    "ellipse": ("{ellipse: {a: 0.10, b: 0.03, angle_deg: 10}}", "{ellipse: {a: 0.05, b: 0.02, angle_deg: -20}}"),
+    "nonconvex": ("{polygon: [[0.1, 0], [0.02, 0.02], [0, 0.08], [-0.02, 0.02], [-0.1, 0], [-0.02, -0.02], [0, -0.06], [0.02, -0.02]]}",
+                  "{polygon: [[0.05, 0.0], [0.0, 0.01], [-0.05, 0.02], [-0.02, -0.02]]}"),
+}
+FIELDS = {"uniform": "", "linear": "  field: {linear: {gradient: [0.002, 0.001], origin: [0, 0]}}"}
+
+
+def dense_single(P: Problem, step_deg=0.01):
+    """Baseline: dense scan over the orientation (and a 1 mm placement grid under a field)."""
+    psi = np.radians(np.arange(0.0, 360.0, step_deg))
+    if P.uniform:
+        q = psi[:, None]
+        return float(np.min(P.evaluate_points(q, ())))
+    X, Y = P.bed
+    best = math.inf
+    xs = np.arange(P.margin, X - P.margin + 1e-9, 10.0)
+    for x in xs:
+        for y in np.arange(P.margin, Y - P.margin + 1e-9, 10.0):
+            q = np.column_stack([psi, np.full_like(psi, x), np.full_like(psi, y)])
+            best = min(best, float(np.min(P.evaluate_points(q, ()))))
+    return best
+
+
+def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
+    """Dense grid over all pose variables, doubling the resolution until it reaches ``target``."""
+    t0 = time.perf_counter()
+    n = 16
+    best = math.inf
+    while True:
+        axes = [np.linspace(P.dlo[k], P.dhi[k], n, endpoint=(P.dims[k][0] in ("x", "y"))) for k in range(P.D)]
+        for br in P.branch_sets:
+            grids = np.meshgrid(*axes, indexing="ij")
+            q = np.stack([g.ravel() for g in grids], -1)
+            for chunk in np.array_split(q, max(1, len(q) // 200000)):
+                best = min(best, float(np.min(P.evaluate_points(chunk, br))))
+        el = time.perf_counter() - t0
+        if best <= target * (1 + gap) + 1e-15:
+            return el, best, n, True
+        if el > budget:
+            return el, best, n, False
+        n *= 2
+
+
+def main() -> int:
+    rows = []
+    print("== single link: certified optimum vs dense 0.01 deg scan ==")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        for (rk, (ta, tb)), (fk, ftxt) in itertools.product(SINGLE.items(), FIELDS.items()):
+            mech = _spec(tmp, f"{rk}_{fk}", LINK.format(name=f"{rk}_{fk}", tol=ta, tol_b=tb, field=ftxt))
+            t_opt, res = _time(lambda: optimize(mech), repeat=3)
+            P = res.problem
+            t_grid, gbest = _time(lambda: dense_single(P), repeat=1)
+            ok = "certified" if res.certified else "NOT certified"
+            print(f"{rk:>10} {fk:>8}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}) in {t_opt * 1e3:8.2f} ms;"
+                  f" dense scan {gbest:.9f} in {t_grid * 1e3:9.1f} ms; ratio {t_grid / t_opt:8.1f}x")
+            rows.append((rk, fk, t_opt, t_grid))
+    print("\n== mechanisms: certified optimum vs dense grid reaching the same value ==")
+    from .spec import load_spec
+
+    cases = [("fourbar", "fourbar"), ("fourbar_field", "fourbar_field"), ("watt", "watt"),
+             ("stephenson", "stephenson"), ("fivebar", "fivebar")]
+    for label, model in cases:
+        path = ROOT / "models" / f"{model}.yaml"
+        if not path.exists():
+            print(f"{label:>14}: models/{model}.yaml missing")
+            continue
+        mech = load_spec(path)
+        t_opt, res = _time(lambda: optimize(mech), repeat=1)
+        ok = "certified" if res.certified else "NOT certified"
+        t_grid, gbest, n, reached = grid_to_reach(res.problem, res.value, 1e-6)
+        tail = (f"grid {n}^{res.problem.D} reached it in {t_grid:.2f} s; ratio {t_grid / t_opt:.1f}x" if reached else
+                f"grid up to {n}^{res.problem.D} did NOT reach it in {t_grid:.2f} s (best {gbest:.9f}); ratio > {t_grid / t_opt:.1f}x")
+        print(f"{label:>14}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}, {res.boxes} boxes) in {t_opt:.3f} s; {tail}")
+    extra = getattr(sys.modules[__name__], "more_benchmarks", None)
+    if extra:
+        extra()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

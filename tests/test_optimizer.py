@@ -1,0 +1,197 @@
+"""The certified optimizer against dense scans, closed forms and the paper's examples."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.errors import InfeasibleError
+from pipeline.optimizer import TWO_PI, optimize
+from pipeline.spec import load_spec
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def write_spec(tmp_path: Path, data: dict, name: str = "m"):
+    data = {"name": name, "units": "mm", **data}
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return load_spec(p)
+
+
+def dense_best(res, n_per_dim=(720,), refine=True):
+    """Best feasible objective of a dense grid over the pose variables, refined locally."""
+    P = res.problem
+    best = math.inf
+    best_q = None
+    best_br = None
+    for br in P.branch_sets:
+        axes = [np.linspace(P.dlo[k], P.dhi[k], n_per_dim[min(k, len(n_per_dim) - 1)], endpoint=False)
+                for k in range(P.D)]
+        grids = np.meshgrid(*axes, indexing="ij")
+        q = np.stack([g.ravel() for g in grids], -1)
+        v = P.evaluate_points(q, br)
+        k = int(np.argmin(v))
+        if v[k] < best:
+            best, best_q, best_br = float(v[k]), q[k], br
+    if refine and best_q is not None:
+        # pattern search around the best grid point (feasibility kept: infeasible -> inf)
+        step = (P.dhi - P.dlo) / np.array([n_per_dim[min(k, len(n_per_dim) - 1)] for k in range(P.D)])
+        q = best_q.copy()
+        for _ in range(60):
+            improved = False
+            for k in range(P.D):
+                for sgn in (1, -1):
+                    t = q.copy()
+                    t[k] += sgn * step[k]
+                    v = float(P.evaluate_points(t[None], best_br)[0])
+                    if v < best:
+                        best, q, improved = v, t, True
+            if not improved:
+                step = step / 2
+                if np.all(step < 1e-9):
+                    break
+    return best
+
+
+# ------------------------------------------------------------------------------------ single link
+def link_spec(tmp_path, ta, tb, field=None, name="l"):
+    proc = {"bed": [200, 200], "tolerance": ta}
+    if field:
+        proc["field"] = field
+    return write_spec(tmp_path, {"process": proc, "joints": {"A": {}, "B": {"tolerance": tb}},
+                                 "links": {"bar": {"joints": ["A", "B"], "length": 50}}}, name)
+
+
+def test_paper_link_two_optima_along_tighter_axis():
+    res = optimize(load_spec(MODELS / "link.yaml"))
+    assert res.certified and res.gap <= 1e-6
+    angles = sorted(o["angle_deg"] for o in res.optima)
+    assert len(angles) == 2
+    assert angles[0] == pytest.approx(90.0, abs=1e-3)
+    assert angles[1] == pytest.approx(270.0, abs=1e-3)
+    # variability along Y: 2*(hy_A + hy_B) + second-order terms, exactly D_max - D_min of the boxes
+    L, hxa, hya, hxb, hyb = 50, 0.10, 0.025, 0.05, 0.02
+    dmax = math.hypot(hxa + hxb, L + hya + hyb)
+    dmin = L - hya - hyb
+    assert res.value == pytest.approx(dmax - dmin, rel=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["box", "ellipse", "polygon", "points"])
+def test_single_link_against_dense_scan(tmp_path, kind):
+    regions = {
+        "box": ({"box": [0.08, 0.03]}, {"box": {"hx": 0.05, "hy": 0.02, "angle_deg": 25}}),
+        "ellipse": ({"ellipse": {"a": 0.1, "b": 0.03, "angle_deg": 10}}, {"ellipse": {"a": 0.05, "b": 0.02, "angle_deg": -30}}),
+        "polygon": ({"polygon": [[0.1, 0], [0.02, 0.02], [0, 0.08], [-0.02, 0.02], [-0.1, 0], [0, -0.05]]},
+                    {"polygon": [[0.05, 0], [0, 0.01], [-0.05, 0.02], [-0.02, -0.02]]}),
+        "points": ({"points": [[0.05, 0.01], [-0.04, 0.02], [0.0, -0.03], [0.01, 0.0]]}, {"circle": 0.02}),
+    }[kind]
+    res = optimize(link_spec(tmp_path, *regions))
+    assert res.certified
+    P = res.problem
+    psi = np.linspace(0, TWO_PI, 36000, endpoint=False)
+    scan = float(np.min(P.evaluate_points(psi[:, None], ())))
+    assert res.value <= scan * (1 + 1e-6)     # never worse than the dense scan beyond the gap
+    assert res.lower_bound <= scan + 1e-12     # the bound is a bound
+    assert res.value - res.lower_bound <= 1e-6 * res.value + 1e-15
+
+
+def test_two_circles_every_orientation_optimal(tmp_path):
+    res = optimize(link_spec(tmp_path, {"circle": 0.05}, {"circle": 0.02}))
+    assert res.value == pytest.approx(2 * (0.05 + 0.02), abs=1e-12)
+    assert len(res.optima) == 1
+    o = res.optima[0]
+    assert o["to_deg"] - o["from_deg"] == pytest.approx(360.0)
+
+
+def test_single_link_linear_field_prefers_small_scale(tmp_path):
+    field = {"linear": {"gradient": [0.002, 0.0], "origin": [0, 0]}}
+    res = optimize(link_spec(tmp_path, {"box": [0.1, 0.025]}, {"box": [0.05, 0.02]}, field))
+    assert res.certified
+    xs = [p[0] for p in res.positions.values()]
+    assert min(xs) == pytest.approx(0.0, abs=1e-3)  # pushed to the low-scale edge (no margin)
+    grid = dense_best(res, (72, 21, 21))
+    assert res.value <= grid * (1 + 1e-6)
+    assert res.lower_bound <= grid
+
+
+# ------------------------------------------------------------------------------------ four-bars
+def fourbar_spec(tmp_path, lengths, min_angle=20.0, field=None, tol=None, name="fb"):
+    g, c, k, r = lengths
+    proc = {"bed": [200, 200], "tolerance": tol or {"box": [0.10, 0.025]}}
+    if field:
+        proc["field"] = field
+    return write_spec(tmp_path, {
+        "process": proc,
+        "joints": {"A": {}, "B": {}, "C": {}, "D": {}},
+        "links": {"ground": {"joints": ["A", "D"], "length": g}, "crank": {"joints": ["A", "B"], "length": c},
+                  "coupler": {"joints": ["B", "C"], "length": k}, "rocker": {"joints": ["D", "C"], "length": r}},
+        "constraints": {"min_link_angle_deg": min_angle, "bed_margin": 5, "min_joint_spacing": 8},
+    }, name)
+
+
+def closure_error(res):
+    m = res.mech
+    worst = 0.0
+    for name, link in m.links.items():
+        for i, j, L in m.link_pairs(name):
+            d = math.dist(res.positions[i], res.positions[j])
+            worst = max(worst, abs(d - L) / L)
+    return worst
+
+
+def test_paper_fourbar_certified_and_feasible():
+    mech = load_spec(MODELS / "fourbar.yaml")
+    res = optimize(mech)
+    assert res.certified and res.gap <= 1e-6
+    assert closure_error(res) <= 1e-9
+    js = res.to_json()
+    assert js["constraints"]["min_link_angle"]["value"] >= 20.0 - 1e-9
+    assert all(c["satisfied"] for c in js["constraints"].values())
+    # the fully folded pose the regions suggest (every link along Y) violates the minimum link angle
+    P = res.problem
+    folded = np.array([[math.pi / 2, 0.0]])
+    for br in P.branch_sets:
+        pos, ok = P.poses(folded, br)
+        if ok[0]:
+            assert not P.cons.feasible(pos, P.lk.link_angles(pos), True)[0]
+    grid = dense_best(res, (360, 360))
+    assert res.value <= grid * (1 + 1e-6) and res.lower_bound <= grid
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_fourbars_against_refined_grid(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    while True:
+        lengths = [float(v) for v in rng.uniform(15, 60, 4)]
+        s = np.sort(lengths)
+        if s[3] < s[0] + s[1] + s[2] - 5:
+            break
+    tol = [{"box": [0.10, 0.025]}, {"ellipse": {"a": 0.08, "b": 0.03, "angle_deg": 30}}][seed % 2]
+    res = optimize(fourbar_spec(tmp_path, lengths, min_angle=round(float(rng.uniform(5, 30)), 3), tol=tol))
+    assert res.certified
+    assert closure_error(res) <= 1e-9
+    grid = dense_best(res, (180, 180))
+    assert res.value <= grid * (1 + 1e-6)  # never worse than the grid beyond the certified gap
+    assert res.lower_bound <= grid
+
+
+def test_fourbar_linear_field_against_grid(tmp_path):
+    field = {"linear": {"gradient": [0.002, 0.0], "origin": [0, 0]}}
+    res = optimize(fourbar_spec(tmp_path, (50, 20, 55, 40), field=field), gap=1e-5)
+    assert res.certified
+    assert closure_error(res) <= 1e-9
+    grid = dense_best(res, (48, 48, 12, 12))
+    assert res.value <= grid * (1 + 1e-5) and res.lower_bound <= grid
+
+
+def test_unmeetable_constraint_is_named(tmp_path):
+    with pytest.raises(InfeasibleError, match="min_joint_spacing"):
+        mech = fourbar_spec(tmp_path, (50, 20, 55, 40), min_angle=0.0)
+        raw = dict(mech.raw)
+        raw["constraints"] = {"min_joint_spacing": 60}
+        mech = write_spec(tmp_path, {k: v for k, v in raw.items() if k not in ("name", "units")}, "inf")
+        optimize(mech)
