@@ -32,9 +32,11 @@ Methods (paper theorems 1-3 and the brief's support-function facts):
     every |x - e*(t)| an attained upper bound, so the bound is certified at any t; G'' = -G - rho < 0
     where G > 0, which holds on the search interval when |x| > sqrt(2) rho, so the iteration converges.
 
-  Where the conditions fail (regions large compared with |d|, possible overlap) each ellipse is
-  replaced by its inscribed and circumscribed N-gons (Hausdorff gap a (sec(pi/N) - 1)); the exact
-  polygon distances of the two bracket the true ones and N is chosen so that the gap is below tol.
+  Where the conditions fail (regions large compared with |d|, possible overlap) a certified 1-D
+  branch and bound over the angle replaces the iteration: between its kinks (the polygon factor's
+  edge-normal angles) each function has a second derivative bounded below (F'' >= -(|c| + rho_E),
+  G'' >= -(|x| + rho_M + sum a^2/b)), so a cell's maximum is below max(end values) + C h^2 / 8; cells
+  are split until the bound is within tol (D_min = max(0, max G); a negative bound proves overlap).
   Two circles under isotropic scales use the closed form |d| +- (r_i + r_j).
 
 ``err`` is a certified bound on |reported - true| for both D_min and D_max, <= ``tol`` (default 1e-9
@@ -209,21 +211,6 @@ def _h_and_pt(Qs: list[np.ndarray], ux: np.ndarray, uy: np.ndarray):
         ex = ex + qx / hk
         ey = ey + qy / hk
     return h, ex, ey
-
-
-def _ngon_polys(A: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """Inscribed and circumscribed CCW N-gons (N,2) of the ellipse {A w : |w| <= 1}."""
-    t = np.arange(N) * (_TWO_PI / N)
-    w = np.stack([np.cos(t), np.sin(t)], axis=-1)
-    inner = w @ np.asarray(A).T
-    return inner, inner / math.cos(math.pi / N)
-
-
-def _n_for(tol: float, asum: float) -> int:
-    t = tol / max(asum, 1e-300)
-    n = math.ceil(math.pi / math.acos(1.0 / (1.0 + t))) if t < 1 else 8
-    n = max(64, n + (n % 2))
-    return int(n)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -678,68 +665,113 @@ class PairDistance:
                                                       None if sj is None else sj[k], tol)
         return Extremal(dmin, dmax, np.maximum(err_max, err_min))
 
-    # -- certified fallbacks (polygonised ellipses) ------------------------------------------
-    @staticmethod
-    def _ellipse_matrix(R: EllipseRegion, s) -> np.ndarray:
-        A = np.array(R.matrix)
-        return A if s is None else np.diag(s) @ A
-
+    # -- certified fallbacks (1-D branch and bound over the angle of u) ----------------------
     def _dmax_fallback(self, c: np.ndarray, Qs: list[np.ndarray], tol: float) -> tuple[float, float]:
-        mats = []
-        for Q in Qs:
-            # any A with A A^T = Q spans the same ellipse: Cholesky-like factor
-            q11, q12, q22 = Q
-            l11 = math.sqrt(q11)
-            l21 = q12 / l11
-            l22 = math.sqrt(max(q22 - l21 * l21, 0.0))
-            mats.append(np.array([[l11, 0.0], [l21, l22]]))
-        asum = sum(float(_axes(np.asarray(Q))[0]) for Q in Qs)
-        N = _n_for(0.5 * tol, asum)
-        polys = [_ngon_polys(A, N) for A in mats]
-        res = []
-        for which in (0, 1):
-            V = polys[0][which]
-            for p in polys[1:]:
-                V = _minkowski_batch(V[None], p[which][None], _lowest(V), _lowest(p[which]))[0]
-            res.append(float(np.hypot(c[0] + V[:, 0], c[1] + V[:, 1]).max()))
-        lo, hi = res
-        return lo, hi + 32 * _EPS * (float(np.hypot(*c)) + asum)
+        """max |c + e| over a sum of ellipses where the fast path's concavity condition fails."""
+        Qs = [np.asarray(Q, dtype=float) for Q in Qs]
+        a, _, _ = _ellipse_sums(Qs)
+        cx, cy = float(c[0]), float(c[1])
+
+        def f(t):
+            ux, uy = np.cos(t), np.sin(t)
+            h, ex, ey = _h_and_pt(Qs, ux, uy)
+            return cx * ux + cy * uy + h, np.hypot(cx + ex, cy + ey)
+
+        C = math.hypot(cx, cy) + float(a)  # F'' = rho_E - F >= -F >= -(|c| + rho_E)
+        best, att, ub = _bnb_max(f, np.zeros(0), C, 0.5 * tol)
+        lo = max(best, att)
+        return lo, max(ub, lo) + 32 * _EPS * C
 
     def _dmin_fallback(self, d: np.ndarray, si, sj, tol: float) -> tuple[float, float]:
-        """dist(-d, M) bracketed by inscribed / circumscribed polygons; returns (value, err)."""
-        smooth = []
-        for R, s, sign in ((self.Ri, si, -1.0), (self.Rj, sj, 1.0)):
+        """dist(-d, M) where the fast path does not apply (regions large vs |d|, maybe overlapping).
+
+        For each convex piece V of the polygonal factor (or none), maximise
+        G(t) = <x,u> - h_V(u) - h_E(u) by branch and bound: G is smooth between the edge-normal
+        angles of V (its kinks, used as cell boundaries) with G'' = -G - rho_E >= -(|x| + rho_M +
+        sum a^2/b), so a cell's max is below max(G_l, G_r) + C h^2 / 8. D_min = max(0, max G); the
+        attained |x - m*(u)| is a second upper bound.
+        """
+        Qs = []
+        for R, s in ((self.Ri, si), (self.Rj, sj)):
             if R.smooth:
-                smooth.append(self._ellipse_matrix(R, s))
-        asum = sum(float(np.linalg.svd(A, compute_uv=False)[0]) for A in smooth)
-        N = _n_for(0.5 * tol, asum)
+                Qs.append(np.array(_quad_scaled(R, None if s is None else np.asarray(s)[None], 1)[0]))
+        a, _, rc = _ellipse_sums(Qs)
         P = self.Pi if self.Pi is not None else self.Pj
         sgn = -1.0 if self.Pi is not None else 1.0
         sP = si if self.Pi is not None else sj
         x = -np.asarray(d, dtype=float)
-        vals = []
-        for which in (0, 1):  # 0 inscribed -> upper bound, 1 circumscribed -> lower bound
-            E = None
-            for A in smooth:
-                p = _ngon_polys(A, N)[which]
-                E = p if E is None else _minkowski_batch(E[None], p[None], _lowest(E), _lowest(p))[0]
-            if P is None:
-                vals.append(float(_dist_point_convex(x[None], E[None])[0]))
-                continue
-            best = math.inf
-            for piece in P.pieces:
-                V = sgn * np.asarray(piece) * (1.0 if sP is None else sP)
-                if len(V) == 1:
-                    dist = float(_dist_point_convex((x - V[0])[None], E[None])[0])
-                else:
-                    M = _minkowski_batch(V[None], E[None], _lowest(V), _lowest(E))[0]
-                    dist = float(_dist_point_convex(x[None], M[None])[0])
-                best = min(best, dist)
-                if best == 0.0:
-                    break
-            vals.append(best)
-        up, lo = vals
-        return up, max(up - lo, 0.0) + 32 * _EPS * (float(np.hypot(*x)) + asum)
+        pieces = [np.zeros((1, 2))] if P is None else [
+            sgn * np.asarray(p) * (1.0 if sP is None else np.asarray(sP)) for p in P.pieces]
+        best_lb, best_ub = math.inf, math.inf
+        for V in pieces:
+            if len(V) >= 3:
+                e = np.roll(V, -1, axis=0) - V
+                breaks = np.arctan2(-e[:, 0], e[:, 1])  # outward normals (dy, -dx) of CCW edges
+            else:
+                breaks = np.zeros(0)
+            y = x - V[0] if len(V) == 1 else x
+            W = np.zeros((1, 2)) if len(V) == 1 else V
+
+            def g(t, y=y, W=W):
+                ux, uy = np.cos(t), np.sin(t)
+                proj = ux[:, None] * W[None, :, 0] + uy[:, None] * W[None, :, 1]
+                k = np.argmax(proj, axis=1)
+                h, ex, ey = _h_and_pt(Qs, ux, uy)
+                val = y[0] * ux + y[1] * uy - proj[np.arange(len(t)), k] - h
+                mx, my = W[k, 0] + ex, W[k, 1] + ey
+                return val, -np.hypot(y[0] - mx, y[1] - my)
+
+            rhoM = float(np.hypot(W[:, 0], W[:, 1]).max()) + float(a)
+            C = float(np.hypot(*y)) + rhoM + float(rc)
+            best, neg_att, ub = _bnb_max(g, breaks, C, 0.5 * tol, stop_below=0.0)
+            ub = max(ub + 32 * _EPS * C, best)
+            lo_k = max(0.0, best - 32 * _EPS * C)
+            up_k = 0.0 if ub <= 0.0 else min(ub, -neg_att)
+            best_lb, best_ub = min(best_lb, lo_k), min(best_ub, max(up_k, lo_k))
+            if best_ub == 0.0:
+                break
+        return best_ub, max(best_ub - best_lb, 0.0)
+
+
+def _bnb_max(f, breaks: np.ndarray, C: float, tol: float, n0: int = 256, max_rounds: int = 80,
+             stop_below: float | None = None):
+    """Certified max over the circle of F, smooth between the angles ``breaks`` with F'' >= -C.
+
+    ``f(t) -> (F(t), aux(t))`` vectorized. Returns (best F found, best aux found, upper bound on
+    max F). A cell [l, r] without breaks inside has max F <= max(F_l, F_r) + C (r - l)^2 / 8. Stops
+    when the bound is within tol of the best value, or (``stop_below``) once the bound is below it.
+    """
+    t = np.concatenate([np.linspace(-math.pi, math.pi, n0 + 1), _wrap(np.asarray(breaks, dtype=float))])
+    t = np.unique(t)
+    t = np.append(t, t[0] + _TWO_PI) if t[-1] < t[0] + _TWO_PI else t
+    v, aux = f(t)
+    best = float(v.max())
+    best_aux = float(aux.max())
+    tl, tr, vl, vr = t[:-1], t[1:], v[:-1], v[1:]
+    dropped = -math.inf
+    ub = math.inf
+    for _ in range(max_rounds):
+        h = tr - tl
+        cell = np.maximum(vl, vr) + C * h * h / 8.0
+        ub = max(float(cell.max()), dropped)
+        if ub - best <= tol or (stop_below is not None and ub < stop_below):
+            break
+        live = cell > best + 0.5 * tol
+        if stop_below is not None:
+            live &= cell >= stop_below
+        if (~live).any():
+            dropped = max(dropped, float(cell[~live].max()))
+        tl, tr, vl, vr = tl[live], tr[live], vl[live], vr[live]
+        if len(tl) == 0:
+            ub = dropped
+            break
+        m = 0.5 * (tl + tr)
+        vm, am = f(m)
+        best = max(best, float(vm.max()))
+        best_aux = max(best_aux, float(am.max()))
+        tl, tr = np.concatenate([tl, m]), np.concatenate([m, tr])
+        vl, vr = np.concatenate([vl, vm]), np.concatenate([vm, vr])
+    return best, best_aux, ub
 
 
 @lru_cache(maxsize=256)

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import distances
 from .constraints import ConstraintSet
-from .errors import InfeasibleError, KinematicsError
+from .errors import InfeasibleError
 
 __all__ = ["optimize", "Result", "Problem", "evaluate_pose"]
 
@@ -293,12 +293,9 @@ class Problem:
         return 0.0
 
     def _branch_sets(self):
-        nd = len(self.lk.dyads)
+        """Every branch-sign combination the spec allows (all 2^n_dyads without ``branch:``)."""
         want = getattr(self.mech, "branch", None)
-        if want is not None:
-            signs = np.asarray(self.lk.branch_signs_for(want), int)
-            return [tuple(int(s) for s in signs)]
-        return [tuple(s) for s in itertools.product((1, -1), repeat=nd)] if nd else [()]
+        return [tuple(int(v) for v in sg) for sg in self.lk.branch_combinations(want)] or [()]
 
     def _sensitivities(self):
         """Heuristic per-dimension sensitivities for choosing the split axis (speed only, not bounds)."""
@@ -751,14 +748,15 @@ def pose_json(res: Result) -> dict:
     inputs = {}
     for k, inp in enumerate(P.lk.inputs):
         inputs[getattr(inp, "link", f"input{k}")] = float(np.degrees(q[1 + k]) % 360.0)
+    pos_row = np.array([res.positions[j] for j in P.joints], float)
+    report = P.lk.branch_report(pos_row) if P.lk.dyads else {}
     pose = {
         "psi_deg": float(np.degrees(q[0]) % 360.0),
         "inputs_deg": inputs,
-        "branches": {getattr(d, "joint", f"dyad{k}"): int(s) for k, (d, s) in enumerate(zip(P.lk.dyads, res.branches))},
+        "branches": report,
     }
-    name = _branch_name(P.lk, res.branches)
-    if name:
-        pose["branch"] = name
+    if P.lk.fourbar is not None and report:
+        pose["branch"] = next(iter(report.values()))["name"]
     if not P.uniform:
         pose["offset"] = [float(q[-2]), float(q[-1])]
     else:
@@ -776,13 +774,3 @@ def pose_json(res: Result) -> dict:
     if res.optima:
         out["optimal_orientations"] = res.optima
     return out
-
-
-def _branch_name(lk, branches):
-    f = getattr(lk, "branch_name", None)
-    if f is None:
-        return None
-    try:
-        return f(np.asarray(branches, int))
-    except (TypeError, ValueError, KinematicsError):
-        return None

@@ -195,3 +195,37 @@ def test_unmeetable_constraint_is_named(tmp_path):
         raw["constraints"] = {"min_joint_spacing": 60}
         mech = write_spec(tmp_path, {k: v for k, v in raw.items() if k not in ("name", "units")}, "inf")
         optimize(mech)
+
+
+@pytest.mark.parametrize("branch", ["open", "crossed"])
+def test_required_branch_is_honoured(tmp_path, branch):
+    raw = yaml.safe_load((MODELS / "fourbar.yaml").read_text())
+    raw["branch"] = branch
+    raw.pop("fabrication")
+    p = tmp_path / "b.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    res = optimize(load_spec(p))
+    js = res.to_json()
+    assert js["pose"]["branch"] == branch
+    assert js["pose"]["branches"]["C"]["name"] == branch
+    assert len(res.problem.branch_sets) == 1
+    free = optimize(load_spec(MODELS / "fourbar.yaml"))
+    assert res.value >= free.lower_bound  # restricting the branch cannot beat the global bound
+
+
+def test_six_bars_and_five_bar_certified():
+    for name in ("watt", "stephenson", "fivebar"):
+        res = optimize(load_spec(MODELS / f"{name}.yaml"))
+        assert res.certified and res.gap <= 1e-6, name
+        assert closure_error(res) <= 1e-9
+        js = res.to_json()
+        assert all(c["satisfied"] for c in js["constraints"].values())
+        assert set(js["pose"]["branches"]) == {d.joint for d in res.problem.lk.dyads}
+
+
+@pytest.mark.parametrize("model", ["watt", "fivebar"])
+def test_mechanisms_against_grid(model):
+    res = optimize(load_spec(MODELS / f"{model}.yaml"))
+    n = (120, 120) if res.problem.D == 2 else (48, 48, 48)
+    grid = dense_best(res, n)
+    assert res.value <= grid * (1 + 1e-6) and res.lower_bound <= grid
