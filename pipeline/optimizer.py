@@ -110,7 +110,7 @@ class Witness:
     optimal to rounding for ellipses).
     """
 
-    def __init__(self, Ri, Rj, L):
+    def __init__(self, Ri, Rj, L, smax: float = 1.0):
         self.Ri, self.Rj, self.L = Ri, Rj, float(L)
         self.poly = (Ri.hull() is not None) and (Rj.hull() is not None)
         if self.poly:
@@ -131,14 +131,55 @@ class Witness:
                         segs_a.append(h[k]); segs_b.append(h[(k + 1) % n])
             self.sa = np.array(segs_a)
             self.sb = np.array(segs_b)
-        rmax = (Ri.circumradius + Rj.circumradius)
+        rmax = (Ri.circumradius + Rj.circumradius) * smax
         self.K = 2 * _kf(self.L, rmax) if rmax < self.L else np.inf
 
     def _support_M(self, u):
         return self.Rj.support_point(u) - self.Ri.support_point(-u)
 
-    def __call__(self, d):
+    def scaled(self, d, si, sj):
+        """Witnesses in M(si, sj) = diag(sj) Rj (+) (-diag(si) Ri) for polygonal regions (K poses):
+        D_max over all scaled hull-vertex pairs; D_min over vertex-to-edge feet between every pair of
+        scaled convex pieces (Lemma 1.1). Each witness is ``diag(sj) r_j - diag(si) r_i`` for fixed
+        points r of the unscaled regions, so it moves by at most rho_j |dsj| + rho_i |dsi| with the scales."""
+        hi_, hj = self.Ri.hull(), self.Rj.hull()
+        W = sj[:, None, None, :] * hj[None, None, :, :] - si[:, None, None, :] * hi_[None, :, None, :]
+        W = W.reshape(len(d), -1, 2)
+        v = d[:, None, :] + W
+        k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
+        mmax = W[np.arange(len(d)), k]
+        best = np.full(len(d), np.inf)
+        mmin = np.zeros_like(d)
+        for A in self.Ri.convex_pieces():
+            for Bp in self.Rj.convex_pieces():
+                As = si[:, None, :] * A[None]          # (K, na, 2), joint i frame
+                Bs = d[:, None, :] + sj[:, None, :] * Bp[None]  # (K, nb, 2), placed
+                for P_, Q_, sign in ((As, Bs, 1.0), (Bs, As, -1.0)):
+                    n = Q_.shape[1]
+                    a = Q_
+                    b = np.roll(Q_, -1, axis=1) if n > 1 else Q_
+                    ab = b - a
+                    den = np.einsum("kej,kej->ke", ab, ab)
+                    den = np.where(den > 0, den, 1.0)
+                    # every vertex of P_ against every edge of Q_
+                    t = np.einsum("kvej,kej->kve", P_[:, :, None, :] - a[:, None, :, :], ab) / den[:, None, :]
+                    t = np.clip(t, 0.0, 1.0)
+                    foot = a[:, None, :, :] + t[..., None] * ab[:, None, :, :]
+                    diff = foot - P_[:, :, None, :]   # from the vertex to its foot
+                    dist = np.einsum("kvej,kvej->kve", diff, diff).reshape(len(d), -1)
+                    kk = np.argmin(dist, axis=1)
+                    dd = dist[np.arange(len(d)), kk]
+                    # witness m with d + m = (point on placed Rj) - (point on Ri)
+                    vec = diff.reshape(len(d), -1, 2)[np.arange(len(d)), kk] * sign
+                    upd = dd < best
+                    best = np.where(upd, dd, best)
+                    mmin = np.where(upd[:, None], vec - d, mmin)
+        return mmax, mmin
+
+    def __call__(self, d, si=None, sj=None):
         """(m_max, m_min) (K, 2) each, for joint vectors d (K, 2)."""
+        if si is not None:
+            return self.scaled(d, si, sj)
         if self.poly:
             v = d[:, None, :] + self.wmax[None]
             k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
@@ -167,13 +208,13 @@ class Witness:
         return mmax, mmin
 
 
-def witness_terms(wit: Witness, phi):
-    """psi(phi), psi'(phi) (K,) of the witness function at angles phi (K,)."""
+def witness_terms(wit: Witness, phi, si=None, sj=None):
+    """psi(phi), psi'(phi) (K,) of the witness function at angles phi (K,) (scales si, sj under a field)."""
     L = wit.L
     u = np.stack([np.cos(phi), np.sin(phi)], -1)
     up = np.stack([-np.sin(phi), np.cos(phi)], -1)
     d = L * u
-    mmax, mmin = wit(d)
+    mmax, mmin = wit(d, si, sj)
     a = d + mmax
     b = d + mmin
     na = np.linalg.norm(a, axis=1)
@@ -246,10 +287,10 @@ class Problem:
                     lip = self._angle_lip(Ri, Rj, L)
                     p = Pair(name, i, j, self.jindex[i], self.jindex[j], L, off, li, lip, 0.0, dist)
                     p.global_lb = self._global_lb(p)
-                    if self.uniform:
-                        p.wit = Witness(Ri, Rj, L)
+                    p.wit = Witness(Ri, Rj, L, self.smax_bed)
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
+        self.poly_all = all(mech.regions[j].hull() is not None for j in self.joints)
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
         if not self.uniform:
@@ -424,11 +465,12 @@ class Problem:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
         lb1 = self._combine(per_link)
-        if self.uniform and self.kind != "max":
-            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status))
+        if self.kind != "max" and (self.uniform or self.poly_all):
+            extra = None if self.uniform else (s_lo, s_hi)
+            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra))
         return lb1, bad, good
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None):
         """Mean-value (second-order) lower bound of a sum objective over boxes (uniform field).
 
         F(q) >= sum_p w_p [psi_p(phi_c) + psi_p'(phi_c) dphi_p - K_p dphi_p^2 / 2] with the witness functions
@@ -450,6 +492,15 @@ class Problem:
         ok = np.asarray(sol.ok, bool).copy()
         pos = np.where(ok[:, None, None], sol.pos, 0.0)
         a_c = self.lk.link_angles(pos)  # local frame angles at the centres
+        pen = np.zeros(len(idx))
+        if scales is not None:
+            # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
+            s_lo, s_hi = scales[0][idx], scales[1][idx]
+            bed = self.lk.place(pos, c[:, 0], c[:, -2:])
+            s_c = self.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
+            ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
+            for p in self.pairs:
+                pen += self.weights[p.link_index] * 2.0 * (self.rho[p.i] * ds[:, p.ii] + self.rho[p.j] * ds[:, p.jj])
         if self.m:
             wlo, whi, valid = angle_jacobian_intervals(self.lk, ang_lo, ang_hi)
             ok &= valid
@@ -460,7 +511,10 @@ class Problem:
         for p in self.pairs:
             li = p.link_index
             phi = a_c[:, li] + c[:, 0] + p.offset
-            val, slope, good = witness_terms(p.wit, phi)
+            if scales is None:
+                val, slope, good = witness_terms(p.wit, phi)
+            else:
+                val, slope, good = witness_terms(p.wit, phi, s_c[:, p.ii], s_c[:, p.jj])
             ok &= good
             w = self.weights[li]
             F += w * val
@@ -477,7 +531,7 @@ class Problem:
             ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
             t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
             lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-        lb = F + lin - quad - 1e-12
+        lb = F + lin - quad - pen - 1e-12
         out[idx] = np.where(ok, lb, -np.inf)
         return out
 
