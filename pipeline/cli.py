@@ -22,9 +22,12 @@ def _parser() -> argparse.ArgumentParser:
         description="Optimal build pose, CAD and clearance proofs for planar mechanisms built fully assembled.",
         epilog=EXIT_CODES,
     )
-    ap.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
-    ap.add_argument("--verbose", "-v", action="store_true", help="print more detail")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    common.add_argument("--verbose", "-v", action="store_true", help="print the time of every step")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    _add = sub.add_parser
+    sub.add_parser = lambda *a, **k: _add(*a, parents=[common], **k)  # --quiet/--verbose everywhere
 
     p = sub.add_parser("optimize", help="certified optimal build pose of a spec", epilog=EXIT_CODES)
     p.add_argument("spec", type=Path, help="mechanism spec (models/NAME.yaml)")

@@ -1,0 +1,156 @@
+"""``pipeline build``: spec -> certified pose -> layers -> plan -> CAD -> files -> checks -> report.
+
+Atomic: everything is written into a temporary directory beside the output, which replaces the output
+only when complete and checked. A failed build leaves the previous output as it was; a build whose
+checks fail (without ``--allow-interference``) is kept aside as ``<out>.rejected/`` for inspection.
+"""
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import CheckError
+
+__all__ = ["build", "BuildSummary"]
+
+
+@dataclass
+class BuildSummary:
+    out: Path
+    exit_code: int
+    text: str
+    timings: dict = field(default_factory=dict)
+    checks: dict = field(default_factory=dict)
+    pose: dict = field(default_factory=dict)
+
+
+class _Steps:
+    """Progress on stderr for steps that take a while; quiet when stderr is not a terminal."""
+
+    def __init__(self, quiet: bool, verbose: bool):
+        self.tty = sys.stderr.isatty() and not quiet
+        self.verbose = verbose and not quiet
+        self.timings: dict[str, float] = {}
+
+    def run(self, name, fn, *a, **kw):
+        if self.tty:
+            print(f"  {name} ...", end="\r", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        out = fn(*a, **kw)
+        self.timings[name] = time.perf_counter() - t
+        if self.tty or self.verbose:
+            print(f"  {name:<10} {self.timings[name]:7.2f} s", file=sys.stderr, flush=True)
+        return out
+
+
+def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interference: bool = False,
+          quiet: bool = False, verbose: bool = False) -> BuildSummary:
+    """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input."""
+    from . import fabrication
+    from .checks import check_assembly, motion_aware_layers, write_checks
+    from .kinematics import Linkage
+    from .optimizer import optimize
+    from .parts import plan_parts
+    from .spec import load_spec
+
+    steps = _Steps(quiet, verbose)
+    spec_path = Path(spec_path)
+    mech = steps.run("spec", load_spec, spec_path)
+    fab = steps.run("fabrication", fabrication.resolve, mech, templates)
+    # every outline must lie inside the bed: joints at least the largest outline radius from the edges
+    outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
+    res = steps.run("optimize", optimize, mech, gap, margin=outline_r)
+    pose = res.to_json()
+    pose["spec"] = str(spec_path)
+    pose["spec_hash"] = mech.spec_hash
+    positions = res.positions
+    linkage = res.problem.lk
+    branches = list(res.branches)
+    layers = steps.run("layers", motion_aware_layers, mech, positions, fab, linkage=linkage, branches=branches)
+    fabrication.validate(mech, fab, layers)
+    pose["layers"] = layers
+    asm = steps.run("plan", plan_parts, mech, positions, layers, fab)
+
+    from .cad import build_solids, tessellate
+    from .export import write_all
+
+    solids = steps.run("cad", build_solids, asm)
+    meshes = steps.run("mesh", lambda: {p.name: tessellate(solids[p.name], asm.chord_error, name=p.name)
+                                        for p in asm.parts})
+    out = Path(out) if out is not None else Path("out") / mech.name
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        shutil.copyfile(spec_path, tmp / "spec.yaml")
+        manifest = steps.run("export", write_all, asm, solids, tmp, mech.name,
+                             extra_json={"pose.json": pose}, meshes=meshes)
+        from .cad.mesh import to_manifold
+
+        mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
+        result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
+        write_checks(tmp, result)
+        _handoff_and_report(tmp, steps)
+        ok = result["verdict"] == "pass"
+        if ok or allow_interference:
+            _replace(tmp, out)
+            final = out
+        else:
+            rejected = out.with_name(out.name + ".rejected")
+            _replace(tmp, rejected)
+            final = rejected
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    text = _summary(mech, pose, result, final, manifest)
+    if not (ok or allow_interference):
+        raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
+                         f"previous output left as it was, this build kept in {final}", result)
+    return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
+
+
+def _handoff_and_report(d: Path, steps: _Steps) -> None:
+    try:
+        from .handoff import write_build_plan
+    except ImportError:  # pragma: no cover - module added with the report issue
+        write_build_plan = None
+    try:
+        from .report import write_report
+    except ImportError:  # pragma: no cover
+        write_report = None
+    if write_build_plan is not None:
+        steps.run("handoff", write_build_plan, d)
+    if write_report is not None:
+        steps.run("report", write_report, d)
+
+
+def _replace(src: Path, dst: Path) -> None:
+    """Move the finished directory into place (rename; the old output is removed only afterwards)."""
+    old = None
+    if dst.exists():
+        old = dst.with_name(f".{dst.name}.old")
+        if old.exists():
+            shutil.rmtree(old)
+        dst.rename(old)
+    src.rename(dst)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _summary(mech, pose, checks, out: Path, manifest) -> str:
+    o = pose["objective"]
+    st = checks.get("static", {})
+    sw = checks.get("swept", {})
+    lines = [
+        f"built {mech.name} -> {out}/",
+        f"  objective {o['value']:.6f} mm (certified lower bound {o['lower_bound']:.6f}, gap {o['gap']:.1e})",
+        f"  clearance: static min gap {st.get('min_gap', float('nan')):.4f} mm, swept min gap "
+        f"{sw.get('min_gap', float('nan')) if sw.get('min_gap') is not None else float('nan'):.4f} mm, verdict {checks['verdict']}",
+        f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
+    ]
+    if (out / "report.html").exists():
+        lines.append(f"  report: {out / 'report.html'}")
+    return "\n".join(lines)
