@@ -95,7 +95,7 @@ class ConstraintSet:
     bed: (X, Y) in mm; ``margin`` how far inside the edges every joint must be (mm).
     """
 
-    def __init__(self, joints, links, *, min_angle, max_angle, spacing, bed, margin):
+    def __init__(self, joints, links, *, min_angle, max_angle, spacing, bed, margin, same_layer=()):
         self.joints = list(joints)
         self.index = {j: k for k, j in enumerate(self.joints)}
         self.link_names = list(links)
@@ -125,6 +125,13 @@ class ConstraintSet:
         n = len(self.joints)
         self._pi, self._pj = np.triu_indices(n, 1)
         self.active_angles = bool(terms) and (self.min_angle > 0.0 or self.max_angle < np.pi)
+        # links that share a layer must not cross or come within the clearance (paper's non-crossing
+        # rule): (label, joint indices of a, outline radii of a, of b, radii of b, clearance)
+        self.same_layer = []
+        for a, b, ra, rb, clear in same_layer:
+            ja = np.array([self.index[j] for j in links[a]], int)
+            jb = np.array([self.index[j] for j in links[b]], int)
+            self.same_layer.append((f"{a}/{b}", ja, np.full(len(ja), float(ra)), jb, np.full(len(jb), float(rb)), float(clear)))
 
     # ---------------------------------------------------------------- points
     def link_angle_values(self, link_angles: np.ndarray) -> np.ndarray:
@@ -151,6 +158,13 @@ class ConstraintSet:
         if len(self._pi):
             d = np.linalg.norm(pos_bed[:, self._pi] - pos_bed[:, self._pj], axis=2).min(axis=1)
             out["min_joint_spacing"] = (d, self.spacing, ">=", d >= self.spacing - 1e-12)
+        if self.same_layer:
+            from .clearance import hull_sd
+
+            slack = np.full(pos_bed.shape[0], np.inf)
+            for label, ja, ra, jb, rb, clear in self.same_layer:
+                slack = np.minimum(slack, hull_sd(pos_bed[:, ja], ra, pos_bed[:, jb], rb) - clear)
+            out["layer_non_crossing"] = (slack, 0.0, ">=", slack >= -1e-12)
         X, Y = self.bed
         m = self.margin
         if uniform_field:
@@ -171,7 +185,7 @@ class ConstraintSet:
         return ok
 
     # ---------------------------------------------------------------- boxes
-    def classify(self, ang_lo, ang_hi, loc_lo, loc_hi, bed_lo, bed_hi, uniform_field):
+    def classify(self, ang_lo, ang_hi, loc_lo, loc_hi, bed_lo, bed_hi, uniform_field, centre=None):
         """Classify B boxes: returns (infeasible (B,), feasible (B,)) boolean arrays.
 
         ``ang_lo/hi`` (B, n_links) local frame-angle intervals; ``loc_lo/hi`` (B, J, 2) joint boxes in the
@@ -191,6 +205,20 @@ class ConstraintSet:
             dmin, dmax = box_distance_interval(loc_lo[:, self._pi], loc_hi[:, self._pi], loc_lo[:, self._pj], loc_hi[:, self._pj])
             bad |= np.any(dmax < self.spacing - 1e-12, axis=1)
             good &= np.all(dmin >= self.spacing, axis=1)
+        for label, ja, ra, jb, rb, clear in self.same_layer:
+            # surely clear when the joint boxes' hulls, grown by the outline radii, stay apart
+            dmin, _ = box_distance_interval(loc_lo[:, ja].min(1), loc_hi[:, ja].max(1), loc_lo[:, jb].min(1), loc_hi[:, jb].max(1))
+            good &= dmin >= ra.max() + rb.max() + clear
+            if centre is not None:
+                # surely violated when even the most favourable motion inside the box cannot open the
+                # gap: the outline distance is 1-Lipschitz in each outline's largest joint displacement
+                from .clearance import hull_sd
+
+                cpos, cok = centre
+                far = np.maximum(np.abs(loc_hi - cpos), np.abs(cpos - loc_lo))
+                disp = np.hypot(far[..., 0], far[..., 1])
+                ub = hull_sd(np.nan_to_num(cpos[:, ja]), ra, np.nan_to_num(cpos[:, jb]), rb) + disp[:, ja].max(1) + disp[:, jb].max(1)
+                bad |= cok & (ub < clear - 1e-12)
         X, Y = self.bed
         m = self.margin
         if uniform_field:

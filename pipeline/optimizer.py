@@ -245,7 +245,7 @@ class Pair:
 class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
-    def __init__(self, mech, linkage, *, margin: float | None = None):
+    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=()):
         self.mech = mech
         self.lk = linkage
         self.joints = list(linkage.joints)
@@ -261,7 +261,7 @@ class Problem:
         self.cons = ConstraintSet(
             self.joints, shapes,
             min_angle=math.radians(c.min_link_angle_deg), max_angle=math.radians(c.max_link_angle_deg),
-            spacing=c.min_joint_spacing, bed=self.bed, margin=self.margin,
+            spacing=c.min_joint_spacing, bed=self.bed, margin=self.margin, same_layer=same_layer,
         )
         obj = mech.objective
         self.kind = obj.kind
@@ -434,7 +434,11 @@ class Problem:
         if not self.uniform:
             blo = blo + lo[:, None, -2:]
             bhi = bhi + hi[:, None, -2:]
-        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform)
+        centre = None
+        if self.cons.same_layer:
+            cs = self.lk.solve(0.5 * (th_lo + th_hi), np.asarray(br, int))
+            centre = (np.asarray(cs.pos, float), np.asarray(cs.ok, bool))
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform, centre)
         bad |= status == 0
         good &= status == 1
         # objective lower bound
@@ -558,18 +562,23 @@ class Result:
         return pose_json(self)
 
 
-def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None,
+def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
              max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
-    the outline's half width so every outline fits). Raises InfeasibleError when no pose is feasible.
+    the outline's half width so every outline fits). ``same_layer``: [(link_a, link_b, r_a, r_b,
+    clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
+    (hulls of discs of radius r at their joints); by default derived from explicit ``fabrication.layers``
+    when ``constraints.layer_non_crossing`` is on. Raises InfeasibleError when no pose is feasible.
     """
     from .kinematics import Linkage
 
     t0 = time.perf_counter()
     lk = linkage or _parametrization(mech, Linkage)
-    P = Problem(mech, lk, margin=margin)
+    if same_layer is None:
+        same_layer = same_layer_pairs(mech)
+    P = Problem(mech, lk, margin=margin, same_layer=same_layer)
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid
@@ -657,6 +666,29 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     if all_optima:
         res.optima = _clusters(LO, HI, UBX, ub, gap)
     return res
+
+
+def same_layer_pairs(mech, fab=None) -> list:
+    """Pairs of links the spec puts in one layer (explicit ``fabrication.layers``) that share no joint."""
+    fs = getattr(mech, "fabrication", None)
+    layers = getattr(fs, "layers", None)
+    if not isinstance(layers, dict) or not getattr(mech.constraints, "layer_non_crossing", True):
+        return []
+    if fab is None:
+        from .fabrication import resolve
+
+        fab = resolve(mech, check=False)
+    names = list(mech.links)
+    out = []
+    for ia in range(len(names)):
+        for ib in range(ia + 1, len(names)):
+            a, b = names[ia], names[ib]
+            if layers[a] != layers[b] or set(mech.links[a].joints) & set(mech.links[b].joints):
+                continue
+            ra = float(max(fab.links[a].instance.outline.radii))
+            rb = float(max(fab.links[b].instance.outline.radii))
+            out.append((a, b, ra, rb, float(fab.clearance)))
+    return out
 
 
 def _polish(P: Problem, q, br, value, step, iters: int = 60):

@@ -229,3 +229,22 @@ def test_mechanisms_against_grid(model):
     n = (120, 120) if res.problem.D == 2 else (48, 48, 48)
     grid = dense_best(res, n)
     assert res.value <= grid * (1 + 1e-6) and res.lower_bound <= grid
+
+
+def test_links_sharing_a_layer_do_not_cross_in_the_pose(tmp_path):
+    raw = yaml.safe_load((MODELS / "fourbar.yaml").read_text())
+    raw["fabrication"]["layers"] = {"ground": 0, "coupler": 0, "crank": 1, "rocker": 1}
+    p = tmp_path / "layers.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    mech = load_spec(p)
+    res = optimize(mech)
+    js = res.to_json()
+    c = js["constraints"]["layer_non_crossing"]
+    assert c["satisfied"] and c["value"] >= 0
+    assert res.certified
+    free = optimize(load_spec(MODELS / "fourbar.yaml"))
+    # the free optimum puts ground and coupler within clearance of each other (so the rule matters)
+    ev = res.problem.cons.evaluate(np.array([[free.positions[j] for j in res.problem.joints]]),
+                                   res.problem.lk.link_angles(np.array([[free.positions[j] for j in res.problem.joints]])), True)
+    assert not ev["layer_non_crossing"][3][0]
+    assert res.value >= free.lower_bound
