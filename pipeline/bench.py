@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .optimizer import TWO_PI, Problem, optimize
+from .optimizer import Problem, optimize
 
 ROOT = Path(__file__).resolve().parent.parent
 

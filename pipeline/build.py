@@ -52,7 +52,6 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input."""
     from . import fabrication
     from .checks import check_assembly, motion_aware_layers, write_checks
-    from .kinematics import Linkage
     from .optimizer import optimize
     from .parts import plan_parts
     from .spec import load_spec
@@ -67,6 +66,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     pose = res.to_json()
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash
+    pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
     positions = res.positions
     linkage = res.problem.lk
     branches = list(res.branches)
@@ -94,6 +94,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
         write_checks(tmp, result)
         _handoff_and_report(tmp, steps)
+        manifest = _final_manifest(asm, tmp, mech.name)
         ok = result["verdict"] == "pass"
         if ok or allow_interference:
             _replace(tmp, out)
@@ -127,6 +128,18 @@ def _handoff_and_report(d: Path, steps: _Steps) -> None:
         steps.run("report", write_report, d)
 
 
+def _final_manifest(asm, d: Path, name: str) -> dict:
+    """Rewrite manifest.json so it lists (with sha256) every file of the finished output."""
+    from .export import manifest as mf
+    from .export.files import FileSet
+
+    fs = FileSet(d)
+    fs.written = sorted(p for p in d.rglob("*") if p.is_file() and p.name != "manifest.json")
+    man = mf.build_manifest(asm, fs, name)
+    mf.write(man, fs)
+    return man
+
+
 def _replace(src: Path, dst: Path) -> None:
     """Move the finished directory into place (rename; the old output is removed only afterwards)."""
     old = None
@@ -142,13 +155,17 @@ def _replace(src: Path, dst: Path) -> None:
 
 def _summary(mech, pose, checks, out: Path, manifest) -> str:
     o = pose["objective"]
-    st = checks.get("static", {})
-    sw = checks.get("swept", {})
+    st = (checks.get("static") or {}).get("worst") or {}
+    sw = (checks.get("swept") or {}).get("worst") or {}
+
+    def g(d):
+        v = d.get("min_gap")
+        return f"{v:.4f} mm ({d.get('a')}-{d.get('b')})" if v is not None else "n/a"
+
     lines = [
         f"built {mech.name} -> {out}/",
-        f"  objective {o['value']:.6f} mm (certified lower bound {o['lower_bound']:.6f}, gap {o['gap']:.1e})",
-        f"  clearance: static min gap {st.get('min_gap', float('nan')):.4f} mm, swept min gap "
-        f"{sw.get('min_gap', float('nan')) if sw.get('min_gap') is not None else float('nan'):.4f} mm, verdict {checks['verdict']}",
+        f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
+        f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
         f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
     ]
     if (out / "report.html").exists():

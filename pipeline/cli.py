@@ -125,7 +125,6 @@ def cmd_report(args) -> int:
 
 
 def cmd_list(args) -> int:
-    import yaml
 
     for path in sorted(Path(args.models).glob("*.yaml")):
         first = ""

@@ -259,7 +259,7 @@ def _dmax_ellipses(c: np.ndarray, Qs: list[np.ndarray], tol: float, sums=None, m
     a = np.broadcast_to(a, (N,))
     cx, cy = c[:, 0], c[:, 1]
     L = np.hypot(cx, cy)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         delta = np.arcsin(np.minimum(a / L, 1.0))
         ok = (L > a * (1 + 1e-9)) & (L * np.cos(delta + 1e-6) + b > rc * (1 + 1e-6))
     lb = np.full(N, np.nan)
@@ -456,8 +456,11 @@ class PairDistance:
         self.Pi = None if self.smooth_i else _Poly(Ri)
         self.Pj = None if self.smooth_j else _Poly(Rj)
         if self.Pi is not None and self.Pj is not None:
-            W = (self.Pj.hull[None, :, :] - self.Pi.hull[:, None, :]).reshape(-1, 2)
-            self.W = convex_hull(W)
+            Hi, Hj = self.Pi.hull, self.Pj.hull
+            if len(Hi) >= 3 and len(Hj) >= 3:  # M = hull(R_j) (+) (-hull(R_i)) by merging edges, O(n + m)
+                self.W = _minkowski_batch(Hj[None], -Hi[None], self.Pj.ilow, self.Pi.ilow_neg)[0]
+            else:
+                self.W = convex_hull((Hj[None, :, :] - Hi[:, None, :]).reshape(-1, 2))
             self.convex_pair = self.Pi.kind == "convex" and self.Pj.kind == "convex"
 
     # -- entry point -------------------------------------------------------------------------

@@ -581,16 +581,23 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     P = Problem(mech, lk, margin=margin, same_layer=same_layer)
     all_optima = P.m == 0 and P.uniform
     D = P.D
-    # initial grid
+    # initial grid, per branch set over the input domain that keeps the working range on its circuit
     splits = [16] + [16] * P.m + ([8, 8] if not P.uniform else [])
-    axes = [np.linspace(P.dlo[k], P.dhi[k], splits[k] + 1) for k in range(D)]
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
-    lo0 = np.stack([axes[k][cells[:, k]] for k in range(D)], -1)
-    hi0 = np.stack([axes[k][cells[:, k] + 1] for k in range(D)], -1)
-    nb = len(P.branch_sets)
-    LO = np.concatenate([lo0] * nb)
-    HI = np.concatenate([hi0] * nb)
-    BR = np.repeat(np.arange(nb), len(lo0))
+    domains = circuit_domains(P)
+    LOs, HIs, BRs = [], [], []
+    for bi, dom in enumerate(domains):
+        if dom is None:
+            continue
+        dlo, dhi = dom
+        axes = [np.linspace(dlo[k], dhi[k], splits[k] + 1) for k in range(D)]
+        LOs.append(np.stack([axes[k][cells[:, k]] for k in range(D)], -1))
+        HIs.append(np.stack([axes[k][cells[:, k] + 1] for k in range(D)], -1))
+        BRs.append(np.full(len(cells), bi))
+    if not LOs:
+        raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
+                              f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
+    LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
     LB, UBX = _eval(P, LO, HI, BR)
     keep = np.isfinite(LB)
     LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
@@ -666,6 +673,56 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     if all_optima:
         res.optima = _clusters(LO, HI, UBX, ub, gap)
     return res
+
+
+def circuit_domains(P: Problem, n: int = 1440):
+    """Per branch set, the pose-variable box whose input interval is the circuit that carries the spec's
+    working range (``motion.range_deg``), or None when that branch set cannot reach it (kinematic branch
+    safety: a closed chain built on another circuit cannot reach its working poses without
+    disassembly). Without a range, or with several inputs, every branch set keeps the whole domain."""
+    full = [(P.dlo.copy(), P.dhi.copy()) for _ in P.branch_sets]
+    P.motion_link, P.motion_range_deg = None, None
+    mo = getattr(P.mech, "motion", None)
+    rng = getattr(mo, "range_deg", None) if mo is not None else None
+    if rng is None or P.m != 1 or P.lk.inputs[0].link != getattr(mo, "input", None):
+        return full
+    P.motion_link, P.motion_range_deg = mo.input, list(rng)
+    r0, r1 = np.radians(rng[0]), np.radians(rng[1])
+    th = np.arange(n) * (TWO_PI / n)
+    out = []
+    for bi, br in enumerate(P.branch_sets):
+        ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
+        if ok.all():
+            out.append(full[bi])
+            continue
+        if r1 - r0 >= TWO_PI - 1e-9 or not ok.any():
+            out.append(None)
+            continue
+        # closing runs, rotated so that index 0 is a non-closing sample
+        s0 = int(np.flatnonzero(~ok)[0])
+        okr = np.roll(ok, -s0)
+        dom = None
+        k = 0
+        while k < n:
+            if okr[k]:
+                j = k
+                while j < n and okr[j]:
+                    j += 1
+                a = (s0 + k - 1) * TWO_PI / n  # neighbouring non-closing samples bound the run
+                b = (s0 + j) * TWO_PI / n
+                for shift in (-TWO_PI, 0.0, TWO_PI, 2 * TWO_PI):
+                    if a <= r0 + shift and r1 + shift <= b:
+                        dom = (a, b)
+                k = j
+            else:
+                k += 1
+        if dom is None:
+            out.append(None)
+        else:
+            lo, hi = P.dlo.copy(), P.dhi.copy()
+            lo[1], hi[1] = dom
+            out.append((lo, hi))
+    return out
 
 
 def same_layer_pairs(mech, fab=None) -> list:

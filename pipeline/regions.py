@@ -74,6 +74,13 @@ def convex_hull(pts: np.ndarray) -> np.ndarray:
     p = np.unique(np.asarray(pts, dtype=float).reshape(-1, 2), axis=0)  # sorted by x then y
     if len(p) <= 2:
         return p.copy()
+    if len(p) > 200:
+        from scipy.spatial import ConvexHull, QhullError
+        try:
+            v = ConvexHull(p).vertices  # CCW in 2-D
+            return p[v]
+        except QhullError:  # all collinear: fall through to the exact chain
+            pass
     lower: list[np.ndarray] = []
     for q in p:
         while len(lower) >= 2 and _cross(lower[-2], lower[-1], q) <= 0:

@@ -1,0 +1,48 @@
+"""``manifest.json``: every file with its sha256 and size, the chord error, package versions and the
+spec hash."""
+from __future__ import annotations
+
+import json
+import platform
+from importlib import metadata
+from pathlib import Path
+
+from .files import FileSet, sha256
+
+__all__ = ["PACKAGES", "versions", "build_manifest", "write"]
+
+PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
+
+
+def versions() -> dict[str, str | None]:
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for p in PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = None
+    return out
+
+
+def build_manifest(assembly, files: FileSet, name: str) -> dict:
+    entries = {}
+    for p in sorted(files.written):
+        rel = p.relative_to(files.root).as_posix()
+        entries[rel] = {"sha256": sha256(p), "bytes": p.stat().st_size}
+    return {
+        "name": name,
+        "units": "mm",
+        "process": assembly.process,
+        "chord_error_mm": assembly.chord_error,
+        "spec_hash": assembly.spec_hash,
+        "spec": getattr(assembly, "source", None),
+        "parts": [p.name for p in assembly.parts],
+        "layers": dict(assembly.layers),
+        "height_mm": assembly.height,
+        "versions": versions(),
+        "files": entries,
+    }
+
+
+def write(manifest: dict, files: FileSet) -> Path:
+    return files.write_bytes("manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())

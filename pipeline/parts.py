@@ -1,0 +1,741 @@
+"""Plan of the physical parts: 2.5D prisms in bed coordinates (numpy only, no CAD kernel).
+
+Geometry conventions (millimetres, bed frame):
+
+- z = 0 is the bed; joint axes are along +Z at the pose's joint positions.
+- Links are stacked in layers (``layers``: link -> int, 0 at the bottom). Layer k spans
+  ``[z0_k, z0_k + t_k]`` with ``t_k`` the thickest link of the layer; consecutive layers are
+  separated by ``gap`` = the largest axial clearance of the joints. A link sits on the bottom of its
+  layer: ``layer_z[link] = (z0_k, z0_k + thickness)``. An empty layer number takes the height of
+  the thickest link (room for the caps of the layer below).
+- Pin joint (print in place): the *owner* is the lowest-layer link at the joint. It is solid there;
+  its pin (``pin_d``) rises from its top face through the layers above to the topmost link at the
+  joint plus the axial clearance, where the retaining cap (``cap_d`` > bore diameter,
+  ``cap_thickness``) sits. Every other link at the joint has a bore of ``pin_d/2 +
+  radial_clearance``. Pin and cap are prisms of the owner part (fused into its solid by the CAD).
+- Insert joint (SDM): the owner (lowest link) has a pocket of ``shaft_d`` (zero-gap contact with the
+  prefabricated shaft); every other link has a pocket of ``bushing_od`` over the bushing length
+  (centred in its thickness) and a bore of ``shaft_d/2 + radial_clearance`` elsewhere. The shaft (with
+  an optional head above the stack) and each bushing are separate parts of kind ``insert``, named
+  ``<joint>_shaft`` and ``<joint>_bushing_<link>``; shaft/pocket and bushing/pocket pairs are listed
+  in ``Assembly.contacts``.
+
+A hull of discs is the union of the convex polygon of its tangent points and its discs, so exact
+2D distances reduce to polygon/segment distances minus radii (:func:`profile_distance`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, Sequence
+
+import numpy as np
+
+from .errors import FabricationError
+
+__all__ = [
+    "Disc",
+    "HullOfDiscs",
+    "Profile",
+    "Prism",
+    "Part",
+    "ClearancePair",
+    "Contact",
+    "Assembly",
+    "plan_parts",
+    "link_frames",
+    "link_outlines",
+    "layer_heights",
+    "profile_distance",
+    "point_profile_distance",
+    "PALETTE",
+]
+
+#: Part colours (RGBA, 0..1), cycled in link order; inserts are grey metal.
+PALETTE: tuple[tuple[float, float, float, float], ...] = (
+    (0.20, 0.45, 0.80, 1.0),
+    (0.90, 0.45, 0.10, 1.0),
+    (0.20, 0.65, 0.30, 1.0),
+    (0.80, 0.20, 0.25, 1.0),
+    (0.55, 0.35, 0.75, 1.0),
+    (0.60, 0.50, 0.20, 1.0),
+    (0.10, 0.60, 0.65, 1.0),
+    (0.85, 0.70, 0.15, 1.0),
+)
+INSERT_COLOR = (0.70, 0.70, 0.72, 1.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# 2D profiles
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Disc:
+    """A disc of radius ``r`` at ``center`` (x, y)."""
+
+    center: tuple[float, float]
+    r: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", (float(self.center[0]), float(self.center[1])))
+        object.__setattr__(self, "r", float(self.r))
+
+    def area(self) -> float:
+        return math.pi * self.r * self.r
+
+    def as_hull(self) -> "HullOfDiscs":
+        return HullOfDiscs(np.array([self.center]), np.array([self.r]))
+
+    def transformed(self, rot: np.ndarray, t: np.ndarray) -> "Disc":
+        c = rot @ np.asarray(self.center) + t
+        return Disc((c[0], c[1]), self.r)
+
+    def bbox(self) -> tuple[float, float, float, float]:
+        x, y = self.center
+        return (x - self.r, y - self.r, x + self.r, y + self.r)
+
+    def to_json(self) -> dict:
+        return {"disc": {"center": list(self.center), "r": self.r}}
+
+
+@dataclass(frozen=True, eq=False)
+class HullOfDiscs:
+    """Convex hull of discs ``centers (n,2)`` with ``radii (n,)``.
+
+    ``elements()`` gives the exact CCW boundary: ``("line", p0, p1)`` and
+    ``("arc", center, r, a0, a1)`` (a1 > a0, radians), or one ``("circle", center, r)``.
+    """
+
+    centers: np.ndarray
+    radii: np.ndarray
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centers, dtype=float).reshape(-1, 2)
+        r = np.asarray(self.radii, dtype=float).reshape(-1)
+        if len(c) == 0 or len(c) != len(r) or np.any(r <= 0):
+            raise ValueError("HullOfDiscs needs n >= 1 centers and n positive radii")
+        c.setflags(write=False)
+        r.setflags(write=False)
+        object.__setattr__(self, "centers", c)
+        object.__setattr__(self, "radii", r)
+        object.__setattr__(self, "_cache", {})
+
+    # ---- structure -------------------------------------------------------------------------------
+    def _hull(self) -> tuple[list[int], list[tuple[int, int, np.ndarray]]]:
+        """Indices of the discs on the hull (CCW) and the edges (i, j, outward normal)."""
+        cache = self._cache  # type: ignore[attr-defined]
+        if "hull" in cache:
+            return cache["hull"]
+        c, r = self.centers, self.radii
+        scale = max(1.0, float(np.abs(c).max()) + float(r.max()))
+        eps = 1e-12 * scale
+        n = len(c)
+        keep = []
+        for i in range(n):
+            inside = False
+            for j in range(n):
+                if i == j:
+                    continue
+                dij = float(np.hypot(*(c[i] - c[j])))
+                same = dij <= eps and abs(r[i] - r[j]) <= eps
+                if dij + r[i] <= r[j] + eps and (not same or j < i):
+                    inside = True
+                    break
+            if not inside:
+                keep.append(i)
+        if len(keep) == 1:
+            cache["hull"] = (keep, [])
+            return cache["hull"]
+        # candidate hull edges i -> j: external tangents with every disc on their inner side
+        cand: dict[int, list[tuple[float, float, int, np.ndarray]]] = {i: [] for i in keep}
+        for i in keep:
+            for j in keep:
+                if i == j:
+                    continue
+                dv = c[j] - c[i]
+                d = float(np.hypot(*dv))
+                if d <= abs(r[i] - r[j]) + eps:
+                    continue
+                u = dv / d
+                v = np.array([u[1], -u[0]])
+                ca = (r[i] - r[j]) / d
+                sa = math.sqrt(max(0.0, 1.0 - ca * ca))
+                nrm = ca * u + sa * v
+                off = float(nrm @ c[i] + r[i])
+                if np.all(c[keep] @ nrm + r[keep] <= off + 1e-9 * scale):
+                    length = float(np.hypot(*((c[j] + r[j] * nrm) - (c[i] + r[i] * nrm))))
+                    cand[i].append((math.atan2(nrm[1], nrm[0]), length, j, nrm))
+        if not any(cand.values()):
+            raise ValueError("degenerate hull of discs")
+        # gift wrapping over discs: from the current disc take the edge whose outward normal is
+        # next counter-clockwise from the current one (ties: the longest, skipping touching discs);
+        # a disc may appear more than once (e.g. touching two parallel edges)
+        start = max(keep, key=lambda k: (-(c[k, 1] - r[k]), -c[k, 0]))
+        ang = -0.5 * math.pi
+        i = start
+        order, edges = [], []
+        first = None
+        two_pi = 2 * math.pi
+        for _ in range(2 * n + 4):
+            best = None
+            for a_e, length, j, nrm in cand[i]:
+                delta = (a_e - ang) % two_pi
+                if delta > two_pi - 1e-9:
+                    delta = 0.0
+                key = (round(delta, 12), -length)
+                if best is None or key < best[0]:
+                    best = (key, a_e, j, nrm)
+            if best is None:
+                raise ValueError("hull of discs: open boundary")
+            _, a_e, j, nrm = best
+            edge = (i, j, nrm)
+            if first is not None and i == first[0] and j == first[1] and np.allclose(nrm, first[2]):
+                break
+            if first is None:
+                first = edge
+            edges.append(edge)
+            order.append(i)
+            ang, i = a_e, j
+        else:
+            raise ValueError("hull of discs: boundary does not close")
+        order = list(dict.fromkeys(order))
+        cache["hull"] = (order, edges)
+        return cache["hull"]
+
+    def elements(self) -> list[tuple]:
+        cache = self._cache  # type: ignore[attr-defined]
+        if "elements" in cache:
+            return cache["elements"]
+        order, edges = self._hull()
+        c, r = self.centers, self.radii
+        if not edges:
+            i = order[0]
+            out: list[tuple] = [("circle", (float(c[i, 0]), float(c[i, 1])), float(r[i]))]
+            cache["elements"] = out
+            return out
+        out = []
+        m = len(edges)
+        for k, (i, j, nrm) in enumerate(edges):
+            p0 = c[i] + r[i] * nrm
+            p1 = c[j] + r[j] * nrm
+            out.append(("line", (float(p0[0]), float(p0[1])), (float(p1[0]), float(p1[1]))))
+            nxt = edges[(k + 1) % m][2]
+            a0 = math.atan2(nrm[1], nrm[0])
+            a1 = math.atan2(nxt[1], nxt[0])
+            while a1 <= a0 - 1e-12:
+                a1 += 2 * math.pi
+            if a1 - a0 > 1e-9:
+                out.append(("arc", (float(c[j, 0]), float(c[j, 1])), float(r[j]), a0, a1))
+        cache["elements"] = out
+        return out
+
+    def tangent_polygon(self) -> np.ndarray:
+        """CCW convex polygon of the tangent points ((0, 2) for a single disc)."""
+        segs = [e for e in self.elements() if e[0] == "line"]
+        poly = []
+        for e in segs:
+            poly.append(e[1])
+            poly.append(e[2])
+        if not poly:
+            return np.zeros((0, 2))
+        arr = np.array(poly)
+        # drop consecutive duplicates
+        keep = [0]
+        for k in range(1, len(arr)):
+            if np.hypot(*(arr[k] - arr[keep[-1]])) > 1e-12:
+                keep.append(k)
+        arr = arr[keep]
+        if len(arr) > 1 and np.hypot(*(arr[0] - arr[-1])) <= 1e-12:
+            arr = arr[:-1]
+        return arr
+
+    def hull_discs(self) -> list[int]:
+        return list(self._hull()[0])
+
+    # ---- measures ----------------------------------------------------------------------------------
+    def area(self) -> float:
+        total = 0.0
+        for e in self.elements():
+            if e[0] == "circle":
+                return math.pi * e[2] ** 2
+            if e[0] == "line":
+                (x0, y0), (x1, y1) = e[1], e[2]
+                total += 0.5 * (x0 * y1 - x1 * y0)
+            else:
+                (cx, cy), rr, a0, a1 = e[1], e[2], e[3], e[4]
+                total += 0.5 * (
+                    rr * cx * (math.sin(a1) - math.sin(a0))
+                    - rr * cy * (math.cos(a1) - math.cos(a0))
+                    + rr * rr * (a1 - a0)
+                )
+        return total
+
+    def bbox(self) -> tuple[float, float, float, float]:
+        lo = (self.centers - self.radii[:, None]).min(axis=0)
+        hi = (self.centers + self.radii[:, None]).max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def transformed(self, rot: np.ndarray, t: np.ndarray) -> "HullOfDiscs":
+        return HullOfDiscs(self.centers @ np.asarray(rot).T + np.asarray(t), self.radii.copy())
+
+    def as_hull(self) -> "HullOfDiscs":
+        return self
+
+    def polyline(self, n_arc: int = 24) -> np.ndarray:
+        pts = []
+        for e in self.elements():
+            if e[0] == "circle":
+                t = np.linspace(0, 2 * np.pi, 4 * n_arc, endpoint=False)
+                return np.c_[e[1][0] + e[2] * np.cos(t), e[1][1] + e[2] * np.sin(t)]
+            if e[0] == "line":
+                pts.append(e[1])
+            else:
+                t = np.linspace(e[3], e[4], n_arc)
+                pts.extend(zip(e[1][0] + e[2] * np.cos(t), e[1][1] + e[2] * np.sin(t)))
+        return np.array(pts, dtype=float)
+
+    def to_json(self) -> dict:
+        return {"hull": {"centers": self.centers.tolist(), "radii": self.radii.tolist()}}
+
+
+Profile = Disc | HullOfDiscs
+
+
+def profile_from_json(obj: dict) -> Profile:
+    if "disc" in obj:
+        return Disc(tuple(obj["disc"]["center"]), obj["disc"]["r"])
+    return HullOfDiscs(np.array(obj["hull"]["centers"]), np.array(obj["hull"]["radii"]))
+
+
+# ---- exact 2D distances (the kernel lives in pipeline.clearance) ----------------------------------
+def point_profile_distance(p: Sequence[float], prof: Profile) -> float:
+    """Exact distance from point ``p`` to a profile (0 inside)."""
+    from .clearance import as_shape, profile_sd
+
+    pt = as_shape((np.asarray(p, dtype=float).reshape(1, 2), [0.0]))
+    sh = as_shape(prof)
+    return max(0.0, float(profile_sd(pt, pt.centers, sh, sh.centers)))
+
+
+def profile_distance(a: Profile, b: Profile) -> float:
+    """Exact distance between two profiles (0 when they overlap)."""
+    from .clearance import as_shape, profile_sd
+
+    sa, sb = as_shape(a), as_shape(b)
+    return max(0.0, float(profile_sd(sa, sa.centers, sb, sb.centers)))
+
+# --------------------------------------------------------------------------------------------------
+# Plan data
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Prism:
+    """Extrusion of ``profile`` from ``z0`` to ``z1`` with through ``holes`` (discs inside it)."""
+
+    z0: float
+    z1: float
+    profile: Profile
+    holes: tuple[Disc, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.z1 > self.z0:
+            raise ValueError(f"prism needs z1 > z0, got {self.z0}..{self.z1}")
+        object.__setattr__(self, "holes", tuple(self.holes))
+
+    @property
+    def height(self) -> float:
+        return self.z1 - self.z0
+
+    def area(self) -> float:
+        return self.profile.area() - sum(h.area() for h in self.holes)
+
+    def volume(self) -> float:
+        return self.area() * self.height
+
+    def to_json(self) -> dict:
+        return {
+            "z0": self.z0,
+            "z1": self.z1,
+            "profile": self.profile.to_json(),
+            "holes": [h.to_json()["disc"] for h in self.holes],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Part:
+    """One physical solid: a link (with its pins and caps) or an insert."""
+
+    name: str
+    kind: Literal["link", "insert"]
+    link: str | None
+    prisms: tuple[Prism, ...]
+    color: tuple[float, float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "prisms", tuple(self.prisms))
+
+    def volume(self) -> float:
+        """Volume of the plan, assuming its prisms do not overlap (true for every plan made here)."""
+        return sum(p.volume() for p in self.prisms)
+
+    @property
+    def z_span(self) -> tuple[float, float]:
+        return (min(p.z0 for p in self.prisms), max(p.z1 for p in self.prisms))
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "link": self.link,
+            "color": list(self.color),
+            "prisms": [p.to_json() for p in self.prisms],
+        }
+
+
+@dataclass(frozen=True)
+class ClearancePair:
+    """A designed running fit: part ``a`` carries the pin/shaft of radius ``pin_r`` at ``center``,
+    part ``b`` has the bore of radius ``bore_r``; ``radial`` = bore_r - pin_r, ``axial`` = smallest
+    designed axial gap between the two parts at the joint (None when the parts do not face axially)."""
+
+    a: str
+    b: str
+    joint: str
+    kind: str
+    center: tuple[float, float]
+    pin_r: float
+    bore_r: float
+    radial: float
+    axial: float | None
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__, center=list(self.center))
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A designed zero-gap pair (an insert in its pocket)."""
+
+    a: str
+    b: str
+    joint: str
+    kind: str
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(eq=False)
+class Assembly:
+    """The whole mechanism as placed on the bed (see module docstring for conventions)."""
+
+    name: str
+    parts: list[Part]
+    joints: dict[str, tuple[float, float]]
+    layers: dict[str, int]
+    layer_z: dict[str, tuple[float, float]]
+    clearance_pairs: list[ClearancePair]
+    contacts: list[Contact]
+    chord_error: float
+    process: str = "fdm"
+    clearance: float = 0.0
+    """Required in-plane gap between parts not designed to touch (largest radial clearance)."""
+    axial_gap: float = 0.0
+    """Gap between consecutive layers (largest axial clearance)."""
+    spec_hash: str | None = None
+    source: str | None = None
+    """Path of the spec the plan was made from (as given to the loader)."""
+    insert_sequence: list[dict] = field(default_factory=list)
+    """SDM: joints to insert, in order, with machine coordinates and z of the insertion routine."""
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def height(self) -> float:
+        return max(p.z_span[1] for p in self.parts)
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "units": "mm",
+            "process": self.process,
+            "chord_error": self.chord_error,
+            "clearance": self.clearance,
+            "axial_gap": self.axial_gap,
+            "spec_hash": self.spec_hash,
+            "source": self.source,
+            "height": self.height,
+            "joints": {k: list(v) for k, v in self.joints.items()},
+            "layers": dict(self.layers),
+            "layer_z": {k: list(v) for k, v in self.layer_z.items()},
+            "parts": [p.to_json() for p in self.parts],
+            "clearance_pairs": [c.to_json() for c in self.clearance_pairs],
+            "contacts": [c.to_json() for c in self.contacts],
+            "insert_sequence": self.insert_sequence,
+        }
+
+    @classmethod
+    def from_json(cls, obj: dict) -> "Assembly":
+        parts = [
+            Part(
+                p["name"],
+                p["kind"],
+                p["link"],
+                tuple(
+                    Prism(
+                        q["z0"],
+                        q["z1"],
+                        profile_from_json(q["profile"]),
+                        tuple(Disc(tuple(h["center"]), h["r"]) for h in q["holes"]),
+                    )
+                    for q in p["prisms"]
+                ),
+                tuple(p["color"]),
+            )
+            for p in obj["parts"]
+        ]
+        return cls(
+            name=obj["name"],
+            parts=parts,
+            joints={k: tuple(v) for k, v in obj["joints"].items()},
+            layers=dict(obj["layers"]),
+            layer_z={k: tuple(v) for k, v in obj["layer_z"].items()},
+            clearance_pairs=[
+                ClearancePair(**dict(c, center=tuple(c["center"]))) for c in obj["clearance_pairs"]
+            ],
+            contacts=[Contact(**c) for c in obj["contacts"]],
+            chord_error=obj["chord_error"],
+            process=obj.get("process", "fdm"),
+            clearance=obj.get("clearance", 0.0),
+            axial_gap=obj.get("axial_gap", 0.0),
+            spec_hash=obj.get("spec_hash"),
+            source=obj.get("source"),
+            insert_sequence=obj.get("insert_sequence", []),
+        )
+
+
+# --------------------------------------------------------------------------------------------------
+# Planning
+# --------------------------------------------------------------------------------------------------
+def _file(mech: Any) -> str:
+    return str(getattr(mech, "source", None) or getattr(mech, "name", "<spec>"))
+
+
+def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Rigid transform (rot (2,2), t (2,)) of each link's local frame into bed coordinates
+    (least squares over its joints, exact for a consistent pose)."""
+    out = {}
+    for name, ln in mech.links.items():
+        js = list(ln.joints)
+        loc = np.array([ln.shape[j] for j in js], dtype=float)
+        bed = np.array([positions[j] for j in js], dtype=float)
+        lc, bc = loc.mean(axis=0), bed.mean(axis=0)
+        h = (loc - lc).T @ (bed - bc)
+        u, _, vt = np.linalg.svd(h)
+        rot = vt.T @ u.T
+        if np.linalg.det(rot) < 0:
+            vt[-1] *= -1
+            rot = vt.T @ u.T
+        t = bc - rot @ lc
+        resid = float(np.abs(loc @ rot.T + t - bed).max()) if len(js) > 1 else 0.0
+        scale = max(1.0, float(np.abs(loc).max()))
+        if resid > 1e-6 * scale:
+            raise FabricationError(
+                _file(mech),
+                f"links.{name}",
+                f"pose does not match the link's shape (joint error {resid:.3g} mm)",
+            )
+        out[name] = (rot, t)
+    return out
+
+
+def link_outlines(mech: Any, positions: dict, fab: Any) -> dict[str, HullOfDiscs]:
+    """Each link's outline (template ``outline``, local frame) placed in bed coordinates."""
+    frames = link_frames(mech, positions)
+    return {
+        name: fab.links[name].instance.outline.transformed(*frames[name]) for name in mech.links
+    }
+
+
+def layer_heights(
+    layers: dict[str, int], thickness: dict[str, float], gap: float
+) -> dict[str, tuple[float, float]]:
+    """z range of each link. Layer numbers are z slots from the bed: slot k is as thick as its
+    thickest link, an empty slot as the thickest link overall (room for the caps below it), and
+    consecutive slots are ``gap`` apart."""
+    if not layers:
+        return {}
+    tmax = max(thickness[l] for l in layers)
+    z = 0.0
+    base = {}
+    for k in range(max(layers.values()) + 1):
+        base[k] = z
+        here = [thickness[l] for l in layers if layers[l] == k]
+        z += (max(here) if here else tmax) + gap
+    return {l: (base[layers[l]], base[layers[l]] + thickness[l]) for l in layers}
+
+
+def plan_parts(
+    mech: Any,
+    positions: dict[str, Sequence[float]],
+    layers: dict[str, int],
+    fab: Any,
+) -> "Assembly":
+    """Instantiate the templates of ``fab`` (from :func:`pipeline.fabrication.resolve`) in the pose
+    ``positions`` (joint -> bed (x, y)) with ``layers`` (link -> int). Numpy only."""
+    file = _file(mech)
+    links = list(mech.links)
+    missing = [l for l in links if l not in layers]
+    if missing:
+        raise FabricationError(file, "fabrication.layers", f"no layer for links {missing}")
+    frames = link_frames(mech, positions)
+    pos = {j: (float(positions[j][0]), float(positions[j][1])) for j in mech.joint_names}
+    thickness = {l: fab.links[l].params.thickness for l in links}
+    gap = fab.axial_gap
+    layer_z = layer_heights({l: layers[l] for l in links}, thickness, gap)
+
+    outlines = {l: fab.links[l].instance.outline.transformed(*frames[l]) for l in links}
+    # link -> list of (z0, z1, holes) pieces; start with the full thickness, no holes
+    cuts: dict[str, list[tuple[float, float, Disc | None]]] = {l: [] for l in links}
+    extra: dict[str, list[Prism]] = {l: [] for l in links}
+    inserts: list[Part] = []
+    pairs: list[ClearancePair] = []
+    contacts: list[Contact] = []
+    sequence: list[dict] = []
+
+    for j in mech.joint_names:
+        at = [l for l in links if j in mech.links[l].joints]
+        if len(at) < 2:
+            continue
+        jf = fab.joints[j]
+        feat = jf.feature
+        at.sort(key=lambda l: (layer_z[l][0], links.index(l)))
+        owner, others = at[0], at[1:]
+        if layer_z[others[0]][0] < layer_z[owner][1] + jf.params.axial_clearance - 1e-9:
+            raise FabricationError(
+                file,
+                "fabrication.layers",
+                f"links {owner} and {others[0]} share joint {j} and must be on different layers",
+            )
+        c = pos[j]
+        ztop = max(layer_z[l][1] for l in at)
+        ac = jf.params.axial_clearance
+        cap_z0 = ztop + ac
+        cap_z1 = cap_z0 + feat.cap_thickness
+        if jf.kind == "pin":
+            extra[owner].append(Prism(layer_z[owner][1], cap_z0, Disc(c, feat.pin_r)))
+            extra[owner].append(Prism(cap_z0, cap_z1, Disc(c, feat.cap_r)))
+            for l in others:
+                cuts[l].append((layer_z[l][0], layer_z[l][1], Disc(c, feat.bore_r)))
+                z0, z1 = layer_z[l]
+                axial = min(z0 - layer_z[owner][1], cap_z0 - z1)
+                pairs.append(
+                    ClearancePair(owner, l, j, "pin", c, feat.pin_r, feat.bore_r,
+                                  feat.bore_r - feat.pin_r, axial)
+                )
+        else:  # insert (SDM)
+            shaft = f"{j}_shaft"
+            prisms = [Prism(layer_z[owner][0], cap_z0, Disc(c, feat.shaft_r))]
+            if feat.head:
+                prisms.append(Prism(cap_z0, cap_z1, Disc(c, feat.cap_r)))
+            inserts.append(Part(shaft, "insert", None, tuple(prisms), INSERT_COLOR))
+            cuts[owner].append((layer_z[owner][0], layer_z[owner][1], Disc(c, feat.shaft_r)))
+            contacts.append(Contact(shaft, owner, j, "shaft-pocket"))
+            for l in others:
+                z0, z1 = layer_z[l]
+                blen = feat.bushing_len if feat.bushing_len is not None else z1 - z0
+                zb0 = z0 + 0.5 * (z1 - z0 - blen)
+                zb1 = zb0 + blen
+                if zb0 > z0 + 1e-9:
+                    cuts[l].append((z0, zb0, Disc(c, feat.bore_r)))
+                cuts[l].append((zb0, zb1, Disc(c, feat.bushing_r)))
+                if zb1 < z1 - 1e-9:
+                    cuts[l].append((zb1, z1, Disc(c, feat.bore_r)))
+                bname = f"{j}_bushing_{l}"
+                inserts.append(
+                    Part(bname, "insert", None,
+                         (Prism(zb0, zb1, Disc(c, feat.bushing_r), (Disc(c, feat.bore_r),)),),
+                         INSERT_COLOR)
+                )
+                contacts.append(Contact(bname, l, j, "bushing-pocket"))
+                axial = cap_z0 - z1 if feat.head and l == at[-1] else None
+                pairs.append(ClearancePair(shaft, bname, j, "shaft", c, feat.shaft_r,
+                                           feat.bore_r, feat.bore_r - feat.shaft_r, None))
+                pairs.append(ClearancePair(shaft, l, j, "shaft", c, feat.shaft_r,
+                                           feat.bore_r, feat.bore_r - feat.shaft_r, axial))
+            # SDM routine: each bushing is seated when its link's layer reaches the bushing's
+            # bottom and is then encapsulated; the (headed) shaft goes in last, from the top of
+            # the joint's stack through the bushings into the owner's pocket
+            sequence.append({"joint": j, "part": shaft, "machine_xy": list(c),
+                             "z_seat": layer_z[owner][0], "after_z": ztop})
+            for l in others:
+                bname = f"{j}_bushing_{l}"
+                zb0 = next(p for p in inserts if p.name == bname).prisms[0].z0
+                sequence.append({"joint": j, "part": bname, "machine_xy": list(c),
+                                 "z_seat": zb0, "after_z": zb0})
+
+    parts: list[Part] = []
+    for k, l in enumerate(links):
+        z0, z1 = layer_z[l]
+        tpl = fab.links[l].instance
+        light = [h.transformed(*frames[l]) for h in tpl.holes]
+        # split the link's thickness at every cut boundary, holes per slab
+        zs = sorted({z0, z1, *[a for a, _, _ in cuts[l]], *[b for _, b, _ in cuts[l]]})
+        prisms = []
+        for a, b in zip(zs[:-1], zs[1:]):
+            if b - a <= 1e-9:
+                continue
+            holes = [d for (ca, cb, d) in cuts[l] if ca <= a + 1e-9 and cb >= b - 1e-9]
+            prisms.append(Prism(a, b, outlines[l], tuple(holes + light)))
+        prisms.extend(extra[l])
+        parts.append(Part(l, "link", l, tuple(prisms), PALETTE[k % len(PALETTE)]))
+    parts.extend(inserts)
+
+    # order the SDM insertion routine bottom first (machine runs it while building up)
+    sequence.sort(key=lambda s: (s["after_z"], s["joint"], s["part"]))
+    for i, s in enumerate(sequence):
+        s["order"] = i
+
+    asm = Assembly(
+        name=str(getattr(mech, "name", "mechanism")),
+        parts=parts,
+        joints=pos,
+        layers={l: int(layers[l]) for l in links},
+        layer_z=layer_z,
+        clearance_pairs=pairs,
+        contacts=contacts,
+        chord_error=fab.chord_error,
+        process=fab.process.name,
+        clearance=fab.clearance,
+        axial_gap=gap,
+        spec_hash=getattr(mech, "spec_hash", None),
+        source=None if getattr(mech, "source", None) is None else str(mech.source),
+        insert_sequence=sequence,
+    )
+    _check_plan(mech, asm, fab, file)
+    return asm
+
+
+def _check_plan(mech: Any, asm: Assembly, fab: Any, file: str) -> None:
+    """Bed and height limits of the placed plan (cheap, exact)."""
+    bed = getattr(mech, "bed", None)
+    if bed is not None:
+        bx, by = float(bed[0]), float(bed[1])
+        for p in asm.parts:
+            for q in p.prisms:
+                x0, y0, x1, y1 = q.profile.bbox()
+                if x0 < -1e-9 or y0 < -1e-9 or x1 > bx + 1e-9 or y1 > by + 1e-9:
+                    raise FabricationError(
+                        file, "bed",
+                        f"part {p.name} leaves the bed {bx:g} x {by:g} mm in this pose "
+                        f"(extent x {x0:.2f}..{x1:.2f}, y {y0:.2f}..{y1:.2f})",
+                    )
+    h = asm.height
+    if h > fab.process.max_height + 1e-9:
+        raise FabricationError(
+            file, "fabrication.layers",
+            f"stack height {h:.2f} mm exceeds the {fab.process.name} build height "
+            f"max_height {fab.process.max_height:g} mm",
+        )
