@@ -33,7 +33,7 @@ check: venv ## re-run the clearance checks on out/$(MECH)/
 	$(PY) -m pipeline check out/$(MECH) $(ARGS)
 
 test: venv ## run the test suite
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests -q
 
 bench: venv ## benchmarks (ratios against baselines from the same run)
 	$(PY) -m pipeline.bench

@@ -24,10 +24,13 @@ Methods (paper theorems 1-3 and the brief's support-function facts):
   - ``D_max``: F(t) = <c,u> + h_E(u), F'' = rho_E(t) - F with rho_E the boundary's radius of curvature
     (<= sum a_k^2 / b_k). On the interval |t - angle(c)| <= asin(rho/|c|) (rho = sum a_k, which holds
     the maximiser) F >= sqrt(|c|^2 - rho^2) + sum b_k, so F is concave there when
-    sqrt(|c|^2 - rho^2) + sum b_k > sum a_k^2 / b_k. The maximiser is found by fixed-point iteration
-    t <- angle(c + e*(t)) and certified by bisection brackets on the sign of F'(t) = <c + e*, u_perp>
-    (Danskin); the upper bound is the intersection of the bracket's tangent lines, the lower bound an
-    attained distance |c + e*|.
+    sqrt(|c|^2 - rho^2) + sum b_k > sum a_k^2 / b_k. The maximiser is found by the fixed-point
+    iteration u <- (c + e*(u)) / |c + e*(u)| (a contraction, factor ~ sum a^2/b / |c|) and certified
+    by a bracket [t - 1e-7, t + 1e-7] on which F'(t) = <c + e*, u_perp> (Danskin) changes sign; the
+    upper bound is the intersection of the bracket's tangent lines (valid for concave F), the lower
+    bound an attained distance |c + e*|. Where the bracket fails, bisection on the sign of F' over
+    the whole interval. Vertices whose bound |c| + a_E cannot reach the best |c| + h_E(c/|c|) are
+    pruned first.
   - ``D_min``: G(t) = <x,u> - h_E(u) with x = -d - v; every G(t) is a lower bound (weak duality),
     every |x - e*(t)| an attained upper bound, so the bound is certified at any t; G'' = -G - rho < 0
     where G > 0, which holds on the search interval when |x| > sqrt(2) rho, so the iteration converges.
@@ -39,8 +42,14 @@ Methods (paper theorems 1-3 and the brief's support-function facts):
   are split until the bound is within tol (D_min = max(0, max G); a negative bound proves overlap).
   Two circles under isotropic scales use the closed form |d| +- (r_i + r_j).
 
-``err`` is a certified bound on |reported - true| for both D_min and D_max, <= ``tol`` (default 1e-9
-mm) plus float rounding (a few ulps of |d|, included in err for the smooth path).
+The D_min fast path is used per pose when |d| > sqrt(2) rho_M (rho_M = circumradius of M about the
+origin), which also proves that the placed regions are disjoint.
+
+``err`` is a certified bound on |reported - true| for each of D_min and D_max (so the variability is
+within 2 err), <= ``tol`` (default 1e-9 mm, a keyword of :func:`extremal` and :class:`PairDistance`),
+float rounding included as a few ulps of |d| on the smooth path. Reported values are attained
+distances (D_max a lower, D_min an upper end of the certified interval). Should the branch and
+bound not converge within its round limit (not seen in tests), err reports the actual gap.
 """
 from __future__ import annotations
 
@@ -109,6 +118,32 @@ def _dist_point_convex(x: np.ndarray, V: np.ndarray) -> np.ndarray:
     inside = np.all(cr >= 0, axis=1)
     d = _seg_dist(px, py, a[..., 0], a[..., 1], b[..., 0], b[..., 1]).min(axis=1)
     return np.where(inside, 0.0, d)
+
+
+class _ConvexSet:
+    """Fixed CCW convex polygons V (P,n,2) (padded by repeating the last vertex), with edge data,
+    for fast distances from many points: ``dist(x (K,2)) -> (K,)`` = min over the P polygons."""
+
+    def __init__(self, V: np.ndarray):
+        V = np.asarray(V, dtype=float)
+        self.ax, self.ay = V[..., 0], V[..., 1]
+        E = np.roll(V, -1, axis=1) - V
+        self.ex, self.ey = E[..., 0], E[..., 1]
+        l2 = self.ex ** 2 + self.ey ** 2
+        self.inv = np.where(l2 > 0, 1.0 / np.where(l2 > 0, l2, 1.0), 0.0)
+        self.size = V.shape[0] * V.shape[1]
+
+    def dist(self, x: np.ndarray) -> np.ndarray:
+        K = len(x)
+        out = np.empty(K)
+        for s in _chunks(K, self.size):
+            px = x[s, 0, None, None] - self.ax  # (k, P, n)
+            py = x[s, 1, None, None] - self.ay
+            inside = np.all(self.ex * py - self.ey * px >= 0, axis=2)  # (k, P)
+            t = np.clip((px * self.ex + py * self.ey) * self.inv, 0.0, 1.0)
+            dd = np.hypot(px - t * self.ex, py - t * self.ey).min(2)
+            out[s] = np.where(inside, 0.0, dd).min(1)
+        return out
 
 
 def _lowest(V: np.ndarray) -> int:
@@ -462,6 +497,19 @@ class PairDistance:
             else:
                 self.W = convex_hull((Hj[None, :, :] - Hi[:, None, :]).reshape(-1, 2))
             self.convex_pair = self.Pi.kind == "convex" and self.Pj.kind == "convex"
+            # unscaled non-convex pairs: D_min = min over convex piece pairs (a, b) of
+            # dist(-d, piece_b (+) (-piece_a)); precompute those Minkowski sums, padded to one length
+            self.piece_sums = None
+            if not self.convex_pair and "points" not in (self.Pi.kind, self.Pj.kind):
+                sums = []
+                for pa in self.Pi.pieces:
+                    for pb in self.Pj.pieces:
+                        A, B = -np.asarray(pa, dtype=float), np.asarray(pb, dtype=float)
+                        sums.append(_minkowski_batch(B[None], A[None], _lowest(B), _lowest(A))[0])
+                n = max(len(m) for m in sums)
+                self.piece_sums = _ConvexSet(np.stack([np.concatenate([m, np.repeat(m[-1:], n - len(m), 0)])
+                                                       for m in sums]))
+            self.W_set = _ConvexSet(self.W[None]) if len(self.W) >= 3 else None
 
     # -- entry point -------------------------------------------------------------------------
     def __call__(self, d, si=None, sj=None) -> Extremal:
@@ -534,10 +582,8 @@ class PairDistance:
                 wy = B[:, None, :, 1] - A[:, :, None, 1] + d[s, None, None, 1]
                 dmax[s] = np.hypot(wx, wy).reshape(len(wx), -1).max(1)
         if self.convex_pair:
-            if si is None and sj is None and len(self.W) >= 3:
-                W = self.W
-                for s in _chunks(K, len(W)):
-                    dmin[s] = _dist_point_convex(-d[s], np.broadcast_to(W, (s.stop - s.start,) + W.shape))
+            if si is None and sj is None and self.W_set is not None:
+                dmin[:] = self.W_set.dist(-d)
             else:
                 for s in _chunks(K, len(Pi.hull) + len(Pj.hull)):
                     k = s.stop - s.start
@@ -546,7 +592,10 @@ class PairDistance:
                     M = _minkowski_batch(np.ascontiguousarray(B), np.ascontiguousarray(A), Pj.ilow, Pi.ilow_neg)
                     dmin[s] = _dist_point_convex(-d[s], M)
         else:
-            dmin[:] = self._dmin_general(d, si, sj)
+            if si is None and sj is None and self.piece_sums is not None:
+                dmin[:] = self.piece_sums.dist(-d)
+            else:
+                dmin[:] = self._dmin_general(d, si, sj)
         return Extremal(dmin, dmax, np.zeros(K))
 
     def _dmin_general(self, d, si, sj) -> np.ndarray:
