@@ -47,9 +47,9 @@ origin), which also proves that the placed regions are disjoint.
 
 ``err`` is a certified bound on |reported - true| for each of D_min and D_max (so the variability is
 within 2 err), <= ``tol`` (default 1e-9 mm, a keyword of :func:`extremal` and :class:`PairDistance`),
-float rounding included as a few ulps of |d| on the smooth path. Reported values are attained
-distances (D_max a lower, D_min an upper end of the certified interval). Should the branch and
+float rounding included as a few ulps of |d| on the smooth path. Should the branch and
 bound not converge within its round limit (not seen in tests), err reports the actual gap.
+Reported D_max is the lower end of its certified interval (an attained distance), D_min the upper end.
 """
 from __future__ import annotations
 
@@ -322,14 +322,15 @@ def _dmax_ellipses(c: np.ndarray, Qs: list[np.ndarray], tol: float, sums=None, m
         ux, uy = nx, ny
         if ch < 1e-10:
             break
-    eps = 1e-7
-    ce, se = math.cos(eps), math.sin(eps)
+    # bracket half-width: the tangent-line gap is ~ |F''| eps^2 ~ |c| eps^2, keep it below tol
+    eps = np.minimum(1e-7, np.sqrt(tol / np.maximum(L, 1.0)))
+    ce, se = np.cos(eps), np.sin(eps)
     lx, ly = ux * ce + uy * se, uy * ce - ux * se   # rotated by -eps
     rx, ry = ux * ce - uy * se, uy * ce + ux * se   # rotated by +eps
     Fl, gl, dl = F(lx, ly, Qs, cx, cy)
     Fr, gr, dr = F(rx, ry, Qs, cx, cy)
     _, _, dm = F(ux, uy, Qs, cx, cy)
-    w = np.full(len(cx), 2 * eps)
+    w = 2 * eps
     low = np.maximum(np.maximum(dl, dr), dm)
     up = _tangent_ub(0.0, Fl, gl, w, Fr, gr)
     bad = np.nonzero(~((gl >= 0) & (gr <= 0)) | (up - low > tol))[0]
