@@ -1,0 +1,67 @@
+"""Registry: every model in models/ builds, checks and reports (one test per model)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.build import build
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = sorted(p.stem for p in (ROOT / "models").glob("*.yaml"))
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    base = tmp_path_factory.mktemp("gallery")
+    out = {}
+    for name in MODELS:
+        out[name] = build(ROOT / "models" / f"{name}.yaml", out=base / name, quiet=True)
+    return out
+
+
+def test_gallery_is_complete():
+    assert {"link", "fourbar", "crank_rocker", "watt", "stephenson", "fivebar", "gripper",
+            "sdm_fourbar", "grid_fourbar"} <= set(MODELS)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_model_builds_checks_and_reports(built, name):
+    import manifold3d
+    import trimesh
+
+    s = built[name]
+    d = s.out
+    assert s.exit_code == 0
+    for f in (f"{name}.step", f"{name}.stl", f"{name}.3mf", f"{name}.glb", "pose.json", "manifest.json",
+              "checks.json", "report.html", "report.md", "build_plan.json", "plan.json"):
+        assert (d / f).is_file(), f
+    pose = json.loads((d / "pose.json").read_text())
+    assert pose["objective"]["certified"] and pose["objective"]["gap"] <= 1e-6
+    checks = json.loads((d / "checks.json").read_text())
+    assert checks["verdict"] == "pass"
+    man = json.loads((d / "manifest.json").read_text())
+    assert "report.html" in man["files"] and f"{name}.stl" in man["files"]
+    # every part mesh is a closed manifold and lies on the bed
+    for part in man["parts"]:
+        m = trimesh.load(d / "parts" / f"{part}.stl")
+        assert m.is_watertight, part
+        mf = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                                 tri_verts=np.asarray(m.faces, np.uint32)))
+        assert mf.status() == manifold3d.Error.NoError and mf.volume() > 0, part
+        lo, hi = m.bounds
+        assert lo[2] >= -1e-6 and lo[0] >= -1e-6 and lo[1] >= -1e-6
+        assert hi[0] <= pose_bed(d)[0] + 1e-6 and hi[1] <= pose_bed(d)[1] + 1e-6
+    # the checks re-run on the output directory
+    p = subprocess.run([sys.executable, "-m", "pipeline", "check", str(d)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+
+
+def pose_bed(d: Path):
+    import yaml
+
+    return yaml.safe_load((d / "spec.yaml").read_text())["process"]["bed"]
