@@ -77,13 +77,19 @@ def dense_single(P: Problem, step_deg=0.01):
 
 
 def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
-    """Dense grid over all pose variables, doubling the resolution until it reaches ``target``."""
+    """Baseline: a dense grid of cell centres over all pose variables (on the same circuits as the
+    optimizer), doubling the resolution until its best feasible value reaches ``target`` within ``gap``."""
+    from .optimizer import circuit_domains
+
+    doms = circuit_domains(P)
     t0 = time.perf_counter()
     n = 16
     best = math.inf
     while True:
-        axes = [np.linspace(P.dlo[k], P.dhi[k], n, endpoint=(P.dims[k][0] in ("x", "y"))) for k in range(P.D)]
-        for br in P.branch_sets:
+        for br, dom in zip(P.branch_sets, doms):
+            if dom is None:
+                continue
+            axes = [dom[0][k] + (np.arange(n) + 0.5) * (dom[1][k] - dom[0][k]) / n for k in range(P.D)]
             grids = np.meshgrid(*axes, indexing="ij")
             q = np.stack([g.ravel() for g in grids], -1)
             for chunk in np.array_split(q, max(1, len(q) // 200000)):
@@ -127,10 +133,77 @@ def main() -> int:
         tail = (f"grid {n}^{res.problem.D} reached it in {t_grid:.2f} s; ratio {t_grid / t_opt:.1f}x" if reached else
                 f"grid up to {n}^{res.problem.D} did NOT reach it in {t_grid:.2f} s (best {gbest:.9f}); ratio > {t_grid / t_opt:.1f}x")
         print(f"{label:>14}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}, {res.boxes} boxes) in {t_opt:.3f} s; {tail}")
-    extra = getattr(sys.modules[__name__], "more_benchmarks", None)
-    if extra:
-        extra()
+    fabrication_benchmarks()
     return 0
+
+
+def _pose_and_plan(name):
+    """Spec, fabrication, certified pose, motion-aware layers and plan of a model (as the build does)."""
+    from . import fabrication
+    from .checks import motion_aware_layers
+    from .parts import plan_parts
+    from .spec import load_spec
+
+    mech = load_spec(ROOT / "models" / f"{name}.yaml")
+    fab = fabrication.resolve(mech)
+    r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
+    res = optimize(mech, margin=r)
+    layers = motion_aware_layers(mech, res.positions, fab, linkage=res.problem.lk, branches=list(res.branches))
+    return mech, res, plan_parts(mech, res.positions, layers, fab)
+
+
+def fabrication_benchmarks():
+    import subprocess
+
+    print("\n== CAD stage (templates to all files), build123d already imported ==")
+    t = time.perf_counter()
+    import build123d  # noqa: F401  (the baseline: what importing the kernel costs in the same run)
+    t_import = time.perf_counter() - t
+    from .cad import build_solids, tessellate
+    from .export import write_all
+
+    plans = {}
+    for name in ("fourbar", "watt"):
+        mech, res, asm = _pose_and_plan(name)
+        plans[name] = (mech, res, asm)
+
+        def cad():
+            with tempfile.TemporaryDirectory() as d:
+                solids = build_solids(asm)
+                meshes = {p.name: tessellate(solids[p.name], asm.chord_error, name=p.name) for p in asm.parts}
+                write_all(asm, solids, d, name, extra_json={"pose.json": res.to_json()}, meshes=meshes)
+
+        t_cad, _ = _time(cad, repeat=3)
+        print(f"{name:>14}: CAD stage {t_cad:.3f} s ({len(asm.parts)} parts); importing build123d alone took "
+              f"{t_import:.3f} s in this run; ratio import/CAD {t_import / t_cad:.1f}x (target: CAD < 2 s)")
+
+    print("\n== whole build (make build MECH=fourbar, warm .venv, fresh process) ==")
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pipeline", "build", str(ROOT / "models/fourbar.yaml"), "--out",
+                        str(Path(d) / "fourbar"), "--quiet"], check=True, cwd=ROOT)
+        t_build = time.perf_counter() - t
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import build123d"], check=True)
+        t_imp = time.perf_counter() - t
+    print(f"{'fourbar':>14}: whole build {t_build:.2f} s; a bare 'python -c \"import build123d\"' {t_imp:.2f} s; "
+          f"ratio {t_build / t_imp:.1f}x (target: build < 10 s)")
+
+    print("\n== clearance checks: exact 2D vs meshes, certified sweep vs a dense 0.01 deg sampling ==")
+    from .cad.mesh import to_manifold
+    from .checks import mesh_check, static_check, swept_check
+
+    for name, (mech, res, asm) in plans.items():
+        t_static, st = _time(lambda: static_check(asm), repeat=5)
+        solids = build_solids(asm)
+        man = {p.name: to_manifold(*tessellate(solids[p.name], asm.chord_error, name=p.name), p.name) for p in asm.parts}
+        t_mesh, _ = _time(lambda: mesh_check(man, float(asm.chord_error), float(asm.clearance) * 0.5, asm.contacts), repeat=1)
+        lk = res.problem.lk
+        t_sw, sw = _time(lambda: swept_check(mech, lk, asm), repeat=3)
+        t_dense, dn = _time(lambda: swept_check(mech, lk, asm, n0=36000), repeat=1)
+        print(f"{name:>14}: static exact {t_static * 1e3:.1f} ms vs mesh check {t_mesh * 1e3:.0f} ms "
+              f"(ratio {t_mesh / t_static:.0f}x); certified sweep {t_sw * 1e3:.1f} ms ({sw.n_samples} samples) vs "
+              f"0.01 deg sampling {t_dense * 1e3:.0f} ms (ratio {t_dense / t_sw:.0f}x)")
 
 
 if __name__ == "__main__":

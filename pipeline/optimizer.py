@@ -179,7 +179,9 @@ class Witness:
     def __call__(self, d, si=None, sj=None):
         """(m_max, m_min) (K, 2) each, for joint vectors d (K, 2)."""
         if si is not None:
-            return self.scaled(d, si, sj)
+            if self.poly:
+                return self.scaled(d, si, sj)
+            return self._iterate(d, lambda u: sj * self.Rj.support_point(sj * u) - si * self.Ri.support_point(-si * u))
         if self.poly:
             v = d[:, None, :] + self.wmax[None]
             k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
@@ -194,15 +196,20 @@ class Witness:
             k = np.argmin(np.einsum("kij,kij->ki", w, w), axis=1)
             mmin = foot[np.arange(len(d)), k]
             return mmax, mmin
+        return self._iterate(d, self._support_M)
+
+    @staticmethod
+    def _iterate(d, support):
+        """Support-point iteration: farthest and nearest points of a convex M (valid points of M)."""
         n = d / np.linalg.norm(d, axis=1, keepdims=True)
         u = n
         for _ in range(4):
-            mmax = self._support_M(u)
+            mmax = support(u)
             w = d + mmax
             u = w / np.linalg.norm(w, axis=1, keepdims=True)
         u = -n
         for _ in range(4):
-            mmin = self._support_M(u)
+            mmin = support(u)
             w = -d - mmin
             u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
         return mmax, mmin
@@ -290,7 +297,6 @@ class Problem:
                     p.wit = Witness(Ri, Rj, L, self.smax_bed)
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
-        self.poly_all = all(mech.regions[j].hull() is not None for j in self.joints)
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
         if not self.uniform:
@@ -469,7 +475,7 @@ class Problem:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
         lb1 = self._combine(per_link)
-        if self.kind != "max" and (self.uniform or self.poly_all):
+        if self.kind != "max":
             extra = None if self.uniform else (s_lo, s_hi)
             lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra))
         return lb1, bad, good
@@ -644,15 +650,18 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         w = (hi - lo)
         score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
         ax = np.argmax(score, axis=1)
-        mid = 0.5 * (lo[np.arange(len(sel)), ax] + hi[np.arange(len(sel)), ax])
-        lo2 = np.concatenate([lo, lo])
-        hi2 = np.concatenate([hi, hi])
         n = len(sel)
-        hi2[np.arange(n), ax] = mid
-        lo2[n + np.arange(n), ax] = mid
-        br2 = np.concatenate([br, br])
+        parts = 2 if n * 2 >= batch // 4 else 8  # few live boxes: split many ways, fewer rounds
+        rows = np.arange(n)
+        a0, a1 = lo[rows, ax], hi[rows, ax]
+        lo2 = np.concatenate([lo] * parts)
+        hi2 = np.concatenate([hi] * parts)
+        for k in range(parts):
+            lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
+            hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
+        br2 = np.concatenate([br] * parts)
         lb2, ubx2 = _eval(P, lo2, hi2, br2)
-        nbox += 2 * n
+        nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
         ok = np.isfinite(lb2)

@@ -379,5 +379,6 @@ def test_every_model_builds(model, tmp_path):
         assert brep_volume(solids[p.name]) == pytest.approx(p.volume(), rel=1e-9)
     for cp in asm.clearance_pairs:
         d = brep_distance(solids[cp.a], solids[cp.b])
-        assert d == pytest.approx(min(cp.radial, cp.axial), abs=1e-9)
+        want = min(v for v in (cp.radial, cp.axial) if v is not None)
+        assert d == pytest.approx(want, abs=1e-9)
     assert asm.height <= fab.process.max_height
