@@ -56,6 +56,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ._access import get as _get
 from . import clearance as cl
 from .errors import CheckError, KinematicsError, PipelineError
 
@@ -110,14 +111,6 @@ class Body:
         return Body(self.part, self.link, self.index,
                     cl.Shape(self.shape.centers @ R.T + t, self.shape.radii),
                     [(np.asarray(c, float) @ R.T + t, r) for c, r in self.holes], self.z0, self.z1)
-
-
-def _get(obj: Any, key: str, default: Any = None) -> Any:
-    if obj is None:
-        return default
-    if isinstance(obj, Mapping):
-        return obj.get(key, default)
-    return getattr(obj, key, default)
 
 
 def _part_links(asm: Any) -> dict[str, str | None]:

@@ -24,6 +24,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from ._access import get as _get, spec_file as _file, joint_links as _joint_links
 from .errors import FabricationError
 
 __all__ = [
@@ -139,14 +140,6 @@ def check_positive(params: Any, names: Iterable[str]) -> None:
             raise ValueError(f"{n}: must be a number > 0 (got {v!r})")
 
 
-def _get(obj: Any, key: str, default: Any = None) -> Any:
-    if obj is None:
-        return default
-    if isinstance(obj, Mapping):
-        return obj.get(key, default)
-    return getattr(obj, key, default)
-
-
 def _as_dict(obj: Any) -> dict:
     if obj is None:
         return {}
@@ -157,10 +150,6 @@ def _as_dict(obj: Any) -> dict:
     if dataclasses.is_dataclass(obj):
         return dataclasses.asdict(obj)
     return dict(vars(obj))
-
-
-def _file(mech: Any) -> str:
-    return str(getattr(mech, "source", None) or getattr(mech, "name", None) or "<spec>")
 
 
 _PROCESS_CACHE: dict[tuple, dict[str, Process]] = {}
@@ -458,10 +447,6 @@ def resolve(
 # --------------------------------------------------------------------------------------------------
 # validate
 # --------------------------------------------------------------------------------------------------
-def _joint_links(mech: Any) -> dict[str, list[str]]:
-    return {j: [l for l, ln in mech.links.items() if j in ln.joints] for j in mech.joint_names}
-
-
 def stack_height(n_layers: int, fab: Fabrication, thickness: float | None = None) -> float:
     """Height of ``n_layers`` stacked layers of ``thickness`` (default: the thickest link) plus
     the axial gap and the tallest cap above the top."""

@@ -31,6 +31,7 @@ from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
+from ._access import get as _get
 from .errors import KinematicsError
 
 __all__ = [
@@ -342,14 +343,6 @@ def _merge_arcs(arcs):
 
 def _wrap(a):
     return (np.asarray(a) + math.pi) % TWO_PI - math.pi
-
-
-def _get(obj, key, default=None):
-    if obj is None:
-        return default
-    if isinstance(obj, Mapping):
-        return obj.get(key, default)
-    return getattr(obj, key, default)
 
 
 # ----------------------------------------------------------------------------------------------

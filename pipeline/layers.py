@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
+from ._access import spec_file as _file, joint_links as _joint_links
 from .errors import FabricationError
 from .parts import Disc, link_outlines, profile_distance
 
@@ -35,10 +36,6 @@ class Column:
     links: frozenset[str]
     blockers: frozenset[str]
     above: int = 1
-
-
-def _file(mech: Any) -> str:
-    return str(getattr(mech, "source", None) or getattr(mech, "name", None) or "<spec>")
 
 
 def assign_layers(
@@ -121,10 +118,6 @@ def assign_layers(
     what = "the fixed layers" if fixed else "the conflicts"
     lim = f" within {max_layers} layers (the process height)" if max_layers is not None else ""
     raise FabricationError(file, "fabrication.layers", f"no layer assignment satisfies {what}{lim}")
-
-
-def _joint_links(mech: Any) -> dict[str, list[str]]:
-    return {j: [l for l, ln in mech.links.items() if j in ln.joints] for j in mech.joint_names}
 
 
 def static_conflicts(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any) -> set[frozenset]:

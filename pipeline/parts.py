@@ -31,6 +31,7 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
+from ._access import spec_file as _file
 from .errors import FabricationError
 
 __all__ = [
@@ -519,10 +520,6 @@ class Assembly:
 # --------------------------------------------------------------------------------------------------
 # Planning
 # --------------------------------------------------------------------------------------------------
-def _file(mech: Any) -> str:
-    return str(getattr(mech, "source", None) or getattr(mech, "name", "<spec>"))
-
-
 def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rigid transform (rot (2,2), t (2,)) of each link's local frame into bed coordinates
     (least squares over its joints, exact for a consistent pose)."""
