@@ -36,6 +36,19 @@ class _Steps:
         self.verbose = verbose and not quiet
         self.timings: dict[str, float] = {}
 
+    def progress(self, name):
+        """A callback for long steps: one updating line on a terminal, nothing otherwise."""
+        last = [0.0]
+
+        def cb(best, bound, boxes):
+            now = time.perf_counter()
+            if self.tty and now - last[0] > 0.2:
+                last[0] = now
+                gap = (best - bound) / best if best and best != float("inf") else float("inf")
+                print(f"  {name} ... gap {gap:.1e}, {boxes} boxes", end="\r", file=sys.stderr, flush=True)
+
+        return cb
+
     def run(self, name, fn, *a, **kw):
         if self.tty:
             print(f"  {name} ...", end="\r", file=sys.stderr, flush=True)
@@ -43,7 +56,7 @@ class _Steps:
         out = fn(*a, **kw)
         self.timings[name] = time.perf_counter() - t
         if self.tty or self.verbose:
-            print(f"  {name:<10} {self.timings[name]:7.2f} s", file=sys.stderr, flush=True)
+            print(f"  {name:<10} {self.timings[name]:7.2f} s" + " " * 30, file=sys.stderr, flush=True)
         return out
 
 
@@ -62,7 +75,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
-    res = steps.run("optimize", optimize, mech, gap, margin=outline_r)
+    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
     pose = res.to_json()
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash

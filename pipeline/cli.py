@@ -64,8 +64,11 @@ def cmd_optimize(args) -> int:
     from .optimizer import optimize
     from .spec import load_spec
 
+    from .build import _Steps
+
     mech = load_spec(args.spec)
-    res = optimize(mech, gap=_gap(args.gap))
+    steps = _Steps(args.quiet or args.json, args.verbose)
+    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
     js = res.to_json()
     if args.json:
         print(json.dumps(js))

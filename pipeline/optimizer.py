@@ -569,14 +569,16 @@ class Result:
 
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
-             max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0) -> Result:
+             max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0,
+             progress=None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
     the outline's half width so every outline fits). ``same_layer``: [(link_a, link_b, r_a, r_b,
     clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
     (hulls of discs of radius r at their joints); by default derived from explicit ``fabrication.layers``
-    when ``constraints.layer_non_crossing`` is on. Raises InfeasibleError when no pose is feasible.
+    when ``constraints.layer_non_crossing`` is on. ``progress(best, lower_bound, boxes)`` is called
+    after every round (for progress bars). Raises InfeasibleError when no pose is feasible.
     """
     from .kinematics import Linkage
 
@@ -631,6 +633,8 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
             LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
         glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
+        if progress is not None:
+            progress(ub, glb, nbox)
         if np.isfinite(ub) and ub - glb <= gap * abs(ub) + 1e-15:
             if not all_optima or np.all(UBX - LB <= gap * abs(ub) + 1e-15):
                 certified = True
