@@ -248,3 +248,25 @@ def test_links_sharing_a_layer_do_not_cross_in_the_pose(tmp_path):
                                    res.problem.lk.link_angles(np.array([[free.positions[j] for j in res.problem.joints]])), True)
     assert not ev["layer_non_crossing"][3][0]
     assert res.value >= free.lower_bound
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_random_watt_sixbars_against_grid(tmp_path, seed):
+    """Perturbed Watt II six-bars (ternary ground and rocker) with random angle limits."""
+    rng = np.random.default_rng(100 + seed)
+    raw = yaml.safe_load((MODELS / "watt.yaml").read_text())
+    raw.pop("fabrication")
+    raw.pop("motion")
+    for name, link in raw["links"].items():
+        if "length" in link:
+            link["length"] = round(float(link["length"] * rng.uniform(0.93, 1.07)), 3)
+        else:
+            link["shape"] = {j: [round(float(v * rng.uniform(0.95, 1.05)), 3) for v in xy] for j, xy in link["shape"].items()}
+    raw["constraints"]["min_link_angle_deg"] = round(float(rng.uniform(5, 20)), 2)
+    p = tmp_path / f"w{seed}.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    res = optimize(load_spec(p))
+    assert res.certified
+    assert closure_error(res) <= 1e-9
+    grid = dense_best(res, (120, 120))
+    assert res.value <= grid * (1 + 1e-6) and res.lower_bound <= grid
