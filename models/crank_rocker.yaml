@@ -21,6 +21,8 @@ constraints:
   min_joint_spacing: 6
 objective: {kind: sum}
 motion: {input: crank, range_deg: [0, 360]}
+# the pose as a designer would draw it (ground along X, crank upright); the report compares it
+pose: {A: [0, 0], B: [0, 15], C: [35.384413, 33.653239], D: [45, 0]}
 fabrication:
   process: sla
   link: {template: bar, width: 7, thickness: 3}

@@ -23,8 +23,6 @@ constraints:
   min_joint_spacing: 8
 objective: {kind: sum}
 motion: {input: crank, range_deg: [0, 360]}
-# the pose as a designer would draw it (ground along X, crank upright); the report compares it
-pose: {A: [0, 0], B: [0, 20], C: [51.242282, 39.980705], D: [50, 0]}
 fabrication:
   process: fdm
   link: {template: bar, width: 10, thickness: 4}

@@ -676,7 +676,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
     if best is None:
-        raise InfeasibleError(_infeasibility_message(P), obj=mech)
+        raise InfeasibleError(f"{getattr(mech, 'source', mech.name)}: {_infeasibility_message(P)}", obj=mech)
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
     q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
@@ -761,11 +761,12 @@ def same_layer_pairs(mech, fab=None) -> list:
     return out
 
 
-def _polish(P: Problem, q, br, value, step, iters: int = 60):
+def _polish(P: Problem, q, br, value, step, iters: int = 24):
     """Pattern search from the incumbent: only ever improves the (feasible) value."""
     q = np.array(q, float)
     D = len(q)
     eye = np.eye(D)
+    floor = 1e-9 * step
     for _ in range(iters):
         cand = np.concatenate([q + eye * step, q - eye * step])
         cand = np.clip(cand, P.dlo, P.dhi)
@@ -775,7 +776,7 @@ def _polish(P: Problem, q, br, value, step, iters: int = 60):
             q, value = cand[k], float(v[k])
         else:
             step = step / 4
-            if np.all(step < 1e-13):
+            if np.all(step < floor):
                 break
     return q, value
 
@@ -862,12 +863,22 @@ def _infeasibility_message(P: Problem) -> str:
                 o = best[name][0]
                 best[name] = ((max(o, b) if sense == ">=" else min(o, b)), lim, sense)
     if not any_closed:
-        return "no pose closes the mechanism"
-    worst = [f"{n} (best sampled {v:.4g} vs limit {s} {lim:.4g})" for n, (v, lim, s) in best.items()
+        return "links: no pose closes the mechanism"
+    worst = [(n, f"{n} (best sampled {v:.4g} vs limit {s} {lim:.4g})") for n, (v, lim, s) in best.items()
              if (s == ">=" and v < lim) or (s == "<=" and v > lim)]
     if worst:
-        return "no feasible pose: cannot meet " + ", ".join(worst)
-    return "no feasible pose: the constraints cannot be met together (each alone can)"
+        return f"{SPEC_FIELD.get(worst[0][0], 'constraints')}: no feasible pose: cannot meet " + ", ".join(w for _, w in worst)
+    return "constraints: no feasible pose: the constraints cannot be met together (each alone can)"
+
+
+SPEC_FIELD = {
+    "min_link_angle": "constraints.min_link_angle_deg",
+    "max_link_angle": "constraints.max_link_angle_deg",
+    "min_joint_spacing": "constraints.min_joint_spacing",
+    "bed_margin": "process.bed",
+    "layer_non_crossing": "fabrication.layers",
+}
+"""The spec field each constraint comes from (for error messages)."""
 
 
 # ------------------------------------------------------------------------------------------ output

@@ -435,8 +435,8 @@ MODELS = sorted((ROOT / "models").glob("*.yaml"))
 @pytest.mark.parametrize("path", MODELS, ids=[p.stem for p in MODELS])
 def test_every_model_builds_clear_with_motion_aware_layers(path):
     """Registry test: each model in a pose on its spec branch, layers from the swept conflicts,
-    passes the static, circuit, swept and (plan-mesh) manifold3d checks; a built output in
-    ``out/<name>/`` (if present) passes ``run_checks`` too."""
+    passes the static, circuit, swept and (plan-mesh) manifold3d checks (re-running the checks on a
+    real build of every model is tests/test_models.py's job)."""
     m = load_spec(path)
     L = Linkage.from_mechanism(m)
     fab = resolve(m)
@@ -450,6 +450,3 @@ def test_every_model_builds_clear_with_motion_aware_layers(path):
     asm = plan_parts(m, P, lay, fab)
     out = checks.check_assembly(m, L, asm, meshes=checks.plan_meshes(asm, asm.chord_error))
     assert out["verdict"] == "pass", out["offending_pairs"] or out["swept"].get("error")
-    built = ROOT / "out" / m.name
-    if (built / "plan.json").exists() and (built / "parts").is_dir():
-        assert checks.run_checks(built, write=False).verdict == "pass"

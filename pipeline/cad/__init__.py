@@ -4,6 +4,7 @@
   coloured, valid build123d ``Solid`` per part.
 - :func:`tessellate` (``mesh.py``): solid -> (vertices, faces) at an absolute chord error, merged,
   checked by manifold3d.
+- :func:`write_step` (``step.py``): solids -> a named, coloured STEP assembly.
 - :func:`brep_distance`, :func:`brep_volume`, :func:`brep_common_volume` (``measure.py``): exact B-rep measurements for checks.
 """
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import Any
 
 __all__ = [
     "build_solids", "tessellate", "brep_distance", "brep_volume", "brep_common_volume", "is_valid",
-    "import_step_parts",
+    "import_step_parts", "write_step",
 ]
 
 _WHERE = {
@@ -23,6 +24,7 @@ _WHERE = {
     "brep_volume": "measure",
     "brep_common_volume": "measure",
     "import_step_parts": "measure",
+    "write_step": "step",
 }
 
 

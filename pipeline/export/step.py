@@ -1,4 +1,4 @@
-"""``<name>.step``: the assembly, one named, coloured solid per part (build123d XDE writer, mm)."""
+"""``<name>.step``: the assembly, one named, coloured solid per part (the kernel call is in pipeline.cad)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,16 +9,9 @@ __all__ = ["write"]
 
 
 def write(assembly, solids, meshes, files: FileSet, name: str) -> list[Path]:
-    from build123d import Compound, Unit, export_step
+    from ..cad import write_step
 
-    kids = [solids[p.name] for p in assembly.parts]
-    root = Compound(label=name, children=kids)
     rel = f"{name}.step"
     tmp = files.tmp(rel)
-    try:
-        export_step(root, str(tmp), unit=Unit.MM, timestamp="2000-01-01T00:00:00")
-    finally:
-        root.children = []  # detach: the solids stay usable on their own
-        for k in kids:
-            k.parent = None
+    write_step([solids[p.name] for p in assembly.parts], name, str(tmp))
     return [files.commit(rel, tmp)]
