@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import CheckError
+from .errors import CheckError, PipelineError
 
 __all__ = ["build", "BuildSummary"]
 
@@ -73,6 +73,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     spec_path = Path(spec_path)
     mech = steps.run("spec", load_spec, spec_path)
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
+    out = Path(out) if out is not None else Path("out") / mech.name
+    _check_out(out)
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
@@ -80,6 +82,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash
     pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
+    pose["templates"] = [str(Path(t).resolve()) for t in templates]
     positions = res.positions
     linkage = res.problem.lk
     branches = list(res.branches)
@@ -94,7 +97,6 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     solids = steps.run("cad", build_solids, asm)
     meshes = steps.run("mesh", lambda: {p.name: tessellate(solids[p.name], asm.chord_error, name=p.name)
                                         for p in asm.parts})
-    out = Path(out) if out is not None else Path("out") / mech.name
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -106,7 +108,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
         result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
         write_checks(tmp, result)
-        _handoff_and_report(tmp, steps)
+        _handoff_and_report(tmp, steps, mech, pose, asm, fab)
         manifest = _final_manifest(asm, tmp, mech.name)
         ok = result["verdict"] == "pass"
         if ok or allow_interference:
@@ -126,19 +128,13 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
 
 
-def _handoff_and_report(d: Path, steps: _Steps) -> None:
-    try:
-        from .handoff import write_build_plan
-    except ImportError:  # pragma: no cover - module added with the report issue
-        write_build_plan = None
-    try:
-        from .report import write_report
-    except ImportError:  # pragma: no cover
-        write_report = None
-    if write_build_plan is not None:
-        steps.run("handoff", write_build_plan, d)
-    if write_report is not None:
-        steps.run("report", write_report, d)
+def _handoff_and_report(d: Path, steps: _Steps, mech, pose, asm, fab) -> None:
+    """build_plan.json from the build's own plan and fabrication (templates included), then the report."""
+    from .handoff import build_plan, write_build_plan
+    from .report import write_report
+
+    steps.run("handoff", lambda: write_build_plan(d, build_plan(mech, pose, asm, fab=fab)))
+    steps.run("report", write_report, d)
 
 
 def _final_manifest(asm, d: Path, name: str) -> dict:
@@ -151,6 +147,16 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an output location that is not ours to replace: a file, or a directory holding something
+    other than a previous build (no manifest.json), is never moved or deleted."""
+    if out.exists() and not out.is_dir():
+        raise PipelineError(f"--out: {out} is a file, not an output directory", str(out))
+    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").is_file():
+        raise PipelineError(f"--out: {out} exists and is not a pipeline output (no manifest.json); "
+                            "refusing to replace it", str(out))
 
 
 def _replace(src: Path, dst: Path) -> None:
