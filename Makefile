@@ -32,6 +32,9 @@ build: venv ## optimize, build CAD, export, check and report models/$(MECH).yaml
 check: venv ## re-run the clearance checks on out/$(MECH)/
 	$(PY) -m pipeline check out/$(MECH) $(ARGS)
 
+report: venv ## re-write the report of out/$(MECH)/
+	$(PY) -m pipeline report out/$(MECH) $(ARGS)
+
 test: venv ## run the test suite
 	$(PY) -m pytest tests -q
 

@@ -99,6 +99,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
                                         for p in asm.parts})
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp.chmod(0o755)  # mkdtemp makes it private; an output directory is not
     try:
         shutil.copyfile(spec_path, tmp / "spec.yaml")
         manifest = steps.run("export", write_all, asm, solids, tmp, mech.name,

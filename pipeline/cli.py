@@ -39,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/<name>/)")
     p.add_argument("--gap", type=float, default=1e-6)
     p.add_argument("--templates", type=Path, action="append", default=[], help="extra templates directory")
-    p.add_argument("--allow-interference", action="store_true", help="write the output even if checks fail (still reported)")
+    p.add_argument("--allow-interference", action="store_true",
+                   help="write the output even if checks fail (still reported, and the exit status is still 1)")
 
     p = sub.add_parser("check", help="re-run the clearance checks on a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
@@ -160,6 +161,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -168,13 +168,14 @@ class ConstraintSet:
         X, Y = self.bed
         m = self.margin
         if uniform_field:
+            # the joints' bounding box is centred on the bed afterwards: its distance to the edges
             ext = pos_bed.max(axis=1) - pos_bed.min(axis=1)
-            slack = np.minimum(X - 2 * m - ext[:, 0], Y - 2 * m - ext[:, 1])
+            edge = np.minimum(0.5 * (X - ext[:, 0]), 0.5 * (Y - ext[:, 1]))
         else:
             lo = pos_bed.min(axis=1)
             hi = pos_bed.max(axis=1)
-            slack = np.minimum.reduce([lo[:, 0] - m, lo[:, 1] - m, X - m - hi[:, 0], Y - m - hi[:, 1]])
-        out["bed_margin"] = (slack, 0.0, ">=", slack >= -1e-9)
+            edge = np.minimum.reduce([lo[:, 0], lo[:, 1], X - hi[:, 0], Y - hi[:, 1]])
+        out["bed_margin"] = (edge, m, ">=", edge >= m - 1e-9)
         return out
 
     def feasible(self, pos_bed, link_angles, uniform_field) -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import distances
 from .constraints import ConstraintSet
-from .errors import InfeasibleError
+from .errors import InfeasibleError, KinematicsError
 
 __all__ = ["optimize", "Result", "Problem", "evaluate_pose"]
 
@@ -583,7 +583,10 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     from .kinematics import Linkage
 
     t0 = time.perf_counter()
-    lk = linkage or _parametrization(mech, Linkage)
+    try:
+        lk = linkage or _parametrization(mech, Linkage)
+    except KinematicsError as err:  # name the file, like every other bad-input message
+        raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
     if same_layer is None:
         same_layer = same_layer_pairs(mech)
     P = Problem(mech, lk, margin=margin, same_layer=same_layer)
