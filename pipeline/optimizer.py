@@ -440,15 +440,19 @@ class Problem:
         if not self.uniform:
             blo = blo + lo[:, None, -2:]
             bhi = bhi + hi[:, None, -2:]
-        centre = None
-        if self.cons.same_layer:
-            cs = self.lk.solve(0.5 * (th_lo + th_hi), np.asarray(br, int))
-            centre = (np.asarray(cs.pos, float), np.asarray(cs.ok, bool))
+        # the box centres' configurations: for the incumbent, the lower bounds and the same-layer rule
+        cq = 0.5 * (lo + hi)
+        cs = self.lk.solve(cq[:, 1:1 + self.m], np.asarray(br, int))
+        cok = np.asarray(cs.ok, bool)
+        cpos = np.where(cok[:, None, None], np.asarray(cs.pos, float), 0.0)
+        a_c = self.lk.link_angles(cpos)
+        centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
         bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform, centre)
         bad |= status == 0
         good &= status == 1
-        # objective lower bound
+        # objective lower bound (first order) and, with a uniform field, the centres' values
         per_link = np.zeros((B, len(self.links)))
+        value_c = np.zeros((B, len(self.links)))
         if not self.uniform:
             s_lo, s_hi = self.field.scale_range(blo.reshape(-1, 2), bhi.reshape(-1, 2))
             s_lo = s_lo.reshape(B, -1, 2)
@@ -458,16 +462,23 @@ class Problem:
             a_hi = ang_hi[:, p.link_index] + hi[:, 0] + p.offset
             h = 0.5 * (a_hi - a_lo)
             c = 0.5 * (a_hi + a_lo)
-            d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             si = sj = None
             pen = 0.0
-            if not self.uniform:
+            if self.uniform:
+                # evaluate at the centre configuration's own angle (its value is also the incumbent's)
+                pc = a_c[:, p.link_index] + cq[:, 0] + p.offset
+                pc = pc + TWO_PI * np.round((c - pc) / TWO_PI)
+                c = np.where(cok, pc, c)
+                h = np.where(cok, np.maximum(a_hi - c, c - a_lo), h)
+            else:
                 si = 0.5 * (s_lo[:, p.ii] + s_hi[:, p.ii])
                 sj = 0.5 * (s_lo[:, p.jj] + s_hi[:, p.jj])
                 dsi = 0.5 * np.max(s_hi[:, p.ii] - s_lo[:, p.ii], axis=1)
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
+            d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)
+            value_c[:, p.link_index] += dmax - dmin
             lb = dmax - dmin - 2 * err - p.lip * h - pen
             if self.uniform:
                 lb = np.where(h >= math.pi, p.global_lb, np.maximum(lb, p.global_lb))
@@ -477,10 +488,20 @@ class Problem:
         lb1 = self._combine(per_link)
         if self.kind != "max":
             extra = None if self.uniform else (s_lo, s_hi)
-            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra))
-        return lb1, bad, good
+            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
+                                                     centres=(cq, cok, cpos, a_c)))
+        ubx = None
+        if self.uniform:
+            # centre values: feasible closing centres are actual poses (the field does not matter)
+            ubx = np.full(B, np.inf)
+            if cok.any():
+                k = np.flatnonzero(cok)
+                pb = self.lk.place(cpos[k], cq[k, 0], np.zeros((len(k), 2)))
+                feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
+                ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
+        return lb1, bad, good, ubx
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
         """Mean-value (second-order) lower bound of a sum objective over boxes (uniform field).
 
         F(q) >= sum_p w_p [psi_p(phi_c) + psi_p'(phi_c) dphi_p - K_p dphi_p^2 / 2] with the witness functions
@@ -497,11 +518,15 @@ class Problem:
             return out
         lo, hi = lo[idx], hi[idx]
         ang_lo, ang_hi = ang_lo[idx], ang_hi[idx]
-        c = 0.5 * (lo + hi)
-        sol = self.lk.solve(c[:, 1:1 + self.m], np.asarray(br, int))
-        ok = np.asarray(sol.ok, bool).copy()
-        pos = np.where(ok[:, None, None], sol.pos, 0.0)
-        a_c = self.lk.link_angles(pos)  # local frame angles at the centres
+        if centres is not None:
+            c, ok, pos, a_c = (x[idx] for x in centres)
+            ok = ok.copy()
+        else:
+            c = 0.5 * (lo + hi)
+            sol = self.lk.solve(c[:, 1:1 + self.m], np.asarray(br, int))
+            ok = np.asarray(sol.ok, bool).copy()
+            pos = np.where(ok[:, None, None], sol.pos, 0.0)
+            a_c = self.lk.link_angles(pos)  # local frame angles at the centres
         pen = np.zeros(len(idx))
         if scales is not None:
             # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
@@ -682,7 +707,8 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         raise InfeasibleError(f"{getattr(mech, 'source', mech.name)}: {_infeasibility_message(P)}", obj=mech)
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
-    q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
+    if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
+        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
     res_gap = (ub - glb) / abs(ub) if ub > 0 else 0.0
     pos = _final_positions(P, q, P.branch_sets[bi])
     res = Result(mech, P, q, P.branch_sets[bi], ub, glb, res_gap, certified, pos, nbox, time.perf_counter() - t0)
@@ -764,7 +790,7 @@ def same_layer_pairs(mech, fab=None) -> list:
     return out
 
 
-def _polish(P: Problem, q, br, value, step, iters: int = 24):
+def _polish(P: Problem, q, br, value, step, iters: int = 16):
     """Pattern search from the incumbent: only ever improves the (feasible) value."""
     q = np.array(q, float)
     D = len(q)
@@ -802,11 +828,13 @@ def _eval(P: Problem, LO, HI, BR):
         idx = np.flatnonzero(BR == bi)
         if not len(idx):
             continue
-        lb, bad, good = P.evaluate_boxes(LO[idx], HI[idx], br)
+        lb, bad, good, ubx = P.evaluate_boxes(LO[idx], HI[idx], br)
         lb = np.where(bad, np.inf, lb)
         LB[idx] = lb
         live = idx[~bad]
-        if len(live):
+        if ubx is not None:
+            UBX[live] = ubx[~bad]
+        elif len(live):
             UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br)
     return LB, UBX
 
