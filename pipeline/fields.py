@@ -21,14 +21,12 @@ Whether the scale stays positive over the bed is the spec's check: use :meth:`Fi
 """
 from __future__ import annotations
 
-import difflib
-import math
-from numbers import Real
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from .errors import RegionError
+from .regions import _number, _suggest  # one validation vocabulary for regions and fields
 
 __all__ = [
     "Field",
@@ -251,20 +249,6 @@ class GridField(Field):
 # ----------------------------------------------------------------------------------------------
 # make_field
 # ----------------------------------------------------------------------------------------------
-
-def _suggest(word: Any, valid: Sequence[str]) -> str:
-    m = difflib.get_close_matches(str(word), list(valid), n=1, cutoff=0.5)
-    return f"; did you mean '{m[0]}'?" if m else ""
-
-
-def _number(x: Any, path: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, Real):
-        raise RegionError(f"{path}: expected a number, got {type(x).__name__} {x!r}", x)
-    v = float(x)
-    if not math.isfinite(v):
-        raise RegionError(f"{path}: must be finite, got {x!r}", x)
-    return v
-
 
 def _vec2(x: Any, path: str) -> np.ndarray:
     if isinstance(x, (str, bytes)) or not isinstance(x, Sequence) or len(x) != 2:
