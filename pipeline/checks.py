@@ -1221,3 +1221,51 @@ def benchmark(models_dir: str | Path | None = None, names: Sequence[str] = ("fou
                      "motion_aware_layers_s": round(t_layers, 4), "samples": sw.n_samples,
                      "verdict": "pass" if (st.verdict and sw.verdict) else "fail"}
     return out
+
+
+def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721) -> dict | None:
+    """Minimum gap against input angle at ``n`` angles over the swept range (for plots): the exact 2D
+    gaps of every swept pair of parts, with the pair-wise curves and the required clearances."""
+    from .kinematics import Linkage
+
+    L = Linkage.from_mechanism(mech)
+    if L.n_inputs != 1:
+        return None
+    bodies_bed = bodies_of(asm)
+    rules = _Rules.of(asm)
+    kin = _Kin(L, asm.joints)
+    scale = _scale(bodies_bed)
+    tol = TOL * scale
+    signs = kin.signs_b
+    if sw and sw.get("range_deg"):
+        lo, hi = (math.radians(float(v)) for v in sw["range_deg"])
+    else:
+        rng = motion_range(mech, L, kin.theta_b, signs)
+        lo, hi = float(rng["lo"]), float(rng["hi"])
+    movers = _movers(kin, kin.to_ground(bodies_bed))
+    pairs, _ = _swept_pairs(kin, movers, rules, None, tol, bodies_bed)
+    if not pairs:
+        return None
+    sw_ = _Sweeper(kin, movers, pairs, signs, tol)
+    theta = np.linspace(lo, hi, n)
+    G = sw_.gaps(theta)  # (P, n) per prism pair
+    per: dict = {}
+    for p, sp in enumerate(pairs):
+        key = f"{sp.part_a}-{sp.part_b}"
+        g = G[p] - sp.req_xy  # margin of this prism pair
+        if key not in per:
+            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy}
+        else:
+            better = g < per[key]["margin"]
+            per[key]["gap"] = np.where(better, G[p], per[key]["gap"])
+            per[key]["margin"] = np.minimum(per[key]["margin"], g)
+    allg = np.min([v["gap"] for v in per.values()], axis=0)
+    reqs = sorted({round(float(v["required"]), 9) for v in per.values()})
+    b = math.degrees(kin.theta_b)
+    lo_d, hi_d = math.degrees(lo), math.degrees(hi)
+    b = lo_d + (b - lo_d) % 360.0 if hi_d - lo_d >= 360 - 1e-9 else b
+    return {"angle_deg": np.degrees(theta), "min_gap": allg, "required": reqs[0] if len(reqs) == 1 else reqs,
+            "pairs": per, "source": f"recomputed from the plan at {n} angles (exact 2D gaps)",
+            "build_deg": b}
+
+

@@ -375,54 +375,11 @@ def gap_curve(checks: Mapping | None, *, mech: Any = None, assembly: Any = None,
     if mech is None or assembly is None:
         return None
     try:
-        return _recompute_curve(mech, assembly, sw if isinstance(sw, Mapping) else None, n)
+        from .checks import swept_gap_curve
+
+        return swept_gap_curve(mech, assembly, sw if isinstance(sw, Mapping) else None, n)
     except Exception:  # noqa: BLE001 - a missing picture must not fail the report
         return None
-
-
-def _recompute_curve(mech: Any, asm: Any, sw: Mapping | None, n: int) -> dict | None:
-    from . import checks as ck
-    from .kinematics import Linkage
-
-    L = Linkage.from_mechanism(mech)
-    if L.n_inputs != 1:
-        return None
-    bodies_bed = ck.bodies_of(asm)
-    rules = ck._Rules.of(asm)
-    kin = ck._Kin(L, asm.joints)
-    scale = ck._scale(bodies_bed)
-    tol = ck.TOL * scale
-    signs = kin.signs_b
-    if sw and sw.get("range_deg"):
-        lo, hi = (math.radians(float(v)) for v in sw["range_deg"])
-    else:
-        rng = ck.motion_range(mech, L, kin.theta_b, signs)
-        lo, hi = float(rng["lo"]), float(rng["hi"])
-    movers = ck._movers(kin, kin.to_ground(bodies_bed))
-    pairs, _ = ck._swept_pairs(kin, movers, rules, None, tol, bodies_bed)
-    if not pairs:
-        return None
-    sw_ = ck._Sweeper(kin, movers, pairs, signs, tol)
-    theta = np.linspace(lo, hi, n)
-    G = sw_.gaps(theta)  # (P, n) per prism pair
-    per: dict = {}
-    for p, sp in enumerate(pairs):
-        key = f"{sp.part_a}-{sp.part_b}"
-        g = G[p] - sp.req_xy  # margin of this prism pair
-        if key not in per:
-            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy}
-        else:
-            better = g < per[key]["margin"]
-            per[key]["gap"] = np.where(better, G[p], per[key]["gap"])
-            per[key]["margin"] = np.minimum(per[key]["margin"], g)
-    allg = np.min([v["gap"] for v in per.values()], axis=0)
-    reqs = sorted({round(float(v["required"]), 9) for v in per.values()})
-    b = math.degrees(kin.theta_b)
-    lo_d, hi_d = math.degrees(lo), math.degrees(hi)
-    b = lo_d + (b - lo_d) % 360.0 if hi_d - lo_d >= 360 - 1e-9 else b
-    return {"angle_deg": np.degrees(theta), "min_gap": allg, "required": reqs[0] if len(reqs) == 1 else reqs,
-            "pairs": per, "source": f"recomputed from the plan at {n} angles (exact 2D gaps)",
-            "build_deg": b}
 
 
 def plot_clearance(curve: Mapping, path: Path, *, worst: Mapping | None = None, title: str = "") -> Path:
