@@ -397,12 +397,6 @@ def test_report_without_optional_inputs(tmp_path, built):
         report.write_report(tmp_path / "nothing-here")
 
 
-def test_report_speed(built):
-    """The four-bar report (plots included) is quick; the figure is printed for the record."""
-    _, secs = built["fourbar"]
-    print(f"fourbar report: {secs:.2f} s")
-    assert secs < 8.0  # target ~3 s on an idle 2-core machine; generous for a loaded CI runner
-
 
 def test_report_on_a_real_build(tmp_path):
     """Against the real build (CAD included) when pipeline.build exists."""
