@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .errors import CheckError, PipelineError
 
-__all__ = ["build", "BuildSummary"]
+__all__ = ["build", "BuildSummary", "StepTimer"]
 
 
 @dataclass
@@ -28,7 +28,7 @@ class BuildSummary:
     pose: dict = field(default_factory=dict)
 
 
-class _Steps:
+class StepTimer:
     """Progress on stderr for steps that take a while; quiet when stderr is not a terminal."""
 
     def __init__(self, quiet: bool, verbose: bool):
@@ -69,7 +69,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     from .parts import plan_parts
     from .spec import load_spec
 
-    steps = _Steps(quiet, verbose)
+    steps = StepTimer(quiet, verbose)
     spec_path = Path(spec_path)
     mech = steps.run("spec", load_spec, spec_path)
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
@@ -129,7 +129,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
 
 
-def _handoff_and_report(d: Path, steps: _Steps, mech, pose, asm, fab) -> None:
+def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:
     """build_plan.json from the build's own plan and fabrication (templates included), then the report."""
     from .handoff import build_plan, write_build_plan
     from .report import write_report

@@ -57,6 +57,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from ._access import get as _get
+from .parts import rigid_fit
 from . import clearance as cl
 from .errors import CheckError, KinematicsError, PipelineError
 
@@ -294,20 +295,6 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
 
 
 # ================================================================================== kinematic model
-def _kabsch(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid (R, t) with world ~= R local + t (2D, proper rotation)."""
-    if len(local) == 1:
-        return np.eye(2), world[0] - local[0]
-    lc, wc = local.mean(0), world.mean(0)
-    H = (local - lc).T @ (world - wc)
-    U, _, Vt = np.linalg.svd(H)
-    R = Vt.T @ U.T
-    if np.linalg.det(R) < 0:
-        Vt[-1] *= -1
-        R = Vt.T @ U.T
-    return R, wc - R @ lc
-
-
 class _Kin:
     """The linkage seen from the build pose, in the ground frame."""
 
@@ -323,7 +310,7 @@ class _Kin:
         self.k = names.index(input_link) if input_link is not None else 0
         g = linkage.ground
         gj = list(linkage.shape[g])
-        self.R, self.t = _kabsch(np.array([linkage.shape[g][j] for j in gj]),
+        self.R, self.t = rigid_fit(np.array([linkage.shape[g][j] for j in gj]),
                                  np.array([pose_bed[j] for j in gj], float))
         bed = np.array([pose_bed[j] for j in linkage.joints], float)
         self.pos_b = (bed - self.t) @ self.R  # ground frame
@@ -685,7 +672,6 @@ class _Sweeper:
 def _swept_pairs(kin: _Kin, movers: list[_Mover], rules: _Rules | None, required: float | None,
                  tol: float, bodies_bed: Sequence[Body], same_z: bool = False):
     """Prism pairs to sweep, and the count of pairs certified for every configuration (axial gaps)."""
-    L = kin.L
     pairs, constant = [], 0
     for i in range(len(movers)):
         for j in range(i + 1, len(movers)):

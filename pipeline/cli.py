@@ -65,10 +65,10 @@ def cmd_optimize(args) -> int:
     from .optimizer import optimize
     from .spec import load_spec
 
-    from .build import _Steps
+    from .build import StepTimer
 
     mech = load_spec(args.spec)
-    steps = _Steps(args.quiet or args.json, args.verbose)
+    steps = StepTimer(args.quiet or args.json, args.verbose)
     res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
     js = res.to_json()
     if args.json:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clearance import hull_sd
+
 __all__ = [
     "AngleTerm",
     "ConstraintSet",
@@ -159,8 +161,6 @@ class ConstraintSet:
             d = np.linalg.norm(pos_bed[:, self._pi] - pos_bed[:, self._pj], axis=2).min(axis=1)
             out["min_joint_spacing"] = (d, self.spacing, ">=", d >= self.spacing - 1e-12)
         if self.same_layer:
-            from .clearance import hull_sd
-
             slack = np.full(pos_bed.shape[0], np.inf)
             for label, ja, ra, jb, rb, clear in self.same_layer:
                 slack = np.minimum(slack, hull_sd(pos_bed[:, ja], ra, pos_bed[:, jb], rb) - clear)
@@ -213,8 +213,6 @@ class ConstraintSet:
             if centre is not None:
                 # surely violated when even the most favourable motion inside the box cannot open the
                 # gap: the outline distance is 1-Lipschitz in each outline's largest joint displacement
-                from .clearance import hull_sd
-
                 cpos, cok = centre
                 far = np.maximum(np.abs(loc_hi - cpos), np.abs(cpos - loc_lo))
                 disp = np.hypot(far[..., 0], far[..., 1])

@@ -36,6 +36,9 @@ from .errors import KinematicsError
 
 __all__ = [
     "Linkage",
+    "angle_jacobian_intervals",
+    "cos_range",
+    "sin_range",
     "Input",
     "Dyad",
     "Rigid",
@@ -1329,7 +1332,8 @@ def _imul(alo, ahi, blo, bhi):
     return p.min(0), p.max(0)
 
 
-def _icos(lo, hi):
+def cos_range(lo, hi):
+    """Exact range of cos over [lo, hi] (arrays): extremes at the ends or at multiples of pi inside."""
     c_lo, c_hi = np.cos(lo), np.cos(hi)
     vmin, vmax = np.minimum(c_lo, c_hi), np.maximum(c_lo, c_hi)
     vmax = np.where(np.ceil(lo / (2 * np.pi)) * 2 * np.pi <= hi, 1.0, vmax)
@@ -1337,8 +1341,9 @@ def _icos(lo, hi):
     return vmin, vmax
 
 
-def _isin(lo, hi):
-    return _icos(lo - np.pi / 2, hi - np.pi / 2)
+def sin_range(lo, hi):
+    """Exact range of sin over [lo, hi] (arrays)."""
+    return cos_range(lo - np.pi / 2, hi - np.pi / 2)
 
 
 def angle_jacobian_intervals(lk: "Linkage", ang_lo, ang_hi):
@@ -1372,9 +1377,9 @@ def angle_jacobian_intervals(lk: "Linkage", ang_lo, ang_hi):
             _, i, jp, jq, jc, a, b, la, lb, al_a, al_b = c
             ga = (ang_lo[:, la] + al_a, ang_hi[:, la] + al_a)
             gb = (ang_lo[:, lb] + al_b, ang_hi[:, lb] + al_b)
-            ca, sa = _icos(*ga), _isin(*ga)
-            cb, sb = _icos(*gb), _isin(*gb)
-            s_lo, s_hi = _isin(gb[0] - ga[1], gb[1] - ga[0])
+            ca, sa = cos_range(*ga), sin_range(*ga)
+            cb, sb = cos_range(*gb), sin_range(*gb)
+            s_lo, s_hi = sin_range(gb[0] - ga[1], gb[1] - ga[0])
             cr_lo, cr_hi = a * b * s_lo, a * b * s_hi
             bad = (cr_lo <= 0) & (cr_hi >= 0)
             valid &= ~bad
@@ -1410,7 +1415,7 @@ def angle_jacobian_intervals(lk: "Linkage", ang_lo, ang_hi):
             for jt, srcs in targets:
                 jb, v, r, beta = srcs[0]
                 g = (ang_lo[:, l] + beta, ang_hi[:, l] + beta)
-                cg, sg = _icos(*g), _isin(*g)
+                cg, sg = cos_range(*g), sin_range(*g)
                 e = lambda iv: (iv[0][:, None], iv[1][:, None])  # noqa: E731
                 px = _imul(olo, ohi, *e((-r * sg[1], -r * sg[0])))
                 py = _imul(olo, ohi, *e((r * cg[0], r * cg[1])))

@@ -32,6 +32,7 @@ import numpy as np
 from . import distances
 from .constraints import ConstraintSet
 from .errors import InfeasibleError, KinematicsError
+from .kinematics import cos_range, sin_range
 
 __all__ = ["optimize", "Result", "Problem", "evaluate_pose"]
 
@@ -39,22 +40,6 @@ TWO_PI = 2.0 * np.pi
 
 
 # ------------------------------------------------------------------------------------------ geometry
-def _cos_range(lo, hi):
-    """Exact range of cos over [lo, hi] (arrays)."""
-    c_lo, c_hi = np.cos(lo), np.cos(hi)
-    vmin = np.minimum(c_lo, c_hi)
-    vmax = np.maximum(c_lo, c_hi)
-    has_max = np.ceil(lo / TWO_PI) * TWO_PI <= hi  # 2k pi inside
-    has_min = np.ceil((lo - np.pi) / TWO_PI) * TWO_PI + np.pi <= hi  # (2k+1) pi inside
-    vmax = np.where(has_max, 1.0, vmax)
-    vmin = np.where(has_min, -1.0, vmin)
-    return vmin, vmax
-
-
-def _sin_range(lo, hi):
-    return _cos_range(lo - np.pi / 2, hi - np.pi / 2)
-
-
 def rotate_boxes(lo, hi, psi_lo, psi_hi):
     """Conservative axis-aligned boxes of ``R(psi) p`` for p in the boxes [lo, hi] (B, J, 2) and psi in
     [psi_lo, psi_hi] (B,): polar bounds (radius range, angle range) turned into a sector's box."""
@@ -74,8 +59,8 @@ def rotate_boxes(lo, hi, psi_lo, psi_hi):
     contains0 = rmin <= 0.0
     a_lo = np.where(contains0, 0.0, a_lo) + psi_lo[:, None]
     a_hi = np.where(contains0, TWO_PI, a_hi) + psi_hi[:, None]
-    cmin, cmax = _cos_range(a_lo, a_hi)
-    smin, smax = _sin_range(a_lo, a_hi)
+    cmin, cmax = cos_range(a_lo, a_hi)
+    smin, smax = sin_range(a_lo, a_hi)
 
     def ext(vmin, vmax):
         top = np.where(vmax >= 0, rmax * vmax, rmin * vmax)
@@ -290,7 +275,7 @@ class Problem:
                     L = float(np.hypot(*(pj - pi)))
                     off = float(np.arctan2(pj[1] - pi[1], pj[0] - pi[0]))
                     Ri, Rj = mech.regions[i], mech.regions[j]
-                    dist = distances.PairDistance(Ri, Rj) if hasattr(distances, "PairDistance") else None
+                    dist = distances.PairDistance(Ri, Rj)
                     lip = self._angle_lip(Ri, Rj, L)
                     p = Pair(name, i, j, self.jindex[i], self.jindex[j], L, off, li, lip, 0.0, dist)
                     p.global_lb = self._global_lb(p)
@@ -320,11 +305,7 @@ class Problem:
 
     def pair_values(self, p: Pair, d, si=None, sj=None):
         """(dmin, dmax, err) of pair p for joint vectors d (K, 2)."""
-        Ri, Rj = self.mech.regions[p.i], self.mech.regions[p.j]
-        if p.dist is not None:
-            ex = p.dist(d, si, sj)
-        else:
-            ex = distances.extremal(Ri, Rj, d, si, sj)
+        ex = p.dist(d, si, sj)
         return np.asarray(ex.dmin), np.asarray(ex.dmax), np.asarray(ex.err)
 
     def _global_lb(self, p: Pair) -> float:

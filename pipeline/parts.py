@@ -520,6 +520,20 @@ class Assembly:
 # --------------------------------------------------------------------------------------------------
 # Planning
 # --------------------------------------------------------------------------------------------------
+def rigid_fit(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Proper rigid (rot (2,2), t (2,)) with world ~= rot local + t, least squares (Kabsch); a single
+    point gives the translation alone."""
+    if len(local) == 1:
+        return np.eye(2), world[0] - local[0]
+    lc, wc = local.mean(axis=0), world.mean(axis=0)
+    u, _, vt = np.linalg.svd((local - lc).T @ (world - wc))
+    rot = vt.T @ u.T
+    if np.linalg.det(rot) < 0:
+        vt[-1] *= -1
+        rot = vt.T @ u.T
+    return rot, wc - rot @ lc
+
+
 def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rigid transform (rot (2,2), t (2,)) of each link's local frame into bed coordinates
     (least squares over its joints, exact for a consistent pose)."""
@@ -528,14 +542,7 @@ def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, t
         js = list(ln.joints)
         loc = np.array([ln.shape[j] for j in js], dtype=float)
         bed = np.array([positions[j] for j in js], dtype=float)
-        lc, bc = loc.mean(axis=0), bed.mean(axis=0)
-        h = (loc - lc).T @ (bed - bc)
-        u, _, vt = np.linalg.svd(h)
-        rot = vt.T @ u.T
-        if np.linalg.det(rot) < 0:
-            vt[-1] *= -1
-            rot = vt.T @ u.T
-        t = bc - rot @ lc
+        rot, t = rigid_fit(loc, bed)
         resid = float(np.abs(loc @ rot.T + t - bed).max()) if len(js) > 1 else 0.0
         scale = max(1.0, float(np.abs(loc).max()))
         if resid > 1e-6 * scale:

@@ -671,7 +671,6 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
     sw = checks.get("swept") or {}
     if sw:
         w = sw.get("worst") or {}
-        rng = sw.get("range_deg")
         res = sw.get("resolution_deg") or {}
         rows.append([_t("swept (motion)"), _t(str(sw.get("verdict", "-"))), _t(str(len(sw.get("pairs") or [])) if sw.get("pairs") is not None else "-"),
                      _t(f"{w.get('a', '-')}-{w.get('b', '-')}" + (f" at {float(w['at_deg']):.3f} deg" if w.get("at_deg") is not None else "")),

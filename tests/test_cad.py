@@ -18,9 +18,7 @@ from pipeline.parts import plan_parts
 
 from test_parts import fourbar, ternary
 
-pytest.importorskip("build123d")
-
-from pipeline.cad import (  # noqa: E402
+from pipeline.cad import (
     brep_common_volume,
     brep_distance,
     brep_volume,
@@ -268,7 +266,8 @@ def test_3mf_one_named_watertight_object_per_part(built):
 
 
 def test_3mf_reads_with_lib3mf(built):
-    lib3mf = pytest.importorskip("lib3mf")
+    import lib3mf  # installed with build123d: a missing one fails, it is not skipped
+
     wrapper = lib3mf.get_wrapper()
     model = wrapper.CreateModel()
     model.QueryReader("3mf").ReadFromFile(str(built["out"] / "fourbar.3mf"))

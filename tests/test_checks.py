@@ -365,11 +365,9 @@ def test_mesh_check_catches_small_gap(good):
 
 def test_brep_distances_agree_with_exact(good):
     """OCCT BRepExtrema on the CAD solids equals the exact 2.5D gaps (pin/bore and far pairs)."""
-    cad = pytest.importorskip("pipeline.cad")
-    try:
-        solids = cad.build_solids(good)
-    except Exception as e:  # the CAD module is in progress
-        pytest.skip(f"cad.build_solids unavailable: {e}")
+    from pipeline import cad
+
+    solids = cad.build_solids(good)
     static = checks.static_check(good).pairs
     for p in static:
         d = cad.brep_distance(solids[p.a], solids[p.b])

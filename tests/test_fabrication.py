@@ -1,7 +1,6 @@
 """Fabrication data, defaults and overrides, and every bad-input case (refused before any CAD)."""
 from __future__ import annotations
 
-import math
 import sys
 
 import pytest
@@ -12,7 +11,7 @@ from pipeline.fabrication import load_processes, resolve, validate
 from pipeline.layers import plan_layers
 from pipeline.parts import plan_parts
 
-from test_parts import fourbar, ternary
+from test_parts import fourbar
 
 PROCESSES = ("fdm", "sla", "sls", "mjf", "sdm")
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline import fabrication, layers, parts
+from pipeline import fabrication, parts
 from pipeline.errors import FabricationError
 from pipeline.layers import Column, assign_layers, plan_layers, static_conflicts
 from pipeline.parts import (

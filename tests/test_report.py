@@ -399,12 +399,12 @@ def test_report_without_optional_inputs(tmp_path, built):
 
 
 def test_report_on_a_real_build(tmp_path):
-    """Against the real build (CAD included) when pipeline.build exists."""
-    build_mod = pytest.importorskip("pipeline.build")
+    """Against the real build (CAD included): the build itself writes the report."""
+    from pipeline.build import build
+
     out = tmp_path / "fourbar"
-    build_mod.build(MODELS / "fourbar.yaml", out=out, allow_interference=True, quiet=True)
-    if not (out / "report.html").exists():
-        report.write_report(out)
+    build(MODELS / "fourbar.yaml", out=out, quiet=True)
+    assert (out / "report.html").is_file() and (out / "report.md").is_file()
     page = _page(out)
     assert page.sections == list(report.SECTIONS)
     pose = json.loads((out / "pose.json").read_text())
