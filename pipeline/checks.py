@@ -709,7 +709,7 @@ def _sweep_bodies(mech: Any, linkage: Any, pose_bed: Mapping[str, Sequence[float
     scale = _scale(bodies_bed)
     tol = tol * scale if tol == TOL else tol
     kin.check_pose(scale)
-    signs = kin.signs_b if branches is None else linkage._branches(branches)
+    signs = kin.signs_b if branches is None else linkage.as_branches(branches)
     if np.any(signs != kin.signs_b):
         raise CheckError(f"the sweep branch {linkage.branch_names(signs)} is not the build pose's "
                          f"branch {linkage.branch_names(kin.signs_b)}", list(map(int, signs)))
