@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline import checks
+from pipeline.checks import kinematic, motion_layers, swept  # internals tested below
 from pipeline import clearance as cl
 from pipeline.errors import CheckError
 from pipeline.fabrication import resolve
@@ -195,7 +196,7 @@ def test_seeded_two_links_one_layer_collide_in_sweep(fourbar):
 def test_first_violation_is_the_onset(fourbar):
     m, L, fab, P = fourbar
     asm = plan_parts(m, P, {"ground": 0, "coupler": 0, "crank": 1, "rocker": 1}, fab)
-    kin = checks._Kin(L, asm.joints)
+    kin = kinematic._Kin(L, asm.joints)
     sw = checks.swept_check(m, L, asm, motion={"lo": kin.theta_b, "hi": kin.theta_b + 2 * math.pi,
                                                "full": True, "source": "test", "events": []})
     f = next(p for p in sw.failures if {p["a"], p["b"]} == {"ground", "coupler"})
@@ -208,14 +209,14 @@ def test_first_violation_is_the_onset(fourbar):
     sol = L.solve(ths[:, None], kin.signs_b)
     ang_b = L.solve([[kin.theta_b]], kin.signs_b).ang[0]
     gb, cb = kin.to_ground([a, b])
-    mg, mc = checks._movers(kin, [gb, cb])
-    ca, ha = checks._place(kin, mg, sol.pos, sol.ang - ang_b)
-    cc, hc = checks._place(kin, mc, sol.pos, sol.ang - ang_b)
+    mg, mc = kinematic._movers(kin, [gb, cb])
+    ca, ha = kinematic._place(kin, mg, sol.pos, sol.ang - ang_b)
+    cc, hc = kinematic._place(kin, mc, sol.pos, sol.ang - ang_b)
     g, _ = cl.body_sd(gb.shape, ca, ha, cb.shape, cc, hc)
     assert g.min() >= 0.3 - 1e-9
     sol2 = L.solve([[onset + 1e-6]], kin.signs_b)
-    ca, ha = checks._place(kin, mg, sol2.pos, sol2.ang - ang_b)
-    cc, hc = checks._place(kin, mc, sol2.pos, sol2.ang - ang_b)
+    ca, ha = kinematic._place(kin, mg, sol2.pos, sol2.ang - ang_b)
+    cc, hc = kinematic._place(kin, mc, sol2.pos, sol2.ang - ang_b)
     assert cl.body_sd(gb.shape, ca, ha, cb.shape, cc, hc)[0][0] < 0.3
 
 
@@ -224,14 +225,14 @@ def test_sweep_certificate_holds_under_dense_sampling(mechanism, fourbar, watt):
     """Link outlines on one plane, requirement just below the true minimum of each pair: the
     certified per-interval lower bounds must hold at 16 dense samples inside every interval."""
     m, L, fab, P = fourbar if mechanism == "fourbar" else watt
-    bodies = checks._outline_bodies(m, P, fab)
+    bodies = motion_layers._outline_bodies(m, P, fab)
     # first a coarse run to learn the minima, then a tight requirement to force refinement
-    kin, rngd, pairs, _, sw, res = checks._sweep_bodies(m, L, P, bodies, None, 0.0, same_z=True)
+    kin, rngd, pairs, _, sw, res = swept._sweep_bodies(m, L, P, bodies, None, 0.0, same_z=True)
     LO, HI, M, G, LB, SM, SG = res
     apart = [p for p in range(len(pairs)) if SG[p].min() > 1.0]
     assert apart
     req = float(min(SG[p].min() for p in apart)) - 0.2
-    kin, rngd, pairs, _, sw, res = checks._sweep_bodies(m, L, P, bodies, None, req, same_z=True)
+    kin, rngd, pairs, _, sw, res = swept._sweep_bodies(m, L, P, bodies, None, req, same_z=True)
     LO, HI, M, G, LB, SM, SG = res
     assert (HI - LO).min() < (HI - LO).max()  # refinement happened
     t = (np.arange(16) + 0.5) / 16
@@ -290,7 +291,7 @@ def test_non_grashof_single_circuit_and_reachable_range(tmp_path):
     P = _pose(L, 1.2, [1])
     res = checks.circuit_check(L, P, "crossed")
     assert res.ok and sorted(map(tuple, res.circuit)) == [(-1,), (1,)]
-    kin = checks._Kin(L, P)
+    kin = kinematic._Kin(L, P)
     rng = checks.motion_range(m, kin, kin.signs_b)
     assert not rng["full"] and len(rng["events"]) == 2
     assert rng["lo"] < kin.theta_b < rng["hi"]
@@ -310,7 +311,7 @@ def test_build_pose_must_be_a_configuration(fourbar, good):
     wrong = dict(P)
     wrong["C"] = (wrong["C"][0] + 1.0, wrong["C"][1])
     with pytest.raises(CheckError, match="not a configuration"):
-        checks._Kin(L, wrong).check_pose(100.0)
+        kinematic._Kin(L, wrong).check_pose(100.0)
 
 
 # ----------------------------------------------------------------------------------------- mesh
