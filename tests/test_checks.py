@@ -177,6 +177,17 @@ def test_swept_passes(fourbar, good):
     assert pin and all(p["certified_min_gap"] == pytest.approx(0.3, abs=1e-9) for p in pin)
 
 
+def test_gap_curve_without_a_swept_result_uses_the_working_range(fourbar, good):
+    """Without a swept result, swept_gap_curve takes the working range from the spec's motion
+    (motion_range) and gives the same curve as with the swept check's range."""
+    m, L, fab, P = fourbar
+    sw = checks.swept_check(m, L, good).to_json()
+    own = checks.swept_gap_curve(m, good)
+    given = checks.swept_gap_curve(m, good, sw)
+    assert own["angle_deg"][[0, -1]] == pytest.approx(sw["range_deg"])
+    assert np.array_equal(own["min_gap"], given["min_gap"]) and np.all(np.isfinite(own["min_gap"]))
+
+
 def test_seeded_two_links_one_layer_collide_in_sweep(fourbar):
     """Ground and coupler share layer 0: clear in the build pose, they collide half way round."""
     m, L, fab, P = fourbar
