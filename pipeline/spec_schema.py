@@ -1,0 +1,461 @@
+"""The structure of a spec file: the pydantic models of the YAML as written (``extra='forbid'``).
+
+Layer 2 of :mod:`pipeline.spec` (see its docstring): keys, types, signs and choices, each refused
+with a one-line message; the models' JSON Schema is the spec's schema (``pipeline schema``). The
+names these models refer to, the geometry and the bed are checked by ``pipeline.spec``'s builder,
+which turns a :class:`SpecFile` into a :class:`pipeline.mechanism.Mechanism`."""
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from typing import Annotated, Any, Callable, Literal, Optional, Union
+
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    WithJsonSchema,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+__all__ = [
+    "SpecFile",
+    "ProcessSpec",
+    "RegionSpec",
+    "FieldSpec",
+    "JointEntry",
+    "LinkEntry",
+    "ConstraintsSpec",
+    "ObjectiveSpec",
+    "MotionSpec",
+    "FabricationSpec",
+    "FabLink",
+    "FabJoint",
+    "REGION_KINDS",
+    "FIELD_KINDS",
+    "PROCESSES",
+    "SHAPE_RTOL",
+    "POSE_RTOL",
+    "NAME_PATTERN",
+]
+
+#: Region kinds accepted under a ``tolerance:`` key (validated in detail by ``make_region``).
+REGION_KINDS = ("box", "circle", "ellipse", "polygon", "points")
+#: Field kinds accepted under ``process.field`` (validated in detail by ``make_field``).
+FIELD_KINDS = ("uniform", "linear", "radial", "grid")
+#: Fabrication processes (their data live under ``templates/``).
+PROCESSES = ("fdm", "sla", "sls", "mjf", "sdm")
+#: A binary link's ``shape`` agrees with its ``length`` when they differ by at most this, relatively.
+SHAPE_RTOL = 1e-9
+#: A drawn ``pose`` keeps every link's joint distances within this relative tolerance.
+POSE_RTOL = 1e-3
+#: Names of the mechanism, joints and links (they end up in file names).
+NAME_PATTERN = r"^[A-Za-z0-9_-]+$"
+_NAME_RE = re.compile(NAME_PATTERN)
+
+
+# ----------------------------------------------------------------------------------------------
+# Messages
+# ----------------------------------------------------------------------------------------------
+
+def _short(v: Any) -> str:
+    """A short, readable rendering of an offending value."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, dict):
+        return "a mapping" if len(repr(v)) > 40 else repr(v)
+    r = repr(v)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def _num(x: float) -> str:
+    return f"{x:g}"
+
+
+def _suggest(word: Any, options: Any) -> str:
+    """``"; did you mean 'x'?"`` for the nearest option, or ``""``."""
+    match = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
+    return f"; did you mean '{match[0]}'?" if match else ""
+
+
+def _unknown(what: str, word: Any, options: Any) -> str:
+    """``unknown joint 'X'`` plus the nearest valid name, if any is close."""
+    return f"unknown {what} {_short(word)}" + _suggest(word, options)
+
+
+def _err(msg: str, *sub: Any) -> PydanticCustomError:
+    """A validation error with our message; ``sub`` extends the field path below the current one."""
+    return PydanticCustomError("spec", "{msg}", {"msg": msg, "sub": tuple(sub)})
+
+
+def _raise(msg: str) -> Any:
+    """Raise our validation error from an expression (for inline validators)."""
+    raise _err(msg)
+
+
+def _fmt_path(parts: Any) -> str:
+    """``('links', 'crank', 'joints', 1)`` -> ``links.crank.joints[1]``."""
+    out = ""
+    for p in parts:
+        if isinstance(p, int) and not isinstance(p, bool):
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + str(p)
+    return out
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+# ----------------------------------------------------------------------------------------------
+# Field types with our messages (the pydantic type behind each gives the JSON Schema)
+# ----------------------------------------------------------------------------------------------
+
+def _number(v: Any) -> float:
+    if not _is_number(v):
+        raise _err(f"expected a number (got {_short(v)})")
+    if not math.isfinite(v):
+        raise _err(f"must be finite (got {_short(v)})")
+    return float(v)
+
+
+def _string(v: Any) -> str:
+    if not isinstance(v, str) or not v:
+        raise _err(f"expected a non-empty string (got {_short(v)})")
+    return v
+
+
+def _boolean(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise _err(f"expected true or false (got {_short(v)})")
+    return v
+
+
+def _pair(v: Any) -> Any:
+    if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(_is_number(x) for x in v):
+        raise _err(f"expected a list of 2 numbers (got {_short(v)})")
+    return v
+
+
+def _mapping(v: Any) -> Any:
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise _err(f"expected a mapping (got {_short(v)})")
+    return v
+
+
+def _named_mapping(what: str, allow_null_values: bool = False) -> Callable[[Any], Any]:
+    """A mapping whose keys are names (of joints, links); null values become ``{}`` if allowed."""
+
+    def check(v: Any) -> Any:
+        if not isinstance(v, dict):
+            raise _err(f"expected a mapping of {what} names (got {_short(v)})")
+        for k in v:
+            if not isinstance(k, str) or not _NAME_RE.match(k):
+                raise _err(f"{what} name {_short(k)} is not a safe name "
+                           f"(letters, digits, '_' and '-' only; quote it if YAML reads it as a number)")
+        if allow_null_values:
+            v = {k: ({} if x is None else x) for k, x in v.items()}
+        return v
+
+    return check
+
+
+def _choice(*options: Any) -> Callable[[Any], Any]:
+    """One of ``options`` (compared strictly: 1 is not true), with the nearest as a suggestion."""
+
+    def check(v: Any) -> Any:
+        for o in options:
+            if type(v) is type(o) and v == o:
+                return v
+        listed = ", ".join(str(o) for o in options)
+        if len(options) == 1:
+            raise _err(f"must be {_short(options[0])} (got {_short(v)})")
+        raise _err(f"must be one of {listed} (got {_short(v)})" + _suggest(v, options))
+
+    return check
+
+
+Num = Annotated[float, BeforeValidator(_number)]
+PosNum = Annotated[float, Field(gt=0), BeforeValidator(_number)]
+NonNegNum = Annotated[float, Field(ge=0), BeforeValidator(_number)]
+Angle180 = Annotated[float, Field(ge=0, le=180), BeforeValidator(_number)]
+Str = Annotated[str, BeforeValidator(_string)]
+Bool = Annotated[bool, BeforeValidator(_boolean)]
+Vec2 = Annotated[tuple[Num, Num], BeforeValidator(_pair)]
+PosVec2 = Annotated[tuple[PosNum, PosNum], BeforeValidator(_pair)]
+OpenMapping = Annotated[dict[str, Any], BeforeValidator(_mapping)]
+
+
+def _region_schema(description: str) -> WithJsonSchema:
+    return WithJsonSchema({"description": description})
+
+
+class _Strict(BaseModel):
+    """Base of the spec models: frozen, unknown keys refused with the valid ones and a suggestion."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if data is None:
+            return {}
+        if not isinstance(data, dict):
+            raise _err(f"expected a mapping (got {_short(data)})")
+        valid = [f.alias or n for n, f in cls.model_fields.items()]
+        for k in data:
+            if k not in valid:
+                raise _err(f"unknown key {_short(k)} (valid: {', '.join(valid)})" + _suggest(k, valid))
+        return data
+
+
+def _exactly_one(model: BaseModel, kinds: tuple[str, ...]) -> str:
+    given = [k for k in kinds if k in model.model_fields_set]
+    if len(given) != 1:
+        got = ", ".join(given) if given else "none"
+        raise _err(f"give exactly one of {', '.join(kinds)} (got {got})")
+    return given[0]
+
+
+# ----------------------------------------------------------------------------------------------
+# The spec file, as written (validated structure; its JSON Schema is the spec's schema)
+# ----------------------------------------------------------------------------------------------
+
+class RegionSpec(_Strict):
+    """A tolerance region relative to the joint's nominal point, in machine axes: exactly one key."""
+
+    box: Annotated[Any, _region_schema("[hx, hy] or {hx, hy, angle_deg}: the +-hx, +-hy rectangle")] = None
+    circle: Annotated[Any, _region_schema("r or {r}")] = None
+    ellipse: Annotated[Any, _region_schema("{a, b, angle_deg}")] = None
+    polygon: Annotated[Any, _region_schema("[[x, y], ...]: simple, containing the nominal point")] = None
+    points: Annotated[Any, _region_schema("[[x, y], ...]: a measured discrete set")] = None
+
+    @model_validator(mode="after")
+    def _one(self) -> "RegionSpec":
+        _exactly_one(self, REGION_KINDS)
+        return self
+
+    def to_obj(self) -> dict[str, Any]:
+        """The YAML value, as :func:`pipeline.regions.make_region` takes it."""
+        kind = _exactly_one(self, REGION_KINDS)
+        return {kind: getattr(self, kind)}
+
+
+class FieldSpec(_Strict):
+    """How regions scale with the joint's position on the bed: exactly one key (default uniform)."""
+
+    uniform: Annotated[Any, _region_schema("{} or null: the same region everywhere")] = None
+    linear: Annotated[Any, _region_schema("{gradient: [gx, gy], origin: [x, y]}: s = 1 + g.(p - origin)")] = None
+    radial: Annotated[Any, _region_schema("{center: [x, y], rate}: s = 1 + rate |p - center|")] = None
+    grid: Annotated[Any, _region_schema("{x: [...], y: [...], sx: [[...]], sy: [[...]]}: bilinear")] = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _uniform_word(cls, data: Any) -> Any:
+        return {"uniform": None} if data == "uniform" else data
+
+    @model_validator(mode="after")
+    def _one(self) -> "FieldSpec":
+        _exactly_one(self, FIELD_KINDS)
+        return self
+
+    def to_obj(self) -> dict[str, Any]:
+        """The YAML value, as :func:`pipeline.fields.make_field` takes it."""
+        kind = _exactly_one(self, FIELD_KINDS)
+        return {kind: getattr(self, kind)}
+
+
+class ProcessSpec(_Strict):
+    """The machine: bed size, default joint-placement region, optional field."""
+
+    bed: PosVec2 = Field(description="build area [X, Y] in mm; origin at a bed corner")
+    tolerance: RegionSpec = Field(description="the default joint-placement region")
+    field: Optional[FieldSpec] = Field(None, description="non-homogeneous machine; default uniform")
+
+
+_PIN_KEYS = ("pin_d", "radial_clearance", "axial_clearance", "cap_d", "cap_thickness")
+_INSERT_KEYS = ("shaft_d", "bushing_od", "bushing_len")
+
+
+class FabJoint(_Strict):
+    """A joint's fabrication: print-in-place pin, or SDM insert. None = the process default."""
+
+    kind: Annotated[Optional[Literal["pin", "insert"]], BeforeValidator(
+        lambda v: v if v is None else _choice("pin", "insert")(v))] = Field(
+        None, description="pin (print in place) | insert (SDM); default from the process")
+    pin_d: Optional[PosNum] = None
+    radial_clearance: Optional[NonNegNum] = Field(None, description="per side, mm")
+    axial_clearance: Optional[NonNegNum] = Field(None, description="between stacked links, mm")
+    cap_d: Optional[PosNum] = None
+    cap_thickness: Optional[PosNum] = None
+    shaft_d: Optional[PosNum] = None
+    bushing_od: Optional[PosNum] = None
+    bushing_len: Optional[PosNum] = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "FabJoint":
+        pins = [k for k in _PIN_KEYS if getattr(self, k) is not None]
+        inserts = [k for k in _INSERT_KEYS if getattr(self, k) is not None]
+        if self.kind == "insert" and pins:
+            raise _err("only for kind 'pin' (kind is 'insert')", pins[0])
+        if self.kind == "pin" and inserts:
+            raise _err("only for kind 'insert' (kind is 'pin')", inserts[0])
+        if self.kind is None and pins and inserts:
+            raise _err(f"mixes pin keys ({', '.join(pins)}) and insert keys ({', '.join(inserts)}); "
+                       "set kind")
+        if self.shaft_d is not None and self.bushing_od is not None and self.bushing_od <= self.shaft_d:
+            raise _err(f"must be > shaft_d {_num(self.shaft_d)} (got {_num(self.bushing_od)})",
+                       "bushing_od")
+        return self
+
+
+class FabLink(_Strict):
+    """Defaults for every link's template; ``params`` are checked later by the template."""
+
+    template: Str = "bar"
+    width: Optional[PosNum] = None
+    thickness: Optional[PosNum] = None
+    params: OpenMapping = Field(default_factory=dict, description="template parameters")
+
+
+def _layers(v: Any) -> Any:
+    if v == "auto":
+        return v
+    if not isinstance(v, dict):
+        raise _err(f"expected 'auto' or a mapping link: layer (got {_short(v)})")
+    for k, x in v.items():
+        if not isinstance(x, int) or isinstance(x, bool):
+            raise _err(f"expected an integer layer (got {_short(x)})", k)
+        if x < 0:
+            raise _err(f"must be >= 0 (got {x})", k)
+    return v
+
+
+class FabricationSpec(_Strict):
+    """The ``fabrication:`` section (issue 4). Process checks are done by the fabrication module."""
+
+    process: Annotated[Literal["fdm", "sla", "sls", "mjf", "sdm"],
+                       BeforeValidator(_choice(*PROCESSES))] = "fdm"
+    link: FabLink = Field(default_factory=FabLink)
+    joint: FabJoint = Field(default_factory=FabJoint)
+    layers: Annotated[Union[Literal["auto"], dict[str, Annotated[int, Field(ge=0)]]],
+                      BeforeValidator(_layers)] = Field(
+        "auto", description="'auto' or a layer number per link, stacked bottom first")
+
+
+class JointEntry(_Strict):
+    """A revolute joint: its own region (else the default) and fabrication override."""
+
+    tolerance: Optional[RegionSpec] = Field(None, description="default: process.tolerance")
+    joint: Optional[FabJoint] = Field(None, description="overrides fabrication.joint")
+
+
+class LinkEntry(_Strict):
+    """A rigid link: its joints and either a length (2 joints) or local joint coordinates."""
+
+    joints: Annotated[list[Str], BeforeValidator(
+        lambda v: v if isinstance(v, list) else _raise(
+            f"expected a list of joint names (got {_short(v)})"))]
+    length: Optional[PosNum] = Field(None, description="binary links: the joint distance")
+    shape: Optional[Annotated[dict[str, Vec2], BeforeValidator(_mapping)]] = Field(
+        None, description="{joint: [x, y]} local coordinates of every joint of the link")
+    template: Optional[Str] = Field(None, description="overrides fabrication.link.template")
+    params: Optional[OpenMapping] = Field(None, description="template parameters for this link")
+
+
+class ConstraintsSpec(_Strict):
+    """Practical constraints on the build pose (angles in degrees, lengths in mm)."""
+
+    min_link_angle_deg: Angle180 = Field(0.0, description="0 folded .. 180 stretched")
+    max_link_angle_deg: Angle180 = 180.0
+    bed_margin: NonNegNum = Field(0.0, description="every joint at least this far inside the bed")
+    min_joint_spacing: NonNegNum = Field(0.0, description="any two joints at least this far apart")
+    layer_non_crossing: Bool = Field(True, description="links sharing a layer may not cross")
+
+    @model_validator(mode="after")
+    def _order(self) -> "ConstraintsSpec":
+        if self.min_link_angle_deg > self.max_link_angle_deg:
+            raise _err(f"must be <= max_link_angle_deg {_num(self.max_link_angle_deg)} "
+                       f"(got {_num(self.min_link_angle_deg)})", "min_link_angle_deg")
+        return self
+
+
+class ObjectiveSpec(_Strict):
+    """What to minimise: sum (paper eq. 6), max, or weighted sum of link variabilities."""
+
+    kind: Annotated[Literal["sum", "max", "weighted"],
+                    BeforeValidator(_choice("sum", "max", "weighted"))] = "sum"
+    weights: Optional[Annotated[dict[str, PosNum], BeforeValidator(_mapping)]] = Field(
+        None, description="only with kind weighted; a link without a weight weighs 1")
+
+    @model_validator(mode="after")
+    def _weights_need_weighted(self) -> "ObjectiveSpec":
+        if self.weights is not None and self.kind != "weighted":
+            raise _err(f"only with kind 'weighted' (kind is '{self.kind}')", "weights")
+        return self
+
+
+def _branch(v: Any) -> Any:
+    if isinstance(v, str):
+        return _choice("open", "crossed")(v)
+    if not isinstance(v, dict):
+        raise _err(f"expected 'open', 'crossed' or a mapping joint: +1|-1 (got {_short(v)})")
+    for k, x in v.items():
+        if not (isinstance(x, int) and not isinstance(x, bool) and x in (1, -1)):
+            raise _err(f"must be +1 or -1 (got {_short(x)})", k)
+    return v
+
+
+class MotionSpec(_Strict):
+    """The working motion: the input link's angle relative to ``relative_to`` about ``joint``."""
+
+    input: Str = Field(description="the input link")
+    range_deg: Optional[Vec2] = Field(None, description="[lo, hi] in degrees; default from kinematics")
+    joint: Optional[Str] = Field(None, description="default: the joint input shares with relative_to")
+    relative_to: Optional[Str] = Field(None, description="default: the ground link")
+
+    @model_validator(mode="after")
+    def _range(self) -> "MotionSpec":
+        if self.range_deg is not None:
+            lo, hi = self.range_deg
+            if not lo < hi:
+                raise _err(f"expected lo < hi (got [{_num(lo)}, {_num(hi)}])", "range_deg")
+            if hi - lo > 360:
+                raise _err(f"spans more than 360 degrees (got [{_num(lo)}, {_num(hi)}])", "range_deg")
+        return self
+
+
+class SpecFile(_Strict):
+    """A planar mechanism of revolute joints and rigid links, and how to build it (units: mm)."""
+
+    model_config = ConfigDict(title="Mechanism spec")
+
+    name: Optional[Annotated[str, Field(pattern=NAME_PATTERN), BeforeValidator(_string)]] = Field(
+        None, description="default: the file stem")
+    units: Annotated[Literal["mm"], BeforeValidator(_choice("mm"))] = Field(
+        description="millimetres, declared")
+    process: ProcessSpec
+    joints: Annotated[dict[str, Optional[JointEntry]], BeforeValidator(_named_mapping("joint", True))] = Field(
+        json_schema_extra={"propertyNames": {"pattern": NAME_PATTERN}})
+    links: Annotated[dict[str, LinkEntry], BeforeValidator(_named_mapping("link"))] = Field(
+        json_schema_extra={"propertyNames": {"pattern": NAME_PATTERN}})
+    ground: Optional[Str] = Field(None, description="default: the link named ground, else the first")
+    constraints: ConstraintsSpec = Field(default_factory=ConstraintsSpec)
+    objective: ObjectiveSpec = Field(default_factory=ObjectiveSpec)
+    branch: Optional[Annotated[Union[Literal["open", "crossed"], dict[str, Literal[1, -1]]],
+                               BeforeValidator(_branch)]] = Field(
+        None, description="'open' | 'crossed' (four-bar) or {joint: +1 | -1} per closing joint")
+    motion: Optional[MotionSpec] = None
+    pose: Optional[Annotated[dict[str, Vec2], BeforeValidator(_mapping)]] = Field(
+        None, description="a pose drawn by the designer: {joint: [x, y]} for every joint")
+    fabrication: FabricationSpec = Field(default_factory=FabricationSpec)
