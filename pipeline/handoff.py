@@ -32,6 +32,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import PipelineError
+from .outputs import load_output_plan, load_output_spec, read_json
 
 __all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "build_plan", "write_build_plan", "region_json", "insert_json",
            "schema_errors", "load_schema"]
@@ -84,20 +85,12 @@ def insert_json(jf: Any | None, n_links: int) -> dict:
 
 
 def _from_dir(d: Path):
-    from .parts import Assembly
-    from .report import _load_spec, _read_json
-
-    pose = _read_json(d / "pose.json")
+    pose = read_json(d / "pose.json")
     if not pose:
         raise PipelineError(f"{d}: no pose.json (build the mechanism first)")
-    manifest = _read_json(d / "manifest.json")
-    mech, _ = _load_spec(d, pose, manifest)
-    asm = None
-    for f in ("plan.json", "assembly.json"):
-        js = _read_json(d / f)
-        if js:
-            asm = Assembly.from_json(js)
-            break
+    manifest = read_json(d / "manifest.json")
+    mech, _ = load_output_spec(d, pose, manifest)
+    asm, _ = load_output_plan(d)
     return mech, pose, asm
 
 

@@ -43,6 +43,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import PipelineError
+from .outputs import load_output_plan as _load_plan, load_output_spec as _load_spec, read_json as _read_json
 
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
 
@@ -133,44 +134,6 @@ def _t(s: Any) -> Cell:
 
 
 # ====================================================================================== inputs
-def _read_json(p: Path) -> dict | None:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _load_spec(d: Path, pose: dict, manifest: dict | None):
-    from .spec import load_spec
-
-    cands = [d / "spec.yaml"]
-    for obj in (manifest or {}, pose):
-        sp = obj.get("spec") or obj.get("spec_path")
-        if isinstance(sp, Mapping):
-            sp = sp.get("path")
-        if sp:
-            cands += [Path(sp), d / sp]
-    name = pose.get("mechanism") or d.name
-    cands += [Path("models") / f"{name}.yaml", d.resolve().parent.parent / "models" / f"{name}.yaml"]
-    for c in cands:
-        if c.is_file():
-            return load_spec(c), c
-    raise PipelineError(f"{d}: cannot find the spec (tried {', '.join(map(str, cands))})")
-
-
-def _load_plan(d: Path):
-    from .parts import Assembly
-
-    for f in ("plan.json", "assembly.json"):
-        js = _read_json(d / f)
-        if js:
-            try:
-                return Assembly.from_json(js), f
-            except (KeyError, TypeError, ValueError):
-                continue
-    return None, None
-
-
 def build_margin(mech, pose: Mapping | None = None) -> float:
     """The bed margin the build optimized with: ``pose.json``'s ``bed_margin_mm`` when recorded, else
     what ``pipeline.build`` passes (the largest link outline radius, so every outline fits on the
