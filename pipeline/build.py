@@ -65,6 +65,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input."""
     from . import fabrication
     from .checks import check_assembly, motion_aware_layers, write_checks
+    from .layers import same_layer_pairs
     from .optimizer import optimize
     from .parts import plan_parts
     from .spec import load_spec
@@ -77,7 +78,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     _check_out(out)
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
-    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
+    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab),
+                    progress=steps.progress("optimize"))
     pose = res.to_json()
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash

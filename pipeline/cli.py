@@ -62,6 +62,7 @@ def _gap(v: float) -> float:
 
 
 def cmd_optimize(args) -> int:
+    from .layers import same_layer_pairs
     from .optimizer import optimize
     from .spec import load_spec
 
@@ -69,7 +70,8 @@ def cmd_optimize(args) -> int:
 
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
-    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
+    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), same_layer=same_layer_pairs(mech),
+                    progress=steps.progress("optimize"))
     js = res.to_json()
     if args.json:
         print(json.dumps(js))

@@ -25,6 +25,7 @@ __all__ = [
     "column_constraints",
     "max_layers_for_height",
     "plan_layers",
+    "same_layer_pairs",
 ]
 
 
@@ -195,3 +196,29 @@ def plan_layers(
         links, conflicts, fixed, max_layers_for_height(fab),
         columns=column_constraints(mech, positions, fab), file=_file(mech),
     )
+
+
+def same_layer_pairs(mech, fab=None) -> list:
+    """Pairs of links the spec puts in one layer (explicit ``fabrication.layers``) that share no joint,
+    as the optimizer's ``same_layer`` data: ``(link_a, link_b, r_a, r_b, clearance)`` with ``r`` the
+    link's largest outline disc radius and the process clearance of ``fab`` (resolved here when not
+    given). Empty with ``layers: auto`` or ``constraints.layer_non_crossing`` off."""
+    fs = getattr(mech, "fabrication", None)
+    layers = getattr(fs, "layers", None)
+    if not isinstance(layers, dict) or not getattr(mech.constraints, "layer_non_crossing", True):
+        return []
+    if fab is None:
+        from .fabrication import resolve
+
+        fab = resolve(mech, check=False)
+    names = list(mech.links)
+    out = []
+    for ia in range(len(names)):
+        for ib in range(ia + 1, len(names)):
+            a, b = names[ia], names[ib]
+            if layers[a] != layers[b] or set(mech.links[a].joints) & set(mech.links[b].joints):
+                continue
+            ra = float(max(fab.links[a].instance.outline.radii))
+            rb = float(max(fab.links[b].instance.outline.radii))
+            out.append((a, b, ra, rb, float(fab.clearance)))
+    return out

@@ -574,7 +574,7 @@ class Result:
         return pose_json(self)
 
 
-def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
+def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=(),
              max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0,
              progress=None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
@@ -582,8 +582,8 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
     the outline's half width so every outline fits). ``same_layer``: [(link_a, link_b, r_a, r_b,
     clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
-    (hulls of discs of radius r at their joints); by default derived from explicit ``fabrication.layers``
-    when ``constraints.layer_non_crossing`` is on. ``progress(best, lower_bound, boxes)`` is called
+    (hulls of discs of radius r at their joints), as data from the caller (the fabrication decides them:
+    :func:`pipeline.layers.same_layer_pairs`); none by default. ``progress(best, lower_bound, boxes)`` is called
     after every round (for progress bars). Raises InfeasibleError when no pose is feasible.
     """
     from .kinematics import Linkage
@@ -593,8 +593,6 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         lk = linkage or _parametrization(mech, Linkage)
     except KinematicsError as err:  # name the file, like every other bad-input message
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
-    if same_layer is None:
-        same_layer = same_layer_pairs(mech)
     P = Problem(mech, lk, margin=margin, same_layer=same_layer)
     all_optima = P.m == 0 and P.uniform
     D = P.D
@@ -745,29 +743,6 @@ def circuit_domains(P: Problem, n: int = 1440):
             lo, hi = P.dlo.copy(), P.dhi.copy()
             lo[1], hi[1] = dom
             out.append((lo, hi))
-    return out
-
-
-def same_layer_pairs(mech, fab=None) -> list:
-    """Pairs of links the spec puts in one layer (explicit ``fabrication.layers``) that share no joint."""
-    fs = getattr(mech, "fabrication", None)
-    layers = getattr(fs, "layers", None)
-    if not isinstance(layers, dict) or not getattr(mech.constraints, "layer_non_crossing", True):
-        return []
-    if fab is None:
-        from .fabrication import resolve
-
-        fab = resolve(mech, check=False)
-    names = list(mech.links)
-    out = []
-    for ia in range(len(names)):
-        for ib in range(ia + 1, len(names)):
-            a, b = names[ia], names[ib]
-            if layers[a] != layers[b] or set(mech.links[a].joints) & set(mech.links[b].joints):
-                continue
-            ra = float(max(fab.links[a].instance.outline.radii))
-            rb = float(max(fab.links[b].instance.outline.radii))
-            out.append((a, b, ra, rb, float(fab.clearance)))
     return out
 
 

@@ -157,3 +157,18 @@ def test_importing_any_module_loads_no_cad_kernel():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT.parent)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_pose_search_knows_nothing_of_processes():
+    """The optimizer, with all it imports, reads no fabrication, layer or CAD module: which links
+    share a layer comes in as data (``optimize(same_layer=...)``)."""
+    g = import_graph()
+    seen, todo = set(), ["pipeline.optimizer"]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += g[m]
+    fab = {m for m in seen if m.startswith(("pipeline.fabrication", "pipeline.layers", "pipeline.parts",
+                                            "pipeline.cad", "pipeline.export"))}
+    assert fab == set()

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from pipeline.errors import InfeasibleError
+from pipeline.layers import same_layer_pairs
 from pipeline.optimizer import TWO_PI, optimize
 from pipeline.spec import load_spec
 
@@ -237,7 +238,9 @@ def test_links_sharing_a_layer_do_not_cross_in_the_pose(tmp_path):
     p = tmp_path / "layers.yaml"
     p.write_text(yaml.safe_dump(raw))
     mech = load_spec(p)
-    res = optimize(mech)
+    pairs = same_layer_pairs(mech)  # the fabrication's data, passed in as pipeline optimize/build do
+    assert {frozenset((a, b)) for a, b, *_ in pairs} == {frozenset(("ground", "coupler")), frozenset(("crank", "rocker"))}
+    res = optimize(mech, same_layer=pairs)
     js = res.to_json()
     c = js["constraints"]["layer_non_crossing"]
     assert c["satisfied"] and c["value"] >= 0
