@@ -1,5 +1,7 @@
-"""Small accessors shared by the modules that accept duck-typed specs (a spec ``Mechanism``, a plain
-object, or a mapping), so tests and tools can pass plain data."""
+"""Small accessors for the fabrication stage, which also accepts plain data: tests and tools give
+``resolve`` a mechanism whose ``fabrication`` section is a mapping (or None). Every other stage
+reads the typed :class:`~pipeline.mechanism.Mechanism` and :class:`~pipeline.parts.Assembly`
+attributes directly."""
 from __future__ import annotations
 
 from typing import Any, Mapping

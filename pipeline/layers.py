@@ -203,9 +203,8 @@ def same_layer_pairs(mech, fab=None) -> list:
     as the optimizer's ``same_layer`` data: ``(link_a, link_b, r_a, r_b, clearance)`` with ``r`` the
     link's largest outline disc radius and the process clearance of ``fab`` (resolved here when not
     given). Empty with ``layers: auto`` or ``constraints.layer_non_crossing`` off."""
-    fs = getattr(mech, "fabrication", None)
-    layers = getattr(fs, "layers", None)
-    if not isinstance(layers, dict) or not getattr(mech.constraints, "layer_non_crossing", True):
+    layers = mech.fabrication.layers
+    if not isinstance(layers, dict) or not mech.constraints.layer_non_crossing:
         return []
     if fab is None:
         from .fabrication import resolve

@@ -102,6 +102,11 @@ class Mechanism(BaseModel):
     joint_fabrication: dict[str, Optional[FabJoint]]  # per-joint overrides as written
     raw: dict[str, Any]
 
+    @property
+    def input_link(self) -> Optional[str]:
+        """``motion.input``: the link whose angle drives the motion, or None without ``motion:``."""
+        return self.motion.input if self.motion is not None else None
+
     def link_pairs(self, link: str) -> list[tuple[str, str, float]]:
         """All joint pairs ``(ji, jj, nominal distance)`` of ``link``."""
         return self.links[link].pairs()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from types import SimpleNamespace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +17,9 @@ from hypothesis import strategies as st
 
 from pipeline.errors import KinematicsError
 from pipeline.kinematics import Linkage, arc_box, grubler
+from pipeline.spec import Motion, load_spec
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
 
 # ----------------------------------------------------------------------------------------------
 # canonical mechanisms
@@ -191,18 +194,17 @@ def test_ternary_links_place_their_third_joint():
     assert [d.joint for d in L.dyads] == ["C", "G"]
 
 
-def test_from_mechanism_duck_typed():
-    mech = SimpleNamespace(
-        links={n: SimpleNamespace(joints=tuple(sh), shape=sh) for n, sh in FOURBAR.items()},
-        ground="ground",
-        joint_names=["A", "B", "C", "D"],
-        motion=SimpleNamespace(input="rocker", range_deg=None),
-    )
+def test_from_mechanism_prefers_the_motion_input():
+    """A spec Mechanism: its joint order, and ``motion.input`` as the input when it can be one."""
+    mech = load_spec(MODELS / "fourbar.yaml")
     L = Linkage.from_mechanism(mech)
-    assert L.joints == ["A", "B", "C", "D"]
-    assert [i.link for i in L.inputs] == ["rocker"]
-    mech2 = SimpleNamespace(links=mech.links, ground="ground", motion=None)
-    assert [i.link for i in Linkage.from_mechanism(mech2).inputs] == ["crank"]
+    assert L.joints == mech.joint_names == ["A", "B", "C", "D"]
+    assert [i.link for i in L.inputs] == ["crank"]
+    rocker = mech.model_copy(update={"motion": Motion(input="rocker", range_deg=None, joint="D",
+                                                       relative_to="ground")})
+    assert [i.link for i in Linkage.from_mechanism(rocker).inputs] == ["rocker"]
+    free = mech.model_copy(update={"motion": None})
+    assert [i.link for i in Linkage.from_mechanism(free).inputs] == ["crank"]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -14,7 +14,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .._access import get as _get
 from .. import clearance as cl
 
 __all__ = ["TOL", "Body", "bodies_of"]
@@ -51,8 +50,8 @@ def _part_links(asm: Any) -> dict[str, str | None]:
     """Link carried by each part: its own, or for an insert the link of its pocket (contacts)."""
     out = {p.name: p.link for p in asm.parts}
     names = set(out)
-    for c in _get(asm, "contacts", []) or []:
-        a, b = _get(c, "a"), _get(c, "b")
+    for c in asm.contacts:
+        a, b = c.a, c.b
         if out.get(a) is None and out.get(b) is not None:
             out[a] = out[b]
         elif out.get(b) is None and out.get(a) is not None:
@@ -86,19 +85,17 @@ class _Rules:
     @classmethod
     def of(cls, asm: Any, clearance: float | None = None, axial: float | None = None) -> "_Rules":
         designed: dict = {}
-        for c in _get(asm, "clearance_pairs", []) or []:
-            designed.setdefault(frozenset((_get(c, "a"), _get(c, "b"))), []).append(c)
-        contacts = {frozenset((_get(c, "a"), _get(c, "b"))) for c in _get(asm, "contacts", []) or []}
-        clr = float(clearance if clearance is not None else _get(asm, "clearance", 0.0) or 0.0)
-        axs = [float(_get(c, "axial")) for cs in designed.values() for c in cs
-               if _get(c, "axial") is not None]
-        ax = float(axial if axial is not None else (min(axs) if axs else
-                                                    (_get(asm, "axial_gap", 0.0) or clr)))
+        for c in asm.clearance_pairs:
+            designed.setdefault(frozenset((c.a, c.b)), []).append(c)
+        contacts = {frozenset((c.a, c.b)) for c in asm.contacts}
+        clr = float(clearance if clearance is not None else asm.clearance)
+        axs = [float(c.axial) for cs in designed.values() for c in cs if c.axial is not None]
+        ax = float(axial if axial is not None else (min(axs) if axs else (asm.axial_gap or clr)))
         fr = fa = 0.0
         try:  # process minima from templates/processes.yaml (data, with sources)
             from ..fabrication import load_processes
 
-            proc = load_processes().get(_get(asm, "process"))
+            proc = load_processes().get(asm.process)
             if proc is not None:
                 fr, fa = float(proc.radial_clearance_min), float(proc.axial_clearance_min)
         except Exception:  # noqa: BLE001 - no process data: designed values only
@@ -116,15 +113,15 @@ class _Rules:
             return 0.0, "contact"
         pairs = self.designed.get(k, [])
         if zsep:
-            ax = [float(_get(c, "axial")) for c in pairs if _get(c, "axial") is not None]
+            ax = [float(c.axial) for c in pairs if c.axial is not None]
             return max(min(ax) if ax else self.axial, self.floor_axial), "axial"
         if in_hole and pairs:
             if centre is not None and len(pairs) > 1:
-                d = [np.hypot(*(np.asarray(_get(c, "center"), float) - centre)) for c in pairs]
+                d = [np.hypot(*(np.asarray(c.center, float) - centre)) for c in pairs]
                 c = pairs[int(np.argmin(d))]
             else:
                 c = pairs[0]
-            return max(float(_get(c, "radial")), self.floor_radial), "radial"
+            return max(float(c.radial), self.floor_radial), "radial"
         return self.clearance, ("radial" if in_hole else "lateral")
 
 

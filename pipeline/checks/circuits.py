@@ -13,7 +13,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._access import get as _get
 from ..errors import CheckError, KinematicsError
 from .bodies import _r
 from .kinematic import _Kin
@@ -100,9 +99,9 @@ def motion_range(mech: Any, kin: "_Kin", signs: np.ndarray) -> dict:
     if possible, else the reachable interval."""
     L = kin.L
     theta_b = kin.theta_b
-    mo = _get(mech, "motion")
+    mo = mech.motion
     if mo is not None:
-        rel = _get(mo, "relative_to")
+        rel = mo.relative_to
         if rel is not None and rel != L.ground:
             raise CheckError(f"motion.relative_to {rel}: only the ground link is supported", rel)
     ri = _reach(kin, signs, theta_b)
@@ -114,7 +113,7 @@ def motion_range(mech: Any, kin: "_Kin", signs: np.ndarray) -> dict:
               "theta_deg": _r(math.degrees(float(e.theta[kin.k])), 6)}
         if ev not in events:
             events.append(ev)
-    rng = _get(mo, "range_deg") if mo is not None else None
+    rng = mo.range_deg if mo is not None else None
     if rng is not None:
         lo, hi = math.radians(rng[0]), math.radians(rng[1])
         if ri.full:

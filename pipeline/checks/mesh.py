@@ -13,7 +13,6 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .._access import get as _get
 from .. import clearance as cl
 from .bodies import _r
 
@@ -56,13 +55,14 @@ def mesh_check(meshes: Mapping[str, Any], chord_error: float, required: float | 
     """Independent mesh confirmation with manifold3d volumes and gaps (see module docstring).
 
     ``required``: one gap for every pair, or ``{frozenset((a, b)): gap}`` with ``"default"``;
-    ``contacts``: pairs exempt from the gap (not from intersection)."""
+    ``contacts``: pairs exempt from the gap (not from intersection), as ``(a, b)`` or
+    :class:`pipeline.parts.Contact`."""
     t0 = time.perf_counter()
     man = {k: _as_manifold(v) for k, v in meshes.items()}
     statuses = {k: str(m.status()) for k, m in man.items()}
     bad = [k for k, m in man.items() if m.is_empty() or "NoError" not in str(m.status())]
     cset = {frozenset(c) if isinstance(c, (tuple, list, frozenset, set))
-            else frozenset((_get(c, "a"), _get(c, "b"))) for c in contacts}
+            else frozenset((c.a, c.b)) for c in contacts}
     names = list(man)
     out = []
     for i in range(len(names)):

@@ -111,11 +111,11 @@ def motion_aware_layers(mech: Any, positions: Mapping[str, Sequence[float]], fab
         mech, positions, fab, linkage=L, branches=branches, motion=motion)
     cols = swept_columns(mech, positions, fab, linkage=L, branches=branches, motion=motion)
     links = list(mech.links)
-    g = getattr(mech, "ground", None)
+    g = mech.ground
     if g in links:
         links.remove(g)
         links.insert(0, g)
-    fixed = fab.layers if isinstance(getattr(fab, "layers", None), dict) else None
-    file = str(getattr(mech, "source", None) or getattr(mech, "name", "<spec>"))
+    fixed = fab.layers if isinstance(fab.layers, dict) else None
+    file = str(mech.source)
     return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file)
 

@@ -12,7 +12,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._access import get as _get
 from ..errors import CheckError, PipelineError
 from .bodies import _Rules
 from .circuits import CircuitResult, circuit_check
@@ -28,9 +27,9 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
                    working_branch: Any = "spec", n0: int = 64) -> dict:
     """Static, circuit and swept checks (and mesh checks when ``meshes`` are given): one dict."""
     st = static_check(asm)
-    wb = _get(mech, "branch") if working_branch == "spec" else working_branch
+    wb = mech.branch if working_branch == "spec" else working_branch
     try:
-        circ = (circuit_check(linkage, asm.joints, wb, _get(_get(mech, "motion"), "input"))
+        circ = (circuit_check(linkage, asm.joints, wb, mech.input_link)
                 if linkage.n_inputs else CircuitResult(True, [], [], [], [], None, [[]],
                                                        "no motion (mobility 0)"))
         circ_js = circ.to_json()
@@ -47,9 +46,9 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
         rules = _Rules.of(asm)
         req = {"default": min(rules.clearance, rules.axial)}
         for key, cs in rules.designed.items():
-            req[key] = min(min(float(_get(c, "radial")), float(_get(c, "axial") or _get(c, "radial")))
+            req[key] = min(min(float(c.radial), float(c.axial or c.radial))
                            for c in cs)
-        ms = mesh_check(meshes, float(asm.chord_error), req, _get(asm, "contacts", []))
+        ms = mesh_check(meshes, float(asm.chord_error), req, asm.contacts)
         out["mesh"] = ms.to_json()
         ok = ok and ms.verdict
     out["verdict"] = "pass" if ok else "fail"

@@ -28,7 +28,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._access import get as _get
 from .. import clearance as cl
 from ..errors import CheckError
 from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of
@@ -244,7 +243,7 @@ def _sweep_bodies(mech: Any, linkage: Any, pose_bed: Mapping[str, Sequence[float
                   bodies_bed: list[Body], rules: _Rules | None, required: float | None,
                   branches: Any = None, motion: Any = None, n0: int = 64,
                   min_step: float = 1e-7, same_z: bool = False, tol: float = TOL):
-    kin = _Kin(linkage, pose_bed, _get(_get(mech, "motion"), "input"))
+    kin = _Kin(linkage, pose_bed, mech.input_link)
     scale = _scale(bodies_bed)
     tol = tol * scale if tol == TOL else tol
     kin.check_pose(scale)

@@ -6,7 +6,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._access import get as _get
 from . import branches as _branches
 from . import circuits as _circuits
 from . import intervals as _intervals
@@ -56,14 +55,14 @@ class Linkage:
 
     @classmethod
     def from_mechanism(cls, mech: Any, **kw) -> "Linkage":
-        """Build from a spec ``Mechanism`` (duck-typed: ``links[name].shape``, ``ground``, optional
-        ``joint_names`` and ``motion.input``)."""
-        links = {name: dict(_get(ls, "shape")) for name, ls in _get(mech, "links").items()}
-        kw.setdefault("joint_order", _get(mech, "joint_names"))
-        inp = _get(_get(mech, "motion"), "input")
+        """Build from a spec :class:`~pipeline.mechanism.Mechanism`: its links' shapes, ground and
+        joint order, with ``motion.input`` (when given) preferred as the input."""
+        links = {name: dict(ls.shape) for name, ls in mech.links.items()}
+        kw.setdefault("joint_order", mech.joint_names)
+        inp = mech.input_link
         if inp is not None and "prefer_inputs" not in kw:
             kw["prefer_inputs"] = [inp]
-        return cls(links, _get(mech, "ground"), **kw)
+        return cls(links, mech.ground, **kw)
 
     # -- structure (read from the topology) --------------------------------------------------
     ground = property(lambda self: self.topology.ground, doc="Name of the ground link.")
