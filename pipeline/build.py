@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import jsonio
 from .errors import CheckError, PipelineError
 
 __all__ = ["build", "BuildSummary", "StepTimer"]
@@ -79,6 +80,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
     pose = res.to_json()
+    search_times = jsonio.pop_timings(pose)
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash
     pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
@@ -110,6 +112,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
         write_checks(tmp, result)
         _handoff_and_report(tmp, steps, mech, pose, asm, fab)
+        jsonio.add_timings(tmp, "pose.json", search_times)
+        jsonio.add_timings(tmp, "steps", steps.timings)
         manifest = _final_manifest(asm, tmp, mech.name)
         ok = result["verdict"] == "pass"
         if ok or allow_interference:
@@ -144,7 +148,7 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     from .export.files import FileSet
 
     fs = FileSet(d)
-    fs.written = sorted(p for p in d.rglob("*") if p.is_file() and p.name != "manifest.json")
+    fs.written = mf.listed(d)
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man

@@ -58,7 +58,7 @@ import numpy as np
 
 from ._access import get as _get
 from .parts import rigid_fit
-from . import clearance as cl
+from . import clearance as cl, jsonio
 from .errors import CheckError, KinematicsError, PipelineError
 
 __all__ = [
@@ -1047,15 +1047,14 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
 
 
 def checks_json(result: Mapping) -> str:
-    return json.dumps(result, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    return jsonio.dumps(result, indent=1, default=str)
 
 
 def write_checks(out_dir: str | Path, result: Mapping) -> Path:
-    path = Path(out_dir) / "checks.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(checks_json(result))
-    tmp.replace(path)
-    return path
+    """``checks.json`` without run times (those go to ``timings.json``, see :mod:`pipeline.jsonio`)."""
+    result = json.loads(checks_json(result))
+    jsonio.add_timings(out_dir, "checks.json", jsonio.pop_timings(result))
+    return jsonio.write_json(Path(out_dir) / "checks.json", result)
 
 
 def _read_json(path: Path) -> dict:

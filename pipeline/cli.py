@@ -9,6 +9,7 @@ import json
 import sys
 from pathlib import Path
 
+from . import jsonio
 from .errors import PipelineError
 
 __all__ = ["main"]
@@ -72,7 +73,7 @@ def cmd_optimize(args) -> int:
     res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
     js = res.to_json()
     if args.json:
-        print(json.dumps(js))
+        print(jsonio.dumps(js, indent=None))
         return 0
     if not args.quiet:
         print(summary_text(js))
@@ -114,7 +115,7 @@ def cmd_check(args) -> int:
 
     result = run_checks(args.dir)
     if not args.quiet:
-        print(result.text if hasattr(result, "text") else json.dumps(result, indent=1))
+        print(result.text if hasattr(result, "text") else jsonio.dumps(result, indent=1, default=str))
     verdict = result.verdict if hasattr(result, "verdict") else result.get("verdict")
     return 0 if verdict in (True, "pass", "ok") else 1
 

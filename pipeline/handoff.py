@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import jsonio
 from .errors import PipelineError
 
 __all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "build_plan", "write_build_plan", "region_json", "insert_json",
@@ -184,7 +185,7 @@ def write_build_plan(out_dir: str | Path, plan: Mapping | None = None) -> Path:
     plan = plan if plan is not None else build_plan(d)
     path = d / "build_plan.json"
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(plan, indent=1, allow_nan=False) + "\n")
+    tmp.write_text(jsonio.dumps(plan, indent=1, allow_nan=False) + "\n")
     tmp.replace(path)
     return path
 

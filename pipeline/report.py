@@ -42,6 +42,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import jsonio
 from .errors import PipelineError
 
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
@@ -333,20 +334,27 @@ def _margin(c: Mapping) -> float | None:
 
 
 def _file_rows(d: Path, manifest: dict | None, N: _Numbers, extra: Sequence[str]) -> list[list[Cell]]:
+    """One row per file of the finished output. The report is written before the final manifest,
+    so "listed in" follows the rule that manifest applies (:func:`pipeline.export.manifest.listed`):
+    every file but manifest.json, hashed except the UNHASHED ones (run times). Sizes and hashes of
+    the report's own pages are not shown (they would have to contain themselves)."""
+    from .export.manifest import UNHASHED, listed
+
     files = (manifest or {}).get("files") or {}
-    names = sorted({p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file() and not p.name.endswith(".tmp")}
-                   | set(extra))
+    hashed = {p.relative_to(d).as_posix() for p in listed(d)} | set(extra)
+    names = sorted(hashed | {k for k in UNHASHED if (d / k).is_file()} | {"manifest.json"})
     rows = []
     for rel in names:
         p = d / rel
         ent = files.get(rel) if isinstance(files, Mapping) else None
-        size = p.stat().st_size if p.exists() else None
-        sha = (ent or {}).get("sha256") if isinstance(ent, Mapping) else None
-        if sha is None and p.exists() and size is not None and size < 50_000_000 and rel not in extra:
+        own = rel in extra or rel == "manifest.json" or rel in UNHASHED
+        size = p.stat().st_size if p.exists() and not own else None
+        sha = (ent or {}).get("sha256") if isinstance(ent, Mapping) and not own else None
+        if sha is None and not own and p.exists() and size is not None and size < 50_000_000:
             sha = hashlib.sha256(p.read_bytes()).hexdigest()
+        where = ("manifest" if rel in hashed else "manifest, not hashed" if rel in UNHASHED else "-")
         rows.append([Cell(rel, href=rel), _t(_describe(rel)), _t("-" if size is None else f"{size:,} B"),
-                     _t((sha or "-")[:16] + ("..." if sha else "")),
-                     _t("manifest" if ent else ("this report" if rel in extra else "-"))])
+                     _t((sha or "-")[:16] + ("..." if sha else "")), _t(where)])
     return rows
 
 
@@ -357,7 +365,8 @@ def _describe(rel: str) -> str:
              "checks.json": "clearance and interference checks", "plan.json": "2.5D plan of the parts",
              "assembly.json": "2.5D plan of the parts", "spec.yaml": "the spec it was built from",
              "build_plan.json": "SDM planner hand-off (insertion order, machine coordinates)",
-             "report.html": "this report", "report.md": "this report (Markdown)"}
+             "report.html": "this report", "report.md": "this report (Markdown)",
+             "timings.json": "run times of the build steps and checks (differ from run to run)"}
     if n in known:
         return known[n]
     if rel.startswith("parts/") and ext == "stl":
@@ -429,8 +438,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     ]
     srch = pose.get("search") or {}
     if srch:
-        rows.append([_t("search"), _t(f"{srch.get('boxes', '-')} boxes, {float(srch.get('seconds', 0)):.3f} s, "
-                                      f"{srch.get('branch_sets', '-')} branch combination(s)")])
+        rows.append([_t("search"), _t(f"{srch.get('boxes', '-')} boxes, "
+                                      f"{srch.get('branch_sets', '-')} branch combination(s) (run times: timings.json)")])
     rows.insert(5, [_t("rotation psi (deg)"), N.cell("pose.psi_deg", ps.get("psi_deg"), 6)])
     for k, (inp, v) in enumerate((ps.get("inputs_deg") or {}).items()):
         rows.insert(6 + k, [_t(f"input {inp} (deg)"), N.cell(f"pose.inputs_deg.{inp}", v, 6)])
@@ -597,8 +606,9 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     S = Section("files", "Files")
     S.blocks.append(Table(["file", "what", "size", "sha256", "listed in"],
                           _file_rows(d, manifest, N, ["report.html", "report.md"]),
-                          "Every file in the directory; sizes and hashes from manifest.json where listed "
-                          "(the report's own files change when it is rewritten and carry none)."))
+                          "Every file in the directory; sizes and hashes as manifest.json lists them (the report's "
+                          "own pages, manifest.json and timings.json carry none: they cannot hash themselves, "
+                          "or differ from run to run)."))
     sections.append(S)
     tm["document"] = time.perf_counter() - t0
     return Document(f"{name}: build report", sections, N.map)
@@ -778,7 +788,7 @@ def to_html(doc: Document, img_dir: Path) -> str:
             elif isinstance(b, list):
                 out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in b) + "</ul>")
         out.append("</section>")
-    nums = json.dumps(doc.numbers, indent=1, allow_nan=False, default=str).replace("</", "<\\/")
+    nums = jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str).replace("</", "<\\/")
     out.append(f'<script type="application/json" id="numbers">{nums}</script>')
     out.append("</body></html>")
     return "\n".join(out) + "\n"
@@ -813,7 +823,7 @@ def to_markdown(doc: Document) -> str:
             elif isinstance(b, list):
                 out += [f"- {x}" for x in b] + [""]
     out += ["## Numbers (machine-readable)", "", "```json",
-            json.dumps(doc.numbers, indent=1, allow_nan=False, default=str), "```", ""]
+            jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str), "```", ""]
     return "\n".join(out)
 
 

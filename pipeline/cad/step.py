@@ -3,14 +3,16 @@
 Reproducible: the same solids give the same bytes. The header's time stamp is fixed, and the
 presentation blocks (one ``MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION`` per part, with
 its styled items and colours), which OCCT's ``STEPCAFControl_Writer`` registers by iterating a map
-keyed by shape pointers (an order that changes from run to run), are put back in part order before
-the file is written.
+keyed by shape pointers (an order that changes from run to run), are put in a fixed order and
+renumbered (:func:`canonical_presentation`).
 """
 from __future__ import annotations
 
+import re
+from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["write_step", "STEP_TIMESTAMP", "STEP_SCHEMA"]
+__all__ = ["write_step", "canonical_presentation", "STEP_TIMESTAMP", "STEP_SCHEMA"]
 
 STEP_TIMESTAMP = "2000-01-01T00:00:00"
 """The header's FILE_NAME time stamp (fixed, so two writes of one assembly are byte-identical)."""
@@ -53,35 +55,64 @@ def _document(solids: Sequence[Any], label: str):
     return doc
 
 
-def _presentation_in_part_order(model) -> None:
-    """Re-add the model's presentation blocks in a fixed order: everything before the first
-    presentation representation as it was (deterministic), then each presentation representation
-    with what it references, sorted by the model numbers of its context and of its styled items' targets."""
-    from OCP.StepVisual import StepVisual_MechanicalDesignGeometricPresentationRepresentation as MDGPR
+_ENTITY = re.compile(r"#(\d+)\s*=\s*((?:[^;']|'(?:[^']|'')*')*);")
+_STRING_OR_REF = re.compile(r"'(?:[^']|'')*'|#(\d+)")
 
-    n = model.NbEntities()
-    ents = [model.Value(i) for i in range(1, n + 1)]
-    pres = [(i, e) for i, e in enumerate(ents) if e.IsKind(MDGPR.get_type_descriptor_s())]
+
+def _refs(body: str) -> list[int]:
+    return [int(m.group(1)) for m in _STRING_OR_REF.finditer(body) if m.group(1)]
+
+
+def canonical_presentation(text: str) -> str:
+    """The same STEP file with its presentation tail in a fixed order.
+
+    OCCT writes the product structure and geometry first (in a deterministic order), then one
+    ``MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION`` block per part with the styled items
+    and colours it references, in the iteration order of a map keyed by shape pointers. Here those
+    blocks are sorted by what they reference in the fixed part (the context, then the styled
+    items' targets) and renumbered depth-first from the first block's number; the fixed part is
+    kept byte for byte."""
+    start = text.index("DATA;")
+    end = text.rindex("ENDSEC;")
+    ents = {int(m.group(1)): m.group(2) for m in _ENTITY.finditer(text, start, end)}
+    pres = sorted(n for n, body in ents.items()
+                  if body.lstrip().startswith("MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION"))
     if len(pres) < 2:
-        return
-    first = min(i for i, _ in pres)
+        return text
+    first = pres[0]
+    tail = {n: re.sub(r"\n\s*", "", body) for n, body in ents.items() if n >= first}
 
-    number = {e: i + 1 for i, e in enumerate(ents)}  # OCP keeps one Python object per entity
+    def key(n):
+        refs = _refs(tail[n])
+        head = [r for r in refs if r < first]
+        items = [t for r in refs if r >= first for t in _refs(tail[r]) if t < first]
+        return (head, items)
 
-    def key(e):
-        items = [e.ItemsValue(k) for k in range(1, e.NbItems() + 1)]
-        return (number.get(e.ContextOfItems(), 0),
-                [number.get(it.Item(), 0) if hasattr(it, "Item") else 0 for it in items])
+    new: dict[int, int] = {}
 
-    order = sorted((e for _, e in pres), key=key)
-    model.ClearEntities()
-    for e in ents[:first]:
-        model.AddEntity(e)
-    for e in order:
-        model.AddWithRefs(e)
-    if model.NbEntities() != n:
-        raise RuntimeError(f"STEP: re-ordering the presentation changed the entity count ({n} -> "
-                           f"{model.NbEntities()})")
+    def visit(n):  # depth first, references in the order written
+        stack = [n]
+        while stack:
+            k = stack.pop()
+            if k in new or k < first:
+                continue
+            new[k] = first + len(new)
+            stack.extend(reversed([r for r in _refs(tail[k]) if r >= first]))
+
+    for n in sorted(pres, key=key):
+        visit(n)
+    for n in sorted(tail):  # anything no presentation block references keeps its relative order
+        visit(n)
+
+    def renumber(body: str) -> str:
+        return _STRING_OR_REF.sub(lambda m: f"#{new[int(m.group(1))]}" if m.group(1) and int(m.group(1)) >= first
+                                  else m.group(0), body)
+
+    cut = _ENTITY.search(text, start, end)
+    while int(cut.group(1)) != first:
+        cut = _ENTITY.search(text, cut.end(), end)
+    lines = [f"#{new[n]} = {renumber(body)};" for n, body in sorted(tail.items(), key=lambda kv: new[kv[0]])]
+    return text[:cut.start()] + "\n".join(lines) + "\n" + text[end:]
 
 
 def write_step(solids: Sequence[Any], label: str, path: str) -> None:
@@ -118,6 +149,11 @@ def write_step(solids: Sequence[Any], label: str, path: str) -> None:
     header.SetOriginatingSystem(TCollection_HAsciiString("pipeline (OCCT STEPCAFControl_Writer)"))
     if not writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
         raise RuntimeError(f"STEP: transferring {label} failed")
-    _presentation_in_part_order(writer.Writer().Model())
-    if writer.Write(str(path)) != IFSelect_ReturnStatus.IFSelect_RetDone:
-        raise RuntimeError(f"STEP: writing {path} failed")
+    tmp = Path(path).with_name(Path(path).name + ".occt")
+    try:
+        if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
+            raise RuntimeError(f"STEP: writing {path} failed")
+        text = tmp.read_text(encoding="latin-1")
+    finally:
+        tmp.unlink(missing_ok=True)
+    Path(path).write_text(canonical_presentation(text), encoding="latin-1")

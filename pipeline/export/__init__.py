@@ -6,10 +6,10 @@ error, and shared by the mesh formats.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from .. import jsonio
 from . import glb, manifest, step, stl, threemf
 from .files import FileSet
 
@@ -53,11 +53,11 @@ def write_all(
                       for p in assembly.parts}
         for fmt in formats or list(WRITERS):
             WRITERS[fmt](assembly, solids, meshes, files, name)
-        files.write_bytes(PLAN_FILE, (json.dumps(assembly.to_json(), indent=1) + "\n").encode())
+        files.write_bytes(PLAN_FILE, (jsonio.dumps(assembly.to_json(), indent=1) + "\n").encode())
         for fname, obj in (extra_json or {}).items():
             if Path(fname).name != fname or fname == "manifest.json":
                 raise ValueError(f"extra_json: {fname!r} must be a plain file name")
-            files.write_bytes(fname, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
+            files.write_bytes(fname, (jsonio.dumps(obj, indent=2) + "\n").encode())
         man = manifest.build_manifest(assembly, files, name)
         manifest.write(man, files)
         return man
@@ -65,12 +65,3 @@ def write_all(
         files.rollback()
         raise
 
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -6,12 +6,12 @@ Written directly (JSON + one binary buffer, deterministic) to keep trimesh out o
 """
 from __future__ import annotations
 
-import json
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from .. import jsonio
 from .files import FileSet
 
 __all__ = ["write", "glb_bytes"]
@@ -62,7 +62,7 @@ def glb_bytes(objects: list[tuple[str, tuple, np.ndarray, np.ndarray]]) -> bytes
         "bufferViews": views,
         "buffers": [{"byteLength": len(blob)}],
     }
-    js = json.dumps(doc, separators=(",", ":")).encode()
+    js = jsonio.dumps(doc, indent=None, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(blob)
     return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(js), b"JSON") + js

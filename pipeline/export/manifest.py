@@ -2,16 +2,29 @@
 spec hash."""
 from __future__ import annotations
 
-import json
 import platform
 from importlib import metadata
 from pathlib import Path
 
+from .. import jsonio
 from .files import FileSet, sha256
 
-__all__ = ["PACKAGES", "versions", "build_manifest", "write"]
+__all__ = ["PACKAGES", "UNHASHED", "versions", "listed", "build_manifest", "write"]
 
 PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
+
+
+UNHASHED = {jsonio.TIMINGS_FILE: "run times; the only file that differs between two builds of one spec"}
+"""Files of an output directory the manifest names but does not hash (they are not reproducible)."""
+
+
+def listed(root: Path) -> list[Path]:
+    """The files a finished output's manifest lists with their sha256: every file under ``root``
+    except ``manifest.json`` itself, the ``UNHASHED`` ones and temporary files."""
+    root = Path(root)
+    return sorted(p for p in root.rglob("*") if p.is_file() and p.name != "manifest.json"
+                  and p.relative_to(root).as_posix() not in UNHASHED
+                  and not p.name.endswith((".tmp", ".part")))
 
 
 def versions() -> dict[str, str | None]:
@@ -41,8 +54,10 @@ def build_manifest(assembly, files: FileSet, name: str) -> dict:
         "height_mm": assembly.height,
         "versions": versions(),
         "files": entries,
+        "reproducible": "every file in 'files' is byte-identical for the same spec and versions",
+        "unhashed": {k: v for k, v in UNHASHED.items() if (files.root / k).is_file()},
     }
 
 
 def write(manifest: dict, files: FileSet) -> Path:
-    return files.write_bytes("manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
+    return files.write_bytes("manifest.json", (jsonio.dumps(manifest, indent=2) + "\n").encode())

@@ -1,0 +1,95 @@
+"""Every JSON file the pipeline writes goes through :func:`dumps`: one encoder, one number format.
+
+Floats are written with ``SIGNIFICANT`` (12) significant digits, which keeps every value honest (far
+below any tolerance the pipeline reports, 1e-9 mm at 100 mm) and removes the noise that binary
+arithmetic on spec values leaves in the last digits (``29.999999999999996`` is written ``30.0``,
+``0.022500000000000853`` as ``0.0225``). numpy scalars and arrays become plain numbers and lists.
+
+Run times do not belong in the reproducible files: :func:`pop_timings` takes them out of a
+result, and :func:`add_timings` collects them in ``timings.json`` (``TIMINGS_FILE``), the one file
+of an output directory that differs between two builds of the same spec.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+__all__ = ["SIGNIFICANT", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
+
+SIGNIFICANT = 12
+TIMINGS_FILE = "timings.json"
+_TIME_KEYS = ("seconds",)
+
+
+def _float(x: float) -> float:
+    if not math.isfinite(x) or x == 0.0:
+        return x
+    return float(f"{x:.{SIGNIFICANT}g}")
+
+
+def clean(obj: Any, default: Callable[[Any], Any] | None = None) -> Any:
+    """A copy of ``obj`` with floats rounded to ``SIGNIFICANT`` digits and numpy values made plain;
+    ``default`` converts any other object (else TypeError)."""
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (str, int)):
+        return obj
+    if isinstance(obj, float):
+        return _float(obj)
+    if isinstance(obj, Mapping):
+        return {k if isinstance(k, str) else str(k): clean(v, default) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v, default) for v in obj]
+    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist):
+        return clean(tolist(), default)
+    if isinstance(obj, Path):
+        return str(obj)
+    if default is not None:
+        return clean(default(obj))
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def dumps(obj: Any, indent: int | None = 1, default: Callable[[Any], Any] | None = None, **kw) -> str:
+    """JSON text of ``obj`` through :func:`clean` (``kw`` as for :func:`json.dumps`)."""
+    return json.dumps(clean(obj, default), indent=indent, **kw)
+
+
+def write_json(path: Path | str, obj: Any, indent: int | None = 1, **kw) -> Path:
+    """Write ``obj`` to ``path`` atomically (a temporary name beside it, then a rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(dumps(obj, indent=indent, **kw) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def pop_timings(obj: Any, _prefix: str = "") -> dict[str, float]:
+    """Remove every run-time entry (key ``seconds``) from the nested dicts of ``obj`` in place;
+    return them as ``{dotted.path: seconds}``."""
+    out: dict[str, float] = {}
+    if isinstance(obj, dict):
+        for k in list(obj):
+            path = f"{_prefix}{k}"
+            if k in _TIME_KEYS and isinstance(obj[k], (int, float)):
+                out[path] = float(obj.pop(k))
+            else:
+                out.update(pop_timings(obj[k], path + "."))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out.update(pop_timings(v, f"{_prefix}{i}."))
+    return out
+
+
+def add_timings(out_dir: Path | str, section: str, timings: Mapping[str, float]) -> Path:
+    """Merge ``timings`` into ``out_dir/timings.json`` under ``section`` (replacing that section)."""
+    path = Path(out_dir) / TIMINGS_FILE
+    doc: dict = {}
+    if path.is_file():
+        try:
+            doc = json.loads(path.read_text())
+        except ValueError:
+            doc = {}
+    doc.setdefault("note", "run times in seconds; the only file that differs between two builds of one spec")
+    doc[section] = dict(timings)
+    return write_json(path, doc)
