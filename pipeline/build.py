@@ -186,11 +186,18 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         v = d.get("min_gap")
         return f"{v:.4f} mm ({d.get('a')}-{d.get('b')})" if v is not None else "n/a"
 
+    files = manifest.get("files") or {}
+    top = sorted({f for f in files if "/" not in f} | {"manifest.json"} | set(manifest.get("unhashed") or {}))
+    subdirs = sorted({f.split("/", 1)[0] for f in files if "/" in f})
+    top += [f"{s}/ ({sum(f.startswith(s + '/') for f in files)} files)" for s in subdirs]
+    cs = (checks.get("static") or {}).get("contacts") or {}
+    contacts = (f"; designed contacts: {cs['pairs']} insert-pocket pairs "
+                f"{'seated' if cs.get('seated') else 'NOT seated'}" if cs.get("pairs") else "")
     lines = [
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
-        f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
-        f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
+        f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
+        f"  files: {', '.join(top)}",
     ]
     if (out / "report.html").exists():
         lines.append(f"  report: {out / 'report.html'}")

@@ -224,6 +224,20 @@ class PairCheck:
                 **({"measured": {k: _r(v) for k, v in self.measured.items()}} if self.measured else {})}
 
 
+def worst_gap(pairs, kind, margin):
+    """The pair with the smallest margin among the gaps: designed contacts (an SDM insert seated in
+    its pocket, gap 0 by design) are not gaps and are summarised by :func:`contacts_summary`."""
+    gaps = [p for p in pairs if kind(p) != "contact"]
+    return min(gaps, key=margin) if gaps else None
+
+
+def contacts_summary(pairs: list[dict]) -> dict:
+    """``{pairs, seated, names}`` of the designed-contact pairs (seated: none intersects or fails)."""
+    cs = [p for p in pairs if p.get("kind") == "contact"]
+    return {"pairs": len(cs), "seated": all(p.get("ok") and not p.get("intersects") for p in cs),
+            "names": [f"{p['a']}-{p['b']}" for p in cs]}
+
+
 def _r(x: float | None, nd: int = 9):
     if x is None:
         return None
@@ -246,6 +260,7 @@ class StaticResult:
         return {"verdict": "pass" if self.verdict else "fail", "pairs_checked": len(self.pairs),
                 "worst": self.worst.to_json() if self.worst else None,
                 "failures": [p.to_json() for p in self.failures],
+                "contacts": contacts_summary([p.to_json() for p in self.pairs]),
                 "pairs": [p.to_json() for p in self.pairs], "seconds": round(self.seconds, 4)}
 
 
@@ -290,7 +305,7 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
             inter = g < -tol
             out.append(PairCheck(names[i], names[j], rules.kind(names[i], names[j]), g, req, m,
                                  comp, idx, inter, (m >= -tol) and not inter, measured))
-    worst = min(out, key=lambda p: p.margin) if out else None
+    worst = worst_gap(out, lambda p: p.kind, lambda p: p.margin)
     return StaticResult(out, all(p.ok for p in out), worst, time.perf_counter() - t0)
 
 
@@ -541,6 +556,7 @@ class SweptResult:
                 "resolution_deg": {"min_step": _r(self.step_deg[0], 9),
                                    "max_step": _r(self.step_deg[1], 9)},
                 "events": self.events, "worst": self.worst, "failures": self.failures,
+                "contacts": contacts_summary(self.pairs),
                 "pairs": self.pairs, "pairs_constant_or_axial": self.static_certified,
                 "seconds": round(self.seconds, 4)}
 
@@ -791,7 +807,7 @@ def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
     recs = []
     for r in agg.values():
         recs.append({k: (_r(v) if isinstance(v, float) else v) for k, v in r.items()})
-    worst = min(recs, key=lambda r: r["margin"]) if recs else None
+    worst = worst_gap(recs, lambda r: r.get("kind"), lambda r: r["margin"])
     steps = HI - LO
     return SweptResult((math.degrees(rngd["lo"]), math.degrees(rngd["hi"])), rngd["full"],
                        rngd["source"], signs, names, recs, all(r["ok"] for r in recs), worst,
@@ -1239,13 +1255,15 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
         key = f"{sp.part_a}-{sp.part_b}"
         g = G[p] - sp.req_xy  # margin of this prism pair
         if key not in per:
-            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy}
+            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy,
+                        "kind": rules.kind(sp.part_a, sp.part_b)}
         else:
             better = g < per[key]["margin"]
             per[key]["gap"] = np.where(better, G[p], per[key]["gap"])
             per[key]["margin"] = np.minimum(per[key]["margin"], g)
-    allg = np.min([v["gap"] for v in per.values()], axis=0)
-    reqs = sorted({round(float(v["required"]), 9) for v in per.values()})
+    gaps = [v for v in per.values() if v["kind"] != "contact"] or list(per.values())  # contacts are no gaps
+    allg = np.min([v["gap"] for v in gaps], axis=0)
+    reqs = sorted({round(float(v["required"]), 9) for v in gaps})
     b = math.degrees(kin.theta_b)
     lo_d, hi_d = math.degrees(lo), math.degrees(hi)
     b = lo_d + (b - lo_d) % 360.0 if hi_d - lo_d >= 360 - 1e-9 else b

@@ -42,6 +42,12 @@ __all__ = [
 ]
 
 DPI = 100
+
+CONSTANT_PAIR_STYLE = {  # pair kind (checks' rules) -> (legend words, colour)
+    "designed": ("joint gaps (pin/shaft in bore/bushing)", "0.55"),
+    "contact": ("contacts (insert in its pocket)", "C5"),
+    "other": ("pairs fixed to each other", "C8"),
+}
 TWO_PI = 2.0 * math.pi
 
 
@@ -156,7 +162,8 @@ def plot_variability(curves: Sequence[dict], path: Path, title: str = "") -> Pat
             ax.plot(x, c["total"], color="k", lw=1.6, label="link total")
         else:
             ax.plot(x, c["total"], color="C0", lw=1.6, label="exact Dmax - Dmin")
-            ax.plot(x, c["first_order"], color="0.5", lw=0.9, ls=":", label="first order w_i + w_j")
+            ax.plot(x, c["first_order"], color="C1", lw=1.4, ls=(0, (2, 2)), zorder=3,
+                    label="first order w_i + w_j")
         ax.axvline(c["chosen_deg"], color="C3", lw=1.0, ls="--")
         ax.plot([c["chosen_deg"]], [c["chosen_value"]], "o", color="C3", ms=6,
                 label=f"chosen {c['chosen_deg']:.2f} deg: {c['chosen_value']:.5f} mm")
@@ -385,31 +392,37 @@ def gap_curve(checks: Mapping | None, *, mech: Any = None, assembly: Any = None,
 def plot_clearance(curve: Mapping, path: Path, *, worst: Mapping | None = None, title: str = "") -> Path:
     """Minimum gap against input angle, per pair of parts (thin) and over all pairs (thick)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = plt.subplots(figsize=(11, 3.8))
     x = np.asarray(curve["angle_deg"], float)
     g = np.asarray(curve["min_gap"], float)
     req = curve.get("required")
     reqs = [float(r) for r in (req if isinstance(req, (list, tuple)) else [req]) if r is not None]
     pairs = curve.get("pairs") or {}
     # pairs whose gap changes with the motion, closest first (at most 6, to keep the plot readable);
-    # pairs with a constant gap (a pin in its bore) are summarised in one legend entry
+    # pairs with a constant gap are summarised in one legend entry per kind of pair
     moving = {k: v for k, v in pairs.items() if float(np.ptp(v["gap"])) > 1e-6}
     const = {k: v for k, v in pairs.items() if k not in moving}
     order = sorted(moving.items(), key=lambda kv: float(np.min(kv[1]["margin"])))[:6]
     for k, (name, v) in enumerate(order):
         ax.plot(x, v["gap"], lw=0.9, alpha=0.85, label=name, color=f"C{k % 10}")
-    if const:
-        cg = sorted({round(float(v["gap"][0]), 6) for v in const.values()})
+    by_kind: dict[str, list[float]] = {}
+    for v in const.values():
+        by_kind.setdefault(v.get("kind") or "other", []).append(round(float(v["gap"][0]), 6))
+    for kind, gaps in sorted(by_kind.items()):
+        cg = sorted(set(gaps))
+        vals = ", ".join(f"{c:g}" for c in cg) if len(cg) <= 3 else f"{cg[0]:g} .. {cg[-1]:g}"
         for k, c0 in enumerate(cg):
-            ax.axhline(c0, color="0.55", lw=2.2, alpha=0.5,
-                       label=(f"{len(const)} pairs at a constant gap ({', '.join(f'{c:g}' for c in cg)} mm: "
-                              "pins in bores)") if k == 0 else None)
-    ax.plot(x, g, color="k", lw=1.8, label="minimum over all pairs")
+            ax.axhline(c0, color=CONSTANT_PAIR_STYLE[kind][1], lw=2.2, alpha=0.5,
+                       label=(f"{len(gaps)} {CONSTANT_PAIR_STYLE[kind][0]}: constant {vals} mm"
+                              if k == 0 else None))
+    ax.plot(x, g, color="k", lw=1.8, label="minimum over the gaps (contacts excluded)")
     for k, r in enumerate(reqs):
         ax.axhline(r, color="C3", ls="--", lw=1.1, label=f"required clearance {r:g} mm" if k == 0 or len(reqs) < 4 else None)
-        bad = g < r - 1e-9
-        if bad.any():
-            ax.fill_between(x, g, r, where=bad, color="C3", alpha=0.2, label="below the requirement" if k == 0 else None)
+    # below the requirement: some pair below its own required gap (pairs may require different gaps)
+    margins = [np.asarray(v["margin"], float) for v in pairs.values() if v.get("kind") != "contact" and "margin" in v]
+    bad = (np.min(margins, axis=0) < -1e-9) if margins else (g < min(reqs, default=-np.inf) - 1e-9)
+    if reqs and bad.any():
+        ax.fill_between(x, g, max(reqs), where=bad, color="C3", alpha=0.2, label="below the requirement")
     if curve.get("build_deg") is not None:
         ax.axvline(float(curve["build_deg"]), color="C2", lw=1.0, ls=":", label="build pose")
     if worst and worst.get("at_deg") is not None and worst.get("min_gap") is not None:
@@ -429,9 +442,9 @@ def plot_clearance(curve: Mapping, path: Path, *, worst: Mapping | None = None, 
     ax.set_xlabel("input angle (deg)")
     ax.set_ylabel(f"gap (mm, linear below {lin:g}, log above)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right", framealpha=0.85, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.85, borderaxespad=0)
     ax.set_title(title or "clearance across the motion", fontsize=10)
-    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.13, top=0.91)
+    fig.subplots_adjust(left=0.07, right=0.66, bottom=0.13, top=0.91)  # the legend beside the curves
     return _save(fig, path)
 
 

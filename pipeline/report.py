@@ -544,7 +544,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
                      N.cell(f"constraints.{cn}.limit", c.get("limit"), 6), N.cell(f"constraints.{cn}.margin", m, 6),
                      _t("met" if c.get("satisfied") else "VIOLATED")
                      ])
-    S.blocks.append(Table(["constraint", "value", "", "limit", "margin", "status"], rows,
+    S.blocks.append(Table(["constraint", "value", "sense", "limit", "margin", "status"], rows,
                           "Margin: how far inside its limit the pose is (value - limit for >=, limit - value for <=); "
                           "a margin near 0 is an active constraint that shapes the pose. bed_margin is reported as "
                           "the slack beyond the required margin."))
@@ -676,6 +676,13 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
                  N.cell("clearance.static.min_gap", w.get("min_gap"), 4), N.cell("clearance.static.required", w.get("required"), 4),
                  N.cell("clearance.static.margin", w.get("margin"), 4), _t("exact (2.5D)")]]
         N.map["clearance.static.verdict"] = st.get("verdict")
+        cs = st.get("contacts") or {}
+        if cs.get("pairs"):  # inserts seated in their pockets: a contact by design, not a gap
+            rows.append([_t("designed contacts"), _t("seated" if cs.get("seated") else "NOT seated"),
+                         _t(str(cs["pairs"])), _t(", ".join(cs.get("names") or [])), _t("contact"), _t("contact"),
+                         _t("-"), _t("insert in its pocket: must touch, must not intersect")])
+            N.map["clearance.contacts.pairs"] = cs["pairs"]
+            N.map["clearance.contacts.seated"] = bool(cs.get("seated"))
     else:
         rows = []
     sw = checks.get("swept") or {}
@@ -694,7 +701,7 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
         gaps = [p.get("min_gap") for p in ms.get("pairs", []) if p.get("min_gap") is not None]
         rows.append([_t("mesh (manifold3d)"), _t(str(ms.get("verdict", "-"))), _t(str(len(ms.get("pairs", [])))), _t("-"),
                      N.cell("clearance.mesh.min_gap", min(gaps) if gaps else None, 4), _t("-"), _t("-"),
-                     _t(f"chord error {ms.get('chord_error', '-')} mm allowed")])
+                     _t(f"chord error {_fmt(ms.get('chord_error'), 4)} mm allowed")])
     if rows:
         S.blocks.append(Table(["check", "verdict", "pairs", "closest pair", "min gap (mm)", "required (mm)",
                                "margin (mm)", "how"], rows))

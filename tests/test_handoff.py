@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import handoff
+from pipeline import handoff, jsonio
 from pipeline.errors import PipelineError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,10 +30,10 @@ def _dir(spec: Path, out: Path) -> tuple[Path, dict, object]:
     fab = resolve(mech)
     asm = plan_parts(mech, res.positions, plan_layers(mech, res.positions, fab), fab)
     out.mkdir(parents=True)
-    (out / "pose.json").write_text(json.dumps(js))
-    (out / "plan.json").write_text(json.dumps(asm.to_json()))
+    (out / "pose.json").write_text(jsonio.dumps(js))  # the build's encoder (12 significant digits)
+    (out / "plan.json").write_text(jsonio.dumps(asm.to_json()))
     shutil.copy(spec, out / "spec.yaml")
-    return out, js, asm
+    return out, json.loads((out / "pose.json").read_text()), asm
 
 
 @pytest.fixture(scope="module")
