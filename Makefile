@@ -10,18 +10,25 @@ PY := $(VENV)/bin/python
 MECH ?= fourbar
 ARGS ?=
 
-.PHONY: help venv optimize build check report test bench clean
+.PHONY: help venv list optimize build check report test bench clean
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
 
 $(VENV)/.stamp: pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
+	  || { echo "error: $(PYTHON) is older than Python 3.11 (set PYTHON=python3.11 or newer)" >&2; exit 1; }
+	@echo "setting up $(VENV): installing build123d/OCCT, manifold3d, trimesh, numpy, scipy, matplotlib from PyPI (about 100 s, once)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install --progress-bar on -e '.[test]'
 	touch $@
+	@echo "$(VENV) ready: make targets use it; or run .venv/bin/pipeline, or 'source .venv/bin/activate' first"
 
 venv: $(VENV)/.stamp ## create .venv and install the project with its test extras
+
+list: venv ## list the models in models/ (MECH=NAME for the other targets)
+	$(PY) -m pipeline list $(ARGS)
 
 optimize: venv ## certified optimal build pose of models/$(MECH).yaml
 	$(PY) -m pipeline optimize models/$(MECH).yaml $(ARGS)

@@ -129,15 +129,29 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_list(args) -> int:
+def model_summary(path: Path) -> str:
+    """The first sentence of a model's leading comment (which may span several lines)."""
+    import re
 
-    for path in sorted(Path(args.models).glob("*.yaml")):
-        first = ""
-        for line in path.read_text().splitlines():
-            if line.startswith("#"):
-                first = line.lstrip("# ").strip()
+    words = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            if words:
                 break
-        print(f"{path.stem:<16} {first}")
+            continue
+        words.append(line.lstrip("#").strip())
+    text = " ".join(w for w in words if w)
+    return re.split(r"(?<=[.!?])\s+(?=[A-Z(])", text, maxsplit=1)[0] if text else ""
+
+
+def cmd_list(args) -> int:
+    import shutil
+    import textwrap
+
+    width = max(60, min(shutil.get_terminal_size((100, 20)).columns, 120))
+    for path in sorted(Path(args.models).glob("*.yaml")):
+        print(textwrap.fill(model_summary(path), width, initial_indent=f"{path.stem:<16} ",
+                            subsequent_indent=" " * 17) if model_summary(path) else path.stem)
     return 0
 
 

@@ -27,7 +27,8 @@ def test_optimize_json_is_one_object_with_the_contract():
     o = js["objective"]
     assert o["kind"] == "sum" and o["lower_bound"] <= o["value"]
     assert (o["value"] - o["lower_bound"]) <= 1e-6 * o["value"]
-    assert sum(l["variability"] for l in js["links"].values()) == pytest.approx(o["value"], rel=1e-12)
+    # the JSON carries 12 significant digits (pipeline.jsonio): the sum agrees to that
+    assert sum(l["variability"] for l in js["links"].values()) == pytest.approx(o["value"], rel=1e-11)
     for c in js["constraints"].values():
         assert set(c) >= {"value", "limit", "satisfied"}
     assert "branches" in js["pose"] and "psi_deg" in js["pose"]
@@ -80,15 +81,60 @@ def test_help_everywhere(cmd):
     assert "usage:" in p.stdout and "exit status" in p.stdout
 
 
+def _listed(stdout: str) -> dict[str, str]:
+    """``pipeline list`` output -> {model: description} (continuation lines are indented)."""
+    out: dict[str, str] = {}
+    for line in stdout.splitlines():
+        if line.startswith(" "):
+            out[last] += " " + line.strip()
+        else:
+            last, _, text = line.partition(" ")
+            out[last] = text.strip()
+    return out
+
+
 def test_list_and_schema():
     p = run("list")
     assert p.returncode == 0
-    names = [line.split()[0] for line in p.stdout.splitlines()]
-    assert {"fourbar", "link"} <= set(names)
-    assert all(len(line.split(None, 1)) == 2 for line in p.stdout.splitlines())  # one line with a comment each
+    got = _listed(p.stdout)
+    assert set(got) == {f.stem for f in (ROOT / "models").glob("*.yaml")}
+    assert all(got.values())  # a description each
     p = run("schema")
     schema = json.loads(p.stdout)
     assert schema["type"] == "object" and "links" in schema["properties"]
+
+
+def test_list_shows_whole_first_sentences():
+    """Issue 15: descriptions were cut at the comment's first line ("a fully rotating 15 mm crank swings a")."""
+    got = _listed(run("list").stdout)
+    assert got["crank_rocker"] == ("A compact crank-rocker four-bar printed in resin (SLA): a fully rotating 15 mm "
+                                   "crank swings a 35 mm rocker; joint placement regions are ellipses tilted with "
+                                   "the resin machine's error.")
+    for name, text in got.items():
+        assert text.endswith("."), (name, text)
+    assert got["fivebar"].endswith("end-effector joint C.")  # the first sentence only, not the second
+
+
+def test_readme_commands_work_as_written():
+    """Issue 15: every ``pipeline ...`` command in the README's command block runs (via the venv's
+    entry point, which the README says how to reach), and the README says how to reach it."""
+    readme = (ROOT / "README.md").read_text()
+    assert ".venv/bin/pipeline" in readme and "source .venv/bin/activate" in readme
+    block = readme.split("## Commands", 1)[1].split("```", 2)[1]
+    cmds = [l.split("#")[0].split() for l in block.splitlines() if l.startswith("pipeline ")]
+    assert {c[1] for c in cmds} >= {"optimize", "build", "check", "report", "list", "schema"}
+    for c in cmds:  # each documented sub-command exists and takes the documented options
+        p = run(c[1], "--help")
+        assert p.returncode == 0, c
+        for opt in (w.strip("[]") for w in c[2:] if w.strip("[]").startswith("--")):
+            assert opt in p.stdout, (c, opt)
+    p = run("list")
+    assert p.returncode == 0 and "fourbar" in p.stdout
+
+
+def test_make_list_target_exists():
+    p = subprocess.run(["make", "-n", "list"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "-m pipeline list" in p.stdout
 
 
 def test_gap_must_be_sane():

@@ -92,8 +92,8 @@ def test_plan_validates_and_matches_the_pose(tmp_path, schema, model):
     # the same plan from (mech, pose, assembly)
     from pipeline.spec import load_spec
 
-    assert handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm) == plan
-    assert handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm.to_json()) == plan
+    assert jsonio.clean(handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm)) == plan
+    assert jsonio.clean(handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm.to_json())) == plan
 
 
 def test_regions_are_scaled_by_the_field(tmp_path):
