@@ -1241,7 +1241,7 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
     if sw and sw.get("range_deg"):
         lo, hi = (math.radians(float(v)) for v in sw["range_deg"])
     else:
-        rng = motion_range(mech, L, kin.theta_b, signs)
+        rng = motion_range(mech, kin, signs)
         lo, hi = float(rng["lo"]), float(rng["hi"])
     movers = _movers(kin, kin.to_ground(bodies_bed))
     pairs, _ = _swept_pairs(kin, movers, rules, None, tol, bodies_bed)

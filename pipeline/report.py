@@ -124,7 +124,7 @@ class _Numbers:
         if isinstance(v, (np.floating, np.integer)):
             v = v.item()
         if v is not None and not isinstance(v, (bool, str)):
-            v = float(v) if not isinstance(v, int) else v
+            v = jsonio.clean(float(v)) if not isinstance(v, int) else v  # as every JSON file states it
         self.map[key] = v
         return Cell(_fmt(value, nd) + unit, key, v)
 
@@ -452,7 +452,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
         rows.append([_t("checks verdict"), _t(str(checks.get("verdict", "-")).upper())])
     if manifest and manifest.get("spec_hash") and manifest["spec_hash"] != mech.spec_hash:
         rows.append([_t("warning"), _t("the spec changed since the build (hash differs from the manifest)")])
-    S.blocks.append(Table(["", ""], rows))
+    S.blocks.append(Table(["item", "value"], rows))
     S.blocks.append(_why(mech, pose, curves, naive))
     sections.append(S)
 

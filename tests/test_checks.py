@@ -436,3 +436,34 @@ def test_every_model_builds_clear_with_motion_aware_layers(path):
     asm = plan_parts(m, P, lay, fab)
     out = checks.check_assembly(m, L, asm, meshes=checks.plan_meshes(asm, asm.chord_error))
     assert out["verdict"] == "pass", out["offending_pairs"] or out["swept"].get("error")
+
+
+def test_designed_contacts_are_contacts_not_the_smallest_gap():
+    """Issue 15: an SDM insert seated in its pocket (gap 0 by design) was reported as the build's
+    "min gap 0.0000 mm (ground-A_shaft)". The worst gap is over real gaps; contacts are summarised."""
+    from pipeline.checks import motion_aware_layers
+
+    m = load_spec(ROOT / "models" / "sdm_fourbar.yaml")
+    L = Linkage.from_mechanism(m)
+    fab = resolve(m)
+    P = _pose(L, 1.0, [1])
+    asm = plan_parts(m, P, motion_aware_layers(m, P, fab, linkage=L), fab)
+    assert asm.contacts
+    res = checks.check_assembly(m, L, asm)
+    for part in ("static", "swept"):
+        w = res[part]["worst"]
+        assert w["kind"] != "contact" and w["min_gap"] > 0, (part, w)
+        cs = res[part]["contacts"]
+        assert cs["pairs"] == len(asm.contacts) and cs["seated"] is True
+        assert "ground-A_shaft" in cs["names"] or "A_shaft-ground" in cs["names"]
+    # a pocket that intersects its insert is still caught (contacts must touch, not overlap)
+    contact_pairs = [p for p in res["static"]["pairs"] if p["kind"] == "contact"]
+    assert all(p["ok"] and not p["intersects"] for p in contact_pairs)
+    curve = checks.swept_gap_curve(m, asm)
+    assert float(np.min(curve["min_gap"])) > 0  # the plotted minimum is over gaps, not contacts
+    from pipeline.build import _summary
+
+    text = _summary(m, {"objective": {"value": 1.0, "lower_bound": 1.0, "gap": 0.0}}, res, Path("out/x"),
+                    {"files": {"a.step": {}, "parts/ground.stl": {}}, "unhashed": {"timings.json": ""}})
+    assert "min gap 0.0000" not in text and f"designed contacts: {len(asm.contacts)} insert-pocket pairs seated" in text
+    assert "manifest.json" in text and "timings.json" in text and "parts/ (1 files)" in text

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import plots, report
+from pipeline import jsonio, plots, report
 from pipeline.errors import PipelineError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,8 +52,8 @@ def make_output_dir(spec: Path, out: Path, *, meshes: bool = True) -> Path:
         layers = plan_layers(mech, res.positions, fab)
     asm = plan_parts(mech, res.positions, layers, fab)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "pose.json").write_text(json.dumps(js, indent=2))
-    (out / "plan.json").write_text(json.dumps(asm.to_json(), indent=1))
+    (out / "pose.json").write_text(jsonio.dumps(js, indent=2))  # the build's encoder
+    (out / "plan.json").write_text(jsonio.dumps(asm.to_json(), indent=1))
     shutil.copy(spec, out / "spec.yaml")
     files = ["pose.json", "plan.json", "spec.yaml"]
     if meshes:
@@ -214,14 +214,14 @@ def test_numbers_equal_pose_json(built, name):
             continue
         for f in ("nominal", "d_min", "d_max", "variability"):
             assert cells[f"links.{ln}.{f}"] == L[f], (ln, f)
-        assert cells[f"links.{ln}.oversize"] == L["d_max"] - L["nominal"]
-        assert cells[f"links.{ln}.undersize"] == L["nominal"] - L["d_min"]
+        assert cells[f"links.{ln}.oversize"] == jsonio.clean(L["d_max"] - L["nominal"])
+        assert cells[f"links.{ln}.undersize"] == jsonio.clean(L["nominal"] - L["d_min"])
         assert cells[f"links.{ln}.oversize"] > 0 and cells[f"links.{ln}.undersize"] > 0
     for cn, c in pose["constraints"].items():
         assert cells[f"constraints.{cn}.value"] == c["value"]
         assert cells[f"constraints.{cn}.limit"] == c["limit"]
         m = cells[f"constraints.{cn}.margin"]
-        assert m == (c["value"] - c["limit"] if c["sense"] == ">=" else c["limit"] - c["value"])
+        assert m == jsonio.clean(c["value"] - c["limit"] if c["sense"] == ">=" else c["limit"] - c["value"])
         assert (m >= -1e-9) == c["satisfied"]
     for j, (x, y) in pose["joints"].items():
         assert cells[f"joints.{j}.x"] == x and cells[f"joints.{j}.y"] == y
@@ -412,3 +412,87 @@ def test_report_on_a_real_build(tmp_path):
     present = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert present <= set(page.hrefs)
     assert any(i["data-file"] == "model.png" for i in page.imgs)
+
+
+# ------------------------------------------------------------------ issue 15: report details
+def _tables(d: Path) -> dict[str, list]:
+    doc = report.report_document(d, draw=False)
+    return {s.id: [b for b in s.blocks if isinstance(b, report.Table)] for s in doc.sections}
+
+
+def test_every_table_column_has_a_header(built):
+    d, _ = built["fourbar"]
+    for sid, tables in _tables(d).items():
+        for t in tables:
+            assert all(h.strip() for h in t.headers), (sid, t.headers)
+    (cons,) = _tables(d)["constraints"]
+    assert cons.headers[2] == "sense"
+
+
+def test_files_table_lists_what_the_final_manifest_lists(tmp_path):
+    """The report is written before the final manifest; its "listed in" column must still say
+    "manifest" for every file the final manifest hashes (checks.json, build_plan.json, spec.yaml, PNGs)."""
+    from pipeline.build import build
+
+    out = tmp_path / "fourbar"
+    build(MODELS / "fourbar.yaml", out=out, quiet=True)
+    man = json.loads((out / "manifest.json").read_text())
+    (files,) = _tables(out)["files"]
+    listed = {r[0].text: r[4].text for r in files.rows}
+    for rel in man["files"]:
+        assert listed[rel] == "manifest", (rel, listed[rel])
+    assert {"checks.json", "build_plan.json", "spec.yaml", "pose.png", "clearance.png"} <= set(man["files"])
+    assert listed["timings.json"] == "manifest, not hashed" and listed["manifest.json"] == "-"
+    shown = {r[0].text: r[3].text for r in files.rows}
+    assert shown["checks.json"].rstrip(".") == man["files"]["checks.json"]["sha256"][:16]
+
+
+def _capture(monkeypatch):
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figs.append(fig) or path)
+    return figs
+
+
+def _synthetic_curve():
+    x = np.linspace(0, 360, 73)
+    moving = 20 + 5 * np.sin(np.radians(x))
+    pairs = {"crank-rocker": {"gap": moving, "margin": moving - 0.2, "required": 0.2, "kind": "other"},
+             "ground-A_shaft": {"gap": np.zeros_like(x), "margin": np.zeros_like(x), "required": 0.0, "kind": "contact"},
+             "A_shaft-A_bushing": {"gap": np.full_like(x, 0.05), "margin": np.zeros_like(x), "required": 0.05,
+                                   "kind": "designed"},
+             "ground-D_shaft": {"gap": np.full_like(x, 30.0), "margin": np.full_like(x, 29.8), "required": 0.2,
+                                "kind": "other"}}
+    return {"angle_deg": x, "min_gap": np.minimum(moving, 0.05), "required": [0.05, 0.2], "pairs": pairs,
+            "build_deg": 30.0}
+
+
+def test_clearance_legend_is_beside_the_curves_and_labels_pairs_by_kind(monkeypatch, tmp_path):
+    figs = _capture(monkeypatch)
+    plots.plot_clearance(_synthetic_curve(), tmp_path / "c.png")
+    (fig,) = figs
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    leg = ax.get_legend()
+    a, l = ax.get_window_extent(), leg.get_window_extent()
+    assert l.x0 >= a.x1 - 1, "the legend must not cover the curves"
+    assert l.x1 <= fig.bbox.x1 + 1, "the legend must fit in the picture"
+    labels = [t.get_text() for t in leg.get_texts()]
+    assert not any("pins in bores" in s for s in labels)
+    assert any("contacts (insert in its pocket)" in s for s in labels)
+    assert any("joint gaps" in s and "0.05" in s for s in labels)
+    assert any("fixed to each other" in s and "30" in s for s in labels)
+    # a joint gap of 0.05 mm that requires 0.05 mm is not "below the requirement" because another pair needs 0.2
+    assert "below the requirement" not in labels
+
+
+def test_first_order_line_is_drawn_over_the_exact_curve(monkeypatch, tmp_path):
+    figs = _capture(monkeypatch)
+    x = np.linspace(0, 360, 37)
+    c = {"link": "crank", "pairs": [("A", "B")], "alpha_deg": x, "per_pair": [np.cos(x) ** 2], "total": np.cos(x) ** 2,
+         "first_order": np.cos(x) ** 2, "chosen_deg": 90.0, "chosen_value": 0.0, "optima_deg": [], "field": False}
+    plots.plot_variability([c], tmp_path / "v.png")
+    (fig,) = figs
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    exact, first = lines["exact Dmax - Dmin"], lines["first order w_i + w_j"]
+    assert first.get_zorder() > exact.get_zorder()
+    assert first.get_color() != exact.get_color() and first.get_linewidth() >= 1.2

@@ -139,9 +139,10 @@ def test_step_presentation_order_is_canonical():
 
 
 def test_step_writes_are_byte_identical_across_processes(tmp_path):
-    """OCCT's own order changes from process to process (shape pointers); ours does not."""
+    """OCCT's own order changes from process to process (shape pointers); ours does not, also when
+    two parts share a colour (OCCT then writes the colour once, in whichever block comes first)."""
     code = ("import sys\nfrom build123d import Box, Color, Pos, Solid\nfrom pipeline.cad.step import write_step\n"
-            "s = []\nfor i, c in enumerate([(0.2, 0.4, 0.8), (0.9, 0.4, 0.1), (0.2, 0.6, 0.3)]):\n"
+            "s = []\nfor i, c in enumerate([(0.2, 0.4, 0.8), (0.9, 0.4, 0.1), (0.2, 0.6, 0.3), (0.9, 0.4, 0.1)]):\n"
             "    b = Solid((Pos(20 * i, 0, 0) * Box(10, 10, 10 + i)).wrapped)\n"
             "    b.label, b.color = f'p{i}', Color(*c)\n    s.append(b)\n"
             "write_step(s, 'asm', sys.argv[1])\n")
@@ -157,5 +158,5 @@ def test_step_writes_are_byte_identical_across_processes(tmp_path):
     from pipeline.cad.measure import import_step_parts
 
     parts = import_step_parts(tmp_path / "0.step")
-    assert set(parts) == {"p0", "p1", "p2"}
+    assert set(parts) == {"p0", "p1", "p2", "p3"}  # p1 and p3 share a colour (one COLOUR_RGB entity)
     assert tuple(round(v, 3) for v in tuple(parts["p1"].color)[:3]) == (0.9, 0.4, 0.1)
