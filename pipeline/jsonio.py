@@ -16,9 +16,11 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-__all__ = ["SIGNIFICANT", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
+__all__ = ["SIGNIFICANT", "RELATIVE", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
 
 SIGNIFICANT = 12
+RELATIVE = 0.5 * 10.0 ** (1 - SIGNIFICANT)
+"""The largest relative change :func:`clean` makes to a float (5e-12)."""
 TIMINGS_FILE = "timings.json"
 _TIME_KEYS = ("seconds",)
 

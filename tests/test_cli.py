@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from pipeline import jsonio
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -28,7 +30,7 @@ def test_optimize_json_is_one_object_with_the_contract():
     assert o["kind"] == "sum" and o["lower_bound"] <= o["value"]
     assert (o["value"] - o["lower_bound"]) <= 1e-6 * o["value"]
     # the JSON carries 12 significant digits (pipeline.jsonio): the sum agrees to that
-    assert sum(l["variability"] for l in js["links"].values()) == pytest.approx(o["value"], rel=1e-11)
+    assert sum(l["variability"] for l in js["links"].values()) == pytest.approx(o["value"], rel=4 * jsonio.RELATIVE)
     for c in js["constraints"].values():
         assert set(c) >= {"value", "limit", "satisfied"}
     assert "branches" in js["pose"] and "psi_deg" in js["pose"]

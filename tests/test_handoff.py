@@ -106,10 +106,11 @@ def test_regions_are_scaled_by_the_field(tmp_path):
     for j in plan["joints"]:
         s = mech.field.scale(np.array([[j["x"], j["y"]]]))[0]
         t = j["tolerance"]
-        assert t["scale"] == pytest.approx(list(s), rel=1e-12)
+        assert t["scale"] == pytest.approx(list(s), rel=jsonio.RELATIVE)
         R = mech.regions[j["joint"]]
         assert t["kind"] == "box"
-        assert t["hx"] == pytest.approx(R.hx * s[0], rel=1e-12) and t["hy"] == pytest.approx(R.hy * s[1], rel=1e-12)
+        assert t["hx"] == pytest.approx(R.hx * s[0], rel=jsonio.RELATIVE)
+        assert t["hy"] == pytest.approx(R.hy * s[1], rel=jsonio.RELATIVE)
         assert np.allclose(t["bbox"], [[-t["hx"], -t["hy"]], [t["hx"], t["hy"]]], rtol=1e-12, atol=0)
         assert s[0] > 1.0  # the linear field grows from the bed origin
 

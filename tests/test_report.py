@@ -280,7 +280,7 @@ def test_naive_stretched_pose_is_no_better_than_the_certified_optimum(built):
     if st["feasible"]:
         assert st["objective"] >= pose["objective"]["lower_bound"] - 1e-12
     cells = {k: _val(v) for k, v in _page(d).cells.items()}
-    assert cells["naive.stretched.objective"] == pytest.approx(st["objective"], rel=1e-12)
+    assert cells["naive.stretched.objective"] == pytest.approx(st["objective"], rel=jsonio.RELATIVE)
     assert cells["naive.optimum.objective"] == pose["objective"]["value"]
 
 
@@ -305,7 +305,7 @@ def test_drawn_pose_is_compared(built, tmp_path):
 
     mech = load_spec(d / "spec.yaml")
     ev = evaluate_pose(report._problem(mech), {j: tuple(v) for j, v in drawn.items()})
-    assert _val(page.cells["naive.drawn.objective"]) == pytest.approx(ev["objective"], rel=1e-12)
+    assert _val(page.cells["naive.drawn.objective"]) == pytest.approx(ev["objective"], rel=jsonio.RELATIVE)
     assert ev["objective"] >= pose["objective"]["lower_bound"] - 1e-12
     assert "as drawn in the spec" in (d / "report.md").read_text()
 
