@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import jsonio
 from .errors import CheckError, PipelineError
 
 __all__ = ["build", "BuildSummary", "StepTimer"]
@@ -81,6 +82,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     res = steps.run("optimize", optimize, mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab),
                     progress=steps.progress("optimize"))
     pose = res.to_json()
+    search_times = jsonio.pop_timings(pose)
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash
     pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
@@ -112,6 +114,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
         write_checks(tmp, result)
         _handoff_and_report(tmp, steps, mech, pose, asm, fab)
+        jsonio.add_timings(tmp, "pose.json", search_times)
+        jsonio.add_timings(tmp, "steps", steps.timings)
         manifest = _final_manifest(asm, tmp, mech.name)
         ok = result["verdict"] == "pass"
         if ok or allow_interference:
@@ -146,7 +150,7 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     from .export.files import FileSet
 
     fs = FileSet(d)
-    fs.written = sorted(p for p in d.rglob("*") if p.is_file() and p.name != "manifest.json")
+    fs.written = mf.listed(d)
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man
@@ -184,11 +188,18 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         v = d.get("min_gap")
         return f"{v:.4f} mm ({d.get('a')}-{d.get('b')})" if v is not None else "n/a"
 
+    files = manifest.get("files") or {}
+    top = sorted({f for f in files if "/" not in f} | {"manifest.json"} | set(manifest.get("unhashed") or {}))
+    subdirs = sorted({f.split("/", 1)[0] for f in files if "/" in f})
+    top += [f"{s}/ ({sum(f.startswith(s + '/') for f in files)} files)" for s in subdirs]
+    cs = (checks.get("static") or {}).get("contacts") or {}
+    contacts = (f"; designed contacts: {cs['pairs']} insert-pocket pairs "
+                f"{'seated' if cs.get('seated') else 'NOT seated'}" if cs.get("pairs") else "")
     lines = [
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
-        f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
-        f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
+        f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
+        f"  files: {', '.join(top)}",
     ]
     if (out / "report.html").exists():
         lines.append(f"  report: {out / 'report.html'}")

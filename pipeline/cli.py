@@ -9,6 +9,7 @@ import json
 import sys
 from pathlib import Path
 
+from . import jsonio
 from .errors import PipelineError
 
 __all__ = ["main"]
@@ -74,7 +75,7 @@ def cmd_optimize(args) -> int:
                     progress=steps.progress("optimize"))
     js = res.to_json()
     if args.json:
-        print(json.dumps(js))
+        print(jsonio.dumps(js, indent=None))
         return 0
     if not args.quiet:
         print(summary_text(js))
@@ -116,7 +117,7 @@ def cmd_check(args) -> int:
 
     result = run_checks(args.dir)
     if not args.quiet:
-        print(result.text if hasattr(result, "text") else json.dumps(result, indent=1))
+        print(result.text if hasattr(result, "text") else jsonio.dumps(result, indent=1, default=str))
     verdict = result.verdict if hasattr(result, "verdict") else result.get("verdict")
     return 0 if verdict in (True, "pass", "ok") else 1
 
@@ -130,15 +131,29 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_list(args) -> int:
+def model_summary(path: Path) -> str:
+    """The first sentence of a model's leading comment (which may span several lines)."""
+    import re
 
-    for path in sorted(Path(args.models).glob("*.yaml")):
-        first = ""
-        for line in path.read_text().splitlines():
-            if line.startswith("#"):
-                first = line.lstrip("# ").strip()
+    words = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            if words:
                 break
-        print(f"{path.stem:<16} {first}")
+            continue
+        words.append(line.lstrip("#").strip())
+    text = " ".join(w for w in words if w)
+    return re.split(r"(?<=[.!?])\s+(?=[A-Z(])", text, maxsplit=1)[0] if text else ""
+
+
+def cmd_list(args) -> int:
+    import shutil
+    import textwrap
+
+    width = max(60, min(shutil.get_terminal_size((100, 20)).columns, 120))
+    for path in sorted(Path(args.models).glob("*.yaml")):
+        print(textwrap.fill(model_summary(path), width, initial_indent=f"{path.stem:<16} ",
+                            subsequent_indent=" " * 17) if model_summary(path) else path.stem)
     return 0
 
 

@@ -129,6 +129,20 @@ def _scale(bodies: Sequence[Body]) -> float:
     return max([1.0] + [float(np.abs(b.shape.centers).max()) for b in bodies])
 
 
+def worst_gap(pairs, kind, margin):
+    """The pair with the smallest margin among the gaps: designed contacts (an SDM insert seated in
+    its pocket, gap 0 by design) are not gaps and are summarised by :func:`contacts_summary`."""
+    gaps = [p for p in pairs if kind(p) != "contact"]
+    return min(gaps, key=margin) if gaps else None
+
+
+def contacts_summary(pairs: list[dict]) -> dict:
+    """``{pairs, seated, names}`` of the designed-contact pairs (seated: none intersects or fails)."""
+    cs = [p for p in pairs if p.get("kind") == "contact"]
+    return {"pairs": len(cs), "seated": all(p.get("ok") and not p.get("intersects") for p in cs),
+            "names": [f"{p['a']}-{p['b']}" for p in cs]}
+
+
 def _r(x: float | None, nd: int = 9):
     if x is None:
         return None

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .. import clearance as cl
-from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of
+from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, worst_gap
 
 __all__ = ["PairCheck", "StaticResult", "static_check"]
 
@@ -56,6 +56,7 @@ class StaticResult:
         return {"verdict": "pass" if self.verdict else "fail", "pairs_checked": len(self.pairs),
                 "worst": self.worst.to_json() if self.worst else None,
                 "failures": [p.to_json() for p in self.failures],
+                "contacts": contacts_summary([p.to_json() for p in self.pairs]),
                 "pairs": [p.to_json() for p in self.pairs], "seconds": round(self.seconds, 4)}
 
 
@@ -100,6 +101,6 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
             inter = g < -tol
             out.append(PairCheck(names[i], names[j], rules.kind(names[i], names[j]), g, req, m,
                                  comp, idx, inter, (m >= -tol) and not inter, measured))
-    worst = min(out, key=lambda p: p.margin) if out else None
+    worst = worst_gap(out, lambda p: p.kind, lambda p: p.margin)
     return StaticResult(out, all(p.ok for p in out), worst, time.perf_counter() - t0)
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import clearance as cl
 from ..errors import CheckError
-from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of
+from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, worst_gap
 from .circuits import motion_range
 from .kinematic import _Kin, _Mover, _movers, _place
 
@@ -66,6 +66,7 @@ class SweptResult:
                 "resolution_deg": {"min_step": _r(self.step_deg[0], 9),
                                    "max_step": _r(self.step_deg[1], 9)},
                 "events": self.events, "worst": self.worst, "failures": self.failures,
+                "contacts": contacts_summary(self.pairs),
                 "pairs": self.pairs, "pairs_constant_or_axial": self.static_certified,
                 "seconds": round(self.seconds, 4)}
 
@@ -329,7 +330,7 @@ def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
     recs = []
     for r in agg.values():
         recs.append({k: (_r(v) if isinstance(v, float) else v) for k, v in r.items()})
-    worst = min(recs, key=lambda r: r["margin"]) if recs else None
+    worst = worst_gap(recs, lambda r: r.get("kind"), lambda r: r["margin"])
     steps = HI - LO
     return SweptResult((math.degrees(rngd["lo"]), math.degrees(rngd["hi"])), rngd["full"],
                        rngd["source"], signs, names, recs, all(r["ok"] for r in recs), worst,
@@ -368,13 +369,15 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
         key = f"{sp.part_a}-{sp.part_b}"
         g = G[p] - sp.req_xy  # margin of this prism pair
         if key not in per:
-            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy}
+            per[key] = {"gap": G[p].copy(), "margin": g.copy(), "required": sp.req_xy,
+                        "kind": rules.kind(sp.part_a, sp.part_b)}
         else:
             better = g < per[key]["margin"]
             per[key]["gap"] = np.where(better, G[p], per[key]["gap"])
             per[key]["margin"] = np.minimum(per[key]["margin"], g)
-    allg = np.min([v["gap"] for v in per.values()], axis=0)
-    reqs = sorted({round(float(v["required"]), 9) for v in per.values()})
+    gaps = [v for v in per.values() if v["kind"] != "contact"] or list(per.values())  # contacts are no gaps
+    allg = np.min([v["gap"] for v in gaps], axis=0)
+    reqs = sorted({round(float(v["required"]), 9) for v in gaps})
     b = math.degrees(kin.theta_b)
     lo_d, hi_d = math.degrees(lo), math.degrees(hi)
     b = lo_d + (b - lo_d) % 360.0 if hi_d - lo_d >= 360 - 1e-9 else b
