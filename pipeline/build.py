@@ -6,14 +6,15 @@ checks fail (without ``--allow-interference``) is kept aside as ``<out>.rejected
 """
 from __future__ import annotations
 
+import errno
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import CheckError, PipelineError
+from .errors import CheckError
+from .outdir import MARKER, Output, OutputError
 
 __all__ = ["build", "BuildSummary", "StepTimer"]
 
@@ -62,11 +63,11 @@ class StepTimer:
 
 def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interference: bool = False,
           quiet: bool = False, verbose: bool = False) -> BuildSummary:
-    """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input."""
+    """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input.
+
+    The output location is checked (see :mod:`pipeline.outdir`) right after the spec, before any
+    expensive step."""
     from . import fabrication
-    from .checks import check_assembly, motion_aware_layers, write_checks
-    from .optimizer import optimize
-    from .parts import plan_parts
     from .spec import load_spec
 
     steps = StepTimer(quiet, verbose)
@@ -74,7 +75,35 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     mech = steps.run("spec", load_spec, spec_path)
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
     out = Path(out) if out is not None else Path("out") / mech.name
-    _check_out(out)
+    slot = Output(out, notify=(lambda msg: None) if quiet else _note)
+    tmp = slot.open()  # the location checked, and the temporary directory made, before the work
+    try:
+        return _build_into(slot, tmp, steps, spec_path, mech, fab, gap, templates, allow_interference)
+    except OSError as e:
+        if e.errno not in _WRITE_ERRORS:
+            raise
+        raise OutputError(f"--out: {out}: cannot write {e.filename or tmp} ({e.strerror or e}); "
+                          "previous output left as it was", str(out)) from e
+    finally:
+        slot.discard()
+
+
+#: Failures of the output's file system (full, read-only, quota, ...): one line, exit 2.
+_WRITE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
+                 errno.EFBIG, errno.ENAMETOOLONG}
+
+
+def _note(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech, fab, gap,
+                templates, allow_interference: bool) -> BuildSummary:
+    from . import fabrication
+    from .checks import check_assembly, motion_aware_layers, write_checks
+    from .optimizer import optimize
+    from .parts import plan_parts
+
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
@@ -97,31 +126,20 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     solids = steps.run("cad", build_solids, asm)
     meshes = steps.run("mesh", lambda: {p.name: tessellate(solids[p.name], asm.chord_error, name=p.name)
                                         for p in asm.parts})
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it private; an output directory is not
-    try:
-        shutil.copyfile(spec_path, tmp / "spec.yaml")
-        manifest = steps.run("export", write_all, asm, solids, tmp, mech.name,
-                             extra_json={"pose.json": pose}, meshes=meshes)
-        from .cad.mesh import to_manifold
+    shutil.copyfile(spec_path, tmp / "spec.yaml")
+    manifest = steps.run("export", write_all, asm, solids, tmp, mech.name,
+                         extra_json={"pose.json": pose}, meshes=meshes)
+    from .cad.mesh import to_manifold
 
-        mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
-        result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
-        write_checks(tmp, result)
-        _handoff_and_report(tmp, steps, mech, pose, asm, fab)
-        manifest = _final_manifest(asm, tmp, mech.name)
-        ok = result["verdict"] == "pass"
-        if ok or allow_interference:
-            _replace(tmp, out)
-            final = out
-        else:
-            rejected = out.with_name(out.name + ".rejected")
-            _replace(tmp, rejected)
-            final = rejected
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
+    result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
+    write_checks(tmp, result)
+    _handoff_and_report(tmp, steps, mech, pose, asm, fab)
+    manifest = _final_manifest(asm, tmp, mech.name)
+    ok = result["verdict"] == "pass"
+    slot.commit(rejected=not (ok or allow_interference))
+    out = Path(slot.shown)
+    final = out if ok or allow_interference else out.with_name(out.name + ".rejected")
     text = _summary(mech, pose, result, final, manifest)
     if not (ok or allow_interference):
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
@@ -144,33 +162,10 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     from .export.files import FileSet
 
     fs = FileSet(d)
-    fs.written = sorted(p for p in d.rglob("*") if p.is_file() and p.name != "manifest.json")
+    fs.written = sorted(p for p in d.rglob("*") if p.is_file() and p.name not in ("manifest.json", MARKER))
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man
-
-
-def _check_out(out: Path) -> None:
-    """Refuse an output location that is not ours to replace: a file, or a directory holding something
-    other than a previous build (no manifest.json), is never moved or deleted."""
-    if out.exists() and not out.is_dir():
-        raise PipelineError(f"--out: {out} is a file, not an output directory", str(out))
-    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").is_file():
-        raise PipelineError(f"--out: {out} exists and is not a pipeline output (no manifest.json); "
-                            "refusing to replace it", str(out))
-
-
-def _replace(src: Path, dst: Path) -> None:
-    """Move the finished directory into place (rename; the old output is removed only afterwards)."""
-    old = None
-    if dst.exists():
-        old = dst.with_name(f".{dst.name}.old")
-        if old.exists():
-            shutil.rmtree(old)
-        dst.rename(old)
-    src.rename(dst)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def _summary(mech, pose, checks, out: Path, manifest) -> str:

@@ -82,3 +82,77 @@ def test_failed_check_is_kept_aside_and_exits_1(previous, tmp_path, monkeypatch)
     assert (base / "fourbar.rejected" / "checks.json").is_file()
     s = build(ROOT / "models/fourbar.yaml", out=base / "allowed", quiet=True, allow_interference=True)
     assert s.exit_code == 1 and (base / "allowed" / "report.html").is_file()
+
+
+def _cli(argv, capsys):
+    from pipeline.cli import main
+
+    code = main(argv)
+    err = capsys.readouterr().err
+    return code, err
+
+
+def test_cli_refuses_a_foreign_folder_with_a_manifest(tmp_path, capsys):
+    """A web app's folder holding a manifest.json is not ours: exit 2, one line, every file kept."""
+    app = tmp_path / "fourbar"
+    (app / "src").mkdir(parents=True)
+    (app / "manifest.json").write_text('{"name": "my app"}')
+    (app / "index.html").write_text("<html></html>")
+    (app / "src" / "app.js").write_text("1")
+    before = tree_digest(app)
+    code, err = _cli(["build", str(ROOT / "models/fourbar.yaml"), "--out", str(app), "-q"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "refusing to replace" in err
+    assert tree_digest(app) == before and sorted(p.name for p in tmp_path.iterdir()) == ["fourbar"]
+
+
+def test_users_rejected_folder_is_refused_not_deleted(previous, capsys):
+    base, out, before = previous
+    rejected = base / "fourbar.rejected"
+    if rejected.exists():  # a failed build of ours, kept by another test
+        import shutil
+
+        shutil.rmtree(rejected)
+    rejected.mkdir()
+    (rejected / "keep.txt").write_text("mine")
+    try:
+        code, err = _cli(["build", str(ROOT / "models/fourbar.yaml"), "--out", str(out), "-q"], capsys)
+        assert code == 2 and "fourbar.rejected" in err and len(err.strip().splitlines()) == 1
+        assert (rejected / "keep.txt").read_text() == "mine" and tree_digest(out) == before
+    finally:
+        (rejected / "keep.txt").unlink()
+        rejected.rmdir()
+
+
+def test_full_disk_during_export_is_one_line_and_keeps_the_previous_output(previous, capsys, monkeypatch):
+    import errno
+
+    import pipeline.export as export
+
+    base, out, before = previous
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(out) + ".part")
+
+    monkeypatch.setattr(export, "write_all", full)
+    code, err = _cli(["build", str(ROOT / "models/fourbar.yaml"), "--out", str(out), "-q"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "No space left" in err
+    assert tree_digest(out) == before
+    assert not [p for p in base.iterdir() if p.name.startswith(".fourbar")]  # no temporary folder left
+
+
+def test_two_concurrent_builds_to_one_output_both_succeed_and_dot_old_survives(tmp_path):
+    out = tmp_path / "fourbar"
+    dot_old = tmp_path / ".fourbar.old"  # the old code's swap name: a user's folder here is never touched
+    dot_old.mkdir()
+    (dot_old / "keep.txt").write_text("mine")
+    cmd = [sys.executable, "-m", "pipeline", "build", str(ROOT / "models/fourbar.yaml"), "--out", str(out)]
+    procs = [subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    res = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], res
+    assert all("Traceback" not in e for _, e in res)
+    from pipeline.outdir import ownership
+
+    assert ownership(out) is None  # a whole output of ours: every file matches its manifest
+    assert (dot_old / "keep.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".fourbar.old", "fourbar"]

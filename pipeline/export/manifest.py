@@ -9,7 +9,11 @@ from pathlib import Path
 
 from .files import FileSet, sha256
 
-__all__ = ["PACKAGES", "versions", "build_manifest", "write"]
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "PACKAGES", "versions", "build_manifest", "write"]
+
+#: Names a manifest this pipeline wrote (only such an output may be replaced by a later build).
+SCHEMA = "planar-mechanism-build"
+SCHEMA_VERSION = 1
 
 PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
 
@@ -30,6 +34,8 @@ def build_manifest(assembly, files: FileSet, name: str) -> dict:
         rel = p.relative_to(files.root).as_posix()
         entries[rel] = {"sha256": sha256(p), "bytes": p.stat().st_size}
     return {
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
         "name": name,
         "units": "mm",
         "process": assembly.process,
