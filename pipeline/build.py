@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import CheckError
+from .errors import CheckError, NotCertifiedError
 from .outdir import MARKER, Output, OutputError
 
 __all__ = ["build", "BuildSummary", "StepTimer"]
@@ -62,11 +62,13 @@ class StepTimer:
 
 
 def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interference: bool = False,
-          quiet: bool = False, verbose: bool = False) -> BuildSummary:
+          quiet: bool = False, verbose: bool = False, time_limit: float = 120.0,
+          require_certified: bool = False) -> BuildSummary:
     """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input.
 
     The output location is checked (see :mod:`pipeline.outdir`) right after the spec, before any
-    expensive step."""
+    expensive step. ``require_certified``: raise NotCertifiedError (exit 3, no output written) when the
+    search stops before certifying the gap."""
     from . import fabrication
     from .spec import load_spec
 
@@ -78,7 +80,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     slot = Output(out, notify=(lambda msg: None) if quiet else _note)
     tmp = slot.open()  # the location checked, and the temporary directory made, before the work
     try:
-        return _build_into(slot, tmp, steps, spec_path, mech, fab, gap, templates, allow_interference)
+        return _build_into(slot, tmp, steps, spec_path, mech, fab, gap, templates, allow_interference,
+                           time_limit, require_certified)
     except OSError as e:
         if e.errno not in _WRITE_ERRORS:
             raise
@@ -98,7 +101,7 @@ def _note(msg: str) -> None:
 
 
 def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech, fab, gap,
-                templates, allow_interference: bool) -> BuildSummary:
+                templates, allow_interference: bool, time_limit: float, require_certified: bool) -> BuildSummary:
     from . import fabrication
     from .checks import check_assembly, motion_aware_layers, write_checks
     from .optimizer import optimize
@@ -106,8 +109,12 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
-    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, progress=steps.progress("optimize"))
+    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, time_limit=time_limit,
+                    progress=steps.progress("optimize"))
     pose = res.to_json()
+    if require_certified and not res.certified:
+        raise NotCertifiedError(f"{spec_path}: the search stopped at gap {res.gap:.2e} before certifying "
+                                f"the optimum (gap {gap:g} asked); no output written (--require-certified)", res)
     pose["spec"] = str(spec_path)
     pose["spec_hash"] = mech.spec_hash
     pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
@@ -180,6 +187,8 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
     lines = [
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
+        *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
+                                         "certifying the optimum; the pose is the best found, not proved optimal"]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
         f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
     ]

@@ -1,10 +1,12 @@
 """Command line: ``pipeline build | optimize | check | report | list | schema``.
 
-Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback).
+Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback), 3 the search was
+not certified and ``--require-certified`` was given, 130 interrupted (Ctrl-C, one line).
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import sys
 from pathlib import Path
@@ -13,7 +15,10 @@ from .errors import PipelineError
 
 __all__ = ["main"]
 
-EXIT_CODES = "exit status: 0 ok, 1 a check failed, 2 bad input"
+EXIT_CODES = ("exit status: 0 ok, 1 a check failed, 2 bad input, 3 not certified (with --require-certified), "
+              "130 interrupted")
+#: The search stopped (time or box limit) before certifying the gap, and --require-certified was given.
+EXIT_NOT_CERTIFIED = 3
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,11 +38,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("spec", type=Path, help="mechanism spec (models/NAME.yaml)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--gap", type=float, default=1e-6, help="relative optimality gap to certify (default 1e-6)")
+    _search_options(p)
 
     p = sub.add_parser("build", help="optimize, build CAD, export, check and report", epilog=EXIT_CODES)
     p.add_argument("spec", type=Path)
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/<name>/)")
     p.add_argument("--gap", type=float, default=1e-6)
+    _search_options(p)
     p.add_argument("--templates", type=Path, action="append", default=[], help="extra templates directory")
     p.add_argument("--allow-interference", action="store_true",
                    help="write the output even if checks fail (still reported, and the exit status is still 1)")
@@ -55,6 +62,24 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _search_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--time-limit", type=float, default=120.0, metavar="SECONDS",
+                   help="stop the search after this long (default 120); the result then says NOT certified")
+    p.add_argument("--require-certified", action="store_true",
+                   help=f"exit {EXIT_NOT_CERTIFIED} (and write no output) unless the optimum is certified")
+
+
+def _time_limit(v: float) -> float:
+    if not (0 < v <= 86400):
+        raise PipelineError(f"--time-limit: must be in (0, 86400] seconds (got {v})")
+    return v
+
+
+def _not_certified(o: dict) -> str:
+    return (f"NOT certified: the search stopped at gap {o['gap']:.2e} before certifying the optimum; "
+            "the pose is the best found, not proved optimal")
+
+
 def _gap(v: float) -> float:
     if not (0 < v < 1):
         raise PipelineError(f"--gap: must be in (0, 1) (got {v})")
@@ -69,14 +94,18 @@ def cmd_optimize(args) -> int:
 
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
-    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
+    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), time_limit=_time_limit(args.time_limit),
+                    progress=steps.progress("optimize"))
     js = res.to_json()
+    code = EXIT_NOT_CERTIFIED if args.require_certified and not js["objective"]["certified"] else 0
     if args.json:
         print(json.dumps(js))
-        return 0
+        return code
     if not args.quiet:
         print(summary_text(js))
-    return 0
+    if not js["objective"]["certified"]:
+        print(_not_certified(js["objective"]), file=sys.stderr if args.quiet else sys.stdout)
+    return code
 
 
 def summary_text(js: dict) -> str:
@@ -103,7 +132,8 @@ def cmd_build(args) -> int:
     from .build import build
 
     summary = build(args.spec, out=args.out, gap=_gap(args.gap), templates=args.templates,
-                    allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose)
+                    allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose,
+                    time_limit=_time_limit(args.time_limit), require_certified=args.require_certified)
     if not args.quiet:
         print(summary.text)
     return summary.exit_code
@@ -129,15 +159,28 @@ def cmd_report(args) -> int:
 
 
 def cmd_list(args) -> int:
-
-    for path in sorted(Path(args.models).glob("*.yaml")):
+    """One line per model; a file that cannot be read gets one line on stderr (exit 2), the others
+    are still listed."""
+    d = Path(args.models)
+    if not d.is_dir():
+        raise PipelineError(f"--models: {d}: not a directory", str(d))
+    code = 0
+    for path in sorted(d.glob("*.yaml")):
         first = ""
-        for line in path.read_text().splitlines():
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(64 * 1024).decode("utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            why = f"not UTF-8 text (byte {e.start})" if isinstance(e, UnicodeDecodeError) else (e.strerror or str(e))
+            print(f"error: {path}: {why}", file=sys.stderr)
+            code = 2
+            continue
+        for line in head.splitlines():
             if line.startswith("#"):
                 first = line.lstrip("# ").strip()
                 break
         print(f"{path.stem:<16} {first}")
-    return 0
+    return code
 
 
 def cmd_schema(args) -> int:
@@ -151,21 +194,71 @@ COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "r
             "list": cmd_list, "schema": cmd_schema}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+def _one_line(err: BaseException) -> str:
+    text = str(err).replace("\n", " ")
+    return text if len(text) <= 2000 else text[:1997] + "..."
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush cannot fail again."""
+    import os
+
     try:
-        return COMMANDS[args.cmd](args)
-    except PipelineError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return err.exit_code
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; every failure is one line on stderr (see the exit statuses above)."""
+    interrupted = []
+    try:
+        import signal
+
+        default = signal.getsignal(signal.SIGINT)
+
+        def on_sigint(signum, frame):
+            interrupted.append(signum)
+            raise KeyboardInterrupt
+
+        if default is signal.default_int_handler:
+            signal.signal(signal.SIGINT, on_sigint)
+    except ValueError:  # not the main thread: leave signals alone
+        default = None
+    try:
+        args = _parser().parse_args(argv)
+        code = COMMANDS[args.cmd](args)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (| head): not an error of ours
-        import os
+    except BaseException as err:
+        if interrupted:  # Ctrl-C inside an import shows up as ImportError (or anything else)
+            print("interrupted", file=sys.stderr)
+            return 130
+        if isinstance(err, PipelineError):
+            print(f"error: {_one_line(err)}", file=sys.stderr)
+            return err.exit_code
+        if isinstance(err, BrokenPipeError):  # the reader went away (| head): not an error of ours
+            _silence_stdout()
+            return 0
+        if isinstance(err, OSError) and err.errno in _ENV_ERRORS:  # full or read-only disk, stdout on /dev/full
+            where = err.filename or ("stdout" if err.errno == errno.ENOSPC else "")
+            _silence_stdout()
+            print(f"error: {where + ': ' if where else ''}{err.strerror or err}", file=sys.stderr)
+            return 2
+        raise
+    finally:
+        if default is not None:
+            import signal
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+            signal.signal(signal.SIGINT, default)
+
+
+#: Failures of the environment (disk full, read-only, no permission): one line, exit 2.
+_ENV_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
+               errno.EFBIG, errno.ENAMETOOLONG}
 
 
 if __name__ == "__main__":  # pragma: no cover

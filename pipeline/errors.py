@@ -15,6 +15,7 @@ __all__ = [
     "InfeasibleError",
     "FabricationError",
     "CheckError",
+    "NotCertifiedError",
 ]
 
 
@@ -64,3 +65,9 @@ class CheckError(PipelineError):
     """A clearance or interference check failed (exit status 1)."""
 
     exit_code = 1
+
+
+class NotCertifiedError(PipelineError):
+    """The search stopped before certifying the optimum and a certified one was required (exit 3)."""
+
+    exit_code = 3

@@ -25,7 +25,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from ._access import get as _get, spec_file as _file, joint_links as _joint_links
-from .errors import FabricationError
+from .errors import FabricationError, PipelineError
 
 __all__ = [
     "Process",
@@ -166,7 +166,10 @@ def load_processes(templates_dirs: Iterable[Path] | None = None) -> dict[str, Pr
     key = (str(path), path.stat().st_mtime_ns)
     if key in _PROCESS_CACHE:
         return _PROCESS_CACHE[key]
-    raw = yaml.safe_load(path.read_text())
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise FabricationError(str(path), "", f"cannot read process data: {str(err).splitlines()[0]}") from err
     out = {}
     try:
         for name, p in raw["processes"].items():
@@ -193,7 +196,7 @@ def load_processes(templates_dirs: Iterable[Path] | None = None) -> dict[str, Pr
             )
             if not out[name].sources:
                 raise KeyError(f"{name}.source")
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
         raise FabricationError(str(path), "processes", f"malformed process data: {err}") from err
     _PROCESS_CACHE[key] = out
     return out
@@ -309,8 +312,12 @@ def resolve(
     With ``check`` the static :func:`validate` runs too.
     """
     file = _file(mech)
+    for d in templates_dirs or ():  # a templates directory is Python code that runs: never a guess
+        if not Path(d).is_dir():
+            raise PipelineError(f"--templates: {d}: {'not a directory' if Path(d).exists() else 'no such directory'}", d)
     dirs = tuple(Path(d).resolve() for d in (templates_dirs or ())) + (DEFAULT_TEMPLATES_DIR,)
     dirs = tuple(dict.fromkeys(dirs))
+    bundled = (DEFAULT_TEMPLATES_DIR,)  # templates the spec does not name never come from a user dir
     fs = getattr(mech, "fabrication", None)
     processes = load_processes(dirs)
     pname = _get(fs, "process") or "fdm"
@@ -336,6 +343,7 @@ def resolve(
     links: dict[str, LinkFab] = {}
     for name, ln in mech.links.items():
         own = getattr(ln, "template", None)
+        named = own is not None  # only a template the spec names may come from a user directory
         if own is not None:
             tname, tpath = own, f"links.{name}.template"
         elif name == ground and default_tpl in (None, "bar"):
@@ -344,7 +352,8 @@ def resolve(
             tname, tpath = "plate", "fabrication.link.template"
         else:
             tname, tpath = default_tpl or "bar", "fabrication.link.template"
-        mod, mpath = load_template(tname, dirs, file, tpath, kind="link")
+            named = "template" in (getattr(lspec, "model_fields_set", None) or ())
+        mod, mpath = load_template(tname, dirs if named else bundled, file, tpath, kind="link")
         vals = dict(base_vals)
         for k, v in _as_dict(getattr(ln, "params", None)).items():
             if v is not None:
@@ -356,11 +365,15 @@ def resolve(
         except ValueError as err:
             raise FabricationError(file, tpath if own is None else f"links.{name}.template",
                                    f"link {name}: {err}") from err
+        except Exception as err:  # a template with a bug: name its file
+            raise FabricationError(str(mpath), "make", f"link {name}: {type(err).__name__}: "
+                                   f"{str(err).splitlines()[0] if str(err) else ''}") from err
         links[name] = LinkFab(name, tname, mpath, params, inst, origin)
 
     # ---- joints ----------------------------------------------------------------------------------
     jspec = _get(fs, "joint")
     jdefault = {k: v for k, v in _as_dict(jspec).items() if v is not None}
+    jdefault_given = set(jdefault)
     kind_default = jdefault.pop("kind", proc.default_joint)
     overrides: dict[str, tuple[dict, str]] = {}
     for src, prefix, suffix in (
@@ -387,7 +400,8 @@ def resolve(
         kpath = f"{opath}.kind" if "kind" in ov else "fabrication.joint.kind"
         # an override of another kind replaces the default joint entirely (keys do not mix)
         base = jdefault if kind == kind_default else {}
-        mod, mpath = load_template(kind, dirs, file, kpath, kind="joint")
+        named = "kind" in ov or "kind" in jdefault_given
+        mod, mpath = load_template(kind, dirs if named else bundled, file, kpath, kind="joint")
         fields = {f.name for f in dataclasses.fields(mod.Params)}
         vals: dict[str, tuple[Any, str]] = {}
         for k, v in proc.joint_defaults.get(kind, {}).items():
@@ -404,7 +418,13 @@ def resolve(
             if k != "kind":
                 vals[k] = (v, f"{opath}.{k}")
         params, origin = _make_params(mod, kind, vals, file)
-        feature = mod.make(params, proc.min_wall)
+        try:
+            feature = mod.make(params, proc.min_wall)
+        except ValueError as err:
+            raise FabricationError(file, kpath, f"joint {j}: {err}") from err
+        except Exception as err:  # a template with a bug: name its file
+            raise FabricationError(str(mpath), "make", f"joint {j}: {type(err).__name__}: "
+                                   f"{str(err).splitlines()[0] if str(err) else ''}") from err
         joints[j] = JointFab(j, kind, mpath, params, feature, origin)
 
     # ---- layers ----------------------------------------------------------------------------------

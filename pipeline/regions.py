@@ -506,14 +506,27 @@ def _suggest(word: str, valid: Sequence[str]) -> str:
     return f"; did you mean '{m[0]}'?" if m else ""
 
 
-def _number(x: Any, path: str, *, positive: bool = False) -> float:
+#: Admissible sizes (half-widths, radii, semi-axes) and coordinates of a region, in mm: from 1 nm
+#: (far below any process, and far above subnormal numbers) to 1 m.
+REGION_SIZE_RANGE = (1e-6, 1e3)
+#: Any number read here is at most this in magnitude (regions; fields add their own checks).
+NUMBER_MAX = 1e15
+
+
+def _number(x: Any, path: str, *, positive: bool = False, bound: float = NUMBER_MAX) -> float:
+    """A finite number of magnitude <= ``bound``; ``positive``: within REGION_SIZE_RANGE."""
     if isinstance(x, bool) or not isinstance(x, Real):
-        raise RegionError(f"{path}: expected a number, got {type(x).__name__} {x!r}", x)
+        raise RegionError(f"{path}: expected a number, got {type(x).__name__} {str(x)[:40]}", x)
+    if isinstance(x, int) and abs(x) > NUMBER_MAX:
+        raise RegionError(f"{path}: out of range (an integer of {len(str(abs(x)))} digits)", x)
     v = float(x)
     if not math.isfinite(v):
         raise RegionError(f"{path}: must be finite, got {x!r}", x)
-    if positive and not v > 0:
-        raise RegionError(f"{path}: must be > 0, got {x!r}", x)
+    if positive and not REGION_SIZE_RANGE[0] <= v <= REGION_SIZE_RANGE[1]:
+        raise RegionError(f"{path}: must be in [{REGION_SIZE_RANGE[0]:g}, {REGION_SIZE_RANGE[1]:g}] mm, "
+                          f"got {v:g}", x)
+    if abs(v) > bound:
+        raise RegionError(f"{path}: must be in [{-bound:g}, {bound:g}], got {v:g}", x)
     return v
 
 
@@ -538,8 +551,8 @@ def _point_list(obj: Any, path: str, min_len: int) -> np.ndarray:
     for k, p in enumerate(obj):
         if isinstance(p, (str, bytes)) or not isinstance(p, Sequence) or len(p) != 2:
             raise RegionError(f"{path}[{k}]: expected [x, y], got {p!r}", obj)
-        out[k, 0] = _number(p[0], f"{path}[{k}][0]")
-        out[k, 1] = _number(p[1], f"{path}[{k}][1]")
+        out[k, 0] = _number(p[0], f"{path}[{k}][0]", bound=REGION_SIZE_RANGE[1])
+        out[k, 1] = _number(p[1], f"{path}[{k}][1]", bound=REGION_SIZE_RANGE[1])
     return out
 
 
@@ -625,7 +638,7 @@ def _build_box(val: Any) -> Region:
         m = _mapping(val, "box", ("hx", "hy"), ("angle_deg",))
         hx = _number(m["hx"], "box.hx", positive=True)
         hy = _number(m["hy"], "box.hy", positive=True)
-        ang = _number(m.get("angle_deg", 0.0), "box.angle_deg")
+        ang = _number(m.get("angle_deg", 0.0), "box.angle_deg", bound=720.0)
         return BoxRegion(hx, hy, math.radians(ang))
     if isinstance(val, (str, bytes)) or not isinstance(val, Sequence):
         raise RegionError(f"box: expected [hx, hy] or {{hx, hy, angle_deg}}, got {val!r}", val)
@@ -649,7 +662,7 @@ def _build_ellipse(val: Any) -> Region:
     m = _mapping(val, "ellipse", ("a", "b"), ("angle_deg",))
     a = _number(m["a"], "ellipse.a", positive=True)
     b = _number(m["b"], "ellipse.b", positive=True)
-    ang = _number(m.get("angle_deg", 0.0), "ellipse.angle_deg")
+    ang = _number(m.get("angle_deg", 0.0), "ellipse.angle_deg", bound=720.0)
     if a == b and ang == 0.0:
         return EllipseRegion(a, b, 0.0)
     return EllipseRegion(a, b, math.radians(ang))

@@ -34,6 +34,20 @@ Defaults (documented, never silent guesses):
 - Per-link fabrication overrides are ``links.<l>.template`` and ``links.<l>.params``; per-joint
   overrides are ``joints.<j>.joint`` (see :meth:`Mechanism.link_template`, :meth:`Mechanism.joint_fab`).
 
+Limits (a spec is read as a person means it, or refused with file, field and the admissible range):
+
+- The file: a regular file of at most :data:`MAX_SPEC_BYTES`; YAML nesting at most :data:`MAX_DEPTH`,
+  at most :data:`MAX_ALIASES` aliases, at most :data:`MAX_NODES` values once aliases are expanded,
+  every scalar at most :data:`MAX_SCALAR_CHARS` characters (checked while parsing, before any use).
+- Numbers: an integer is plain decimal (``020``, YAML 1.1 octal, ``1:20``, base 60, ``0x1f`` and
+  ``1_000`` are refused, never silently converted); at most 15 significant digits.
+- Names (mechanism, joints, links): at most :data:`NAME_MAX_CHARS` characters (they become file names).
+- Lengths (bed, link lengths, widths, diameters): within :data:`LENGTH_RANGE` mm; clearances, margins
+  and spacings within [0, 1e5] mm; coordinates (``shape``, ``pose``) within +-1e5 mm; objective weights
+  within :data:`WEIGHT_RANGE`; ``motion.range_deg`` within +-720 degrees. Region sizes and
+  coordinates within :data:`pipeline.regions.REGION_SIZE_RANGE`; a field's scale on the bed within
+  :data:`FIELD_SCALE_RANGE`.
+
 Other decisions: clearances must be >= 0 and sizes > 0 here (process minimums are checked later);
 pin keys and insert keys do not mix in one ``joint`` mapping; ``fabrication.layers`` as a mapping
 must give every link; a drawn ``pose`` gives every joint and keeps each link's joint distances within
@@ -91,6 +105,15 @@ __all__ = [
     "SHAPE_RTOL",
     "POSE_RTOL",
     "NAME_PATTERN",
+    "NAME_MAX_CHARS",
+    "MAX_SPEC_BYTES",
+    "MAX_DEPTH",
+    "MAX_ALIASES",
+    "MAX_NODES",
+    "MAX_SCALAR_CHARS",
+    "LENGTH_RANGE",
+    "WEIGHT_RANGE",
+    "FIELD_SCALE_RANGE",
 ]
 
 #: Region kinds accepted under a ``tolerance:`` key (validated in detail by ``make_region``).
@@ -106,6 +129,23 @@ POSE_RTOL = 1e-3
 #: Names of the mechanism, joints and links (they end up in file names).
 NAME_PATTERN = r"^[A-Za-z0-9_-]+$"
 _NAME_RE = re.compile(NAME_PATTERN)
+#: Names are at most this long (a file name is at most 255 bytes, and a part adds suffixes).
+NAME_MAX_CHARS = 64
+#: Bounds of the loader (see the module doc).
+MAX_SPEC_BYTES = 4 << 20
+MAX_DEPTH = 32
+MAX_ALIASES = 256
+MAX_NODES = 500_000
+MAX_SCALAR_CHARS = 1024
+#: Admissible lengths (mm) and objective weights.
+LENGTH_RANGE = (1e-3, 1e5)
+WEIGHT_RANGE = (1e-6, 1e6)
+#: A field's scale anywhere on the bed stays within this range.
+FIELD_SCALE_RANGE = (1e-3, 1e3)
+_COORD_MAX = 1e5
+_ANGLE_MAX = 720.0
+#: Larger numbers are refused before any arithmetic (floats stay exact integers below 2**53).
+_NUMBER_MAX = 1e15
 
 
 # ----------------------------------------------------------------------------------------------
@@ -173,9 +213,38 @@ def _is_number(x: Any) -> bool:
 def _number(v: Any) -> float:
     if not _is_number(v):
         raise _err(f"expected a number (got {_short(v)})")
+    if isinstance(v, int) and abs(v) > _NUMBER_MAX:
+        raise _err(f"out of range (an integer of {len(str(abs(v)))} digits)")
     if not math.isfinite(v):
         raise _err(f"must be finite (got {_short(v)})")
+    if abs(v) > _NUMBER_MAX:
+        raise _err(f"out of range (got {_short(v)})")
     return float(v)
+
+
+def _ranged(lo: float, hi: float, unit: str = "", lo_open: bool = False) -> Callable[[Any], float]:
+    """A number within ``[lo, hi]`` (``(lo, hi]`` if ``lo_open``), refused with the admissible range."""
+
+    def check(v: Any) -> float:
+        rng = f"must be in {'(' if lo_open else '['}{_num(lo)}, {_num(hi)}]{unit}"
+        if _is_number(v) and isinstance(v, int) and abs(v) > _NUMBER_MAX:
+            raise _err(f"{rng} (got an integer of {len(str(abs(v)))} digits)")
+        if _is_number(v) and math.isfinite(v) and not (((lo < v) if lo_open else (lo <= v)) and v <= hi):
+            raise _err(f"{rng} (got {_short(float(v))})")
+        return _number(v)
+
+    return check
+
+
+def _name(v: Any) -> str:
+    """A safe name of at most NAME_MAX_CHARS characters."""
+    v = _string(v)
+    if len(v) > NAME_MAX_CHARS:
+        raise _err(f"is {len(v)} characters long; names are at most {NAME_MAX_CHARS} "
+                   "(they become file names)")
+    if not _NAME_RE.match(v):
+        raise _err(f"{_short(v)} is not a safe name (letters, digits, '_' and '-' only)")
+    return v
 
 
 def _string(v: Any) -> str:
@@ -214,6 +283,9 @@ def _named_mapping(what: str, allow_null_values: bool = False) -> Callable[[Any]
             if not isinstance(k, str) or not _NAME_RE.match(k):
                 raise _err(f"{what} name {_short(k)} is not a safe name "
                            f"(letters, digits, '_' and '-' only; quote it if YAML reads it as a number)")
+            if len(k) > NAME_MAX_CHARS:
+                raise _err(f"{what} name {_short(k)} is {len(k)} characters long; names are at most "
+                           f"{NAME_MAX_CHARS} (they become file names)")
         if allow_null_values:
             v = {k: ({} if x is None else x) for k, x in v.items()}
         return v
@@ -236,9 +308,12 @@ def _choice(*options: Any) -> Callable[[Any], Any]:
     return check
 
 
-Num = Annotated[float, BeforeValidator(_number)]
-PosNum = Annotated[float, Field(gt=0), BeforeValidator(_number)]
-NonNegNum = Annotated[float, Field(ge=0), BeforeValidator(_number)]
+Num = Annotated[float, Field(ge=-_COORD_MAX, le=_COORD_MAX), BeforeValidator(_ranged(-_COORD_MAX, _COORD_MAX, " mm"))]
+AngleNum = Annotated[float, Field(ge=-_ANGLE_MAX, le=_ANGLE_MAX),
+                     BeforeValidator(_ranged(-_ANGLE_MAX, _ANGLE_MAX, " degrees"))]
+PosNum = Annotated[float, Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1]), BeforeValidator(_ranged(*LENGTH_RANGE, " mm"))]
+NonNegNum = Annotated[float, Field(ge=0, le=LENGTH_RANGE[1]), BeforeValidator(_ranged(0.0, LENGTH_RANGE[1], " mm"))]
+Weight = Annotated[float, Field(ge=WEIGHT_RANGE[0], le=WEIGHT_RANGE[1]), BeforeValidator(_ranged(*WEIGHT_RANGE))]
 Angle180 = Annotated[float, Field(ge=0, le=180), BeforeValidator(_number)]
 Str = Annotated[str, BeforeValidator(_string)]
 Bool = Annotated[bool, BeforeValidator(_boolean)]
@@ -446,7 +521,7 @@ class ObjectiveSpec(_Strict):
 
     kind: Annotated[Literal["sum", "max", "weighted"],
                     BeforeValidator(_choice("sum", "max", "weighted"))] = "sum"
-    weights: Optional[Annotated[dict[str, PosNum], BeforeValidator(_mapping)]] = Field(
+    weights: Optional[Annotated[dict[str, Weight], BeforeValidator(_mapping)]] = Field(
         None, description="only with kind weighted; a link without a weight weighs 1")
 
     @model_validator(mode="after")
@@ -471,7 +546,7 @@ class MotionSpec(_Strict):
     """The working motion: the input link's angle relative to ``relative_to`` about ``joint``."""
 
     input: Str = Field(description="the input link")
-    range_deg: Optional[Vec2] = Field(None, description="[lo, hi] in degrees; default from kinematics")
+    range_deg: Optional[Annotated[tuple[AngleNum, AngleNum], BeforeValidator(_pair)]] = Field(None, description="[lo, hi] in degrees; default from kinematics")
     joint: Optional[Str] = Field(None, description="default: the joint input shares with relative_to")
     relative_to: Optional[Str] = Field(None, description="default: the ground link")
 
@@ -491,7 +566,7 @@ class SpecFile(_Strict):
 
     model_config = ConfigDict(title="Mechanism spec")
 
-    name: Optional[Annotated[str, Field(pattern=NAME_PATTERN), BeforeValidator(_string)]] = Field(
+    name: Optional[Annotated[str, Field(pattern=NAME_PATTERN, max_length=NAME_MAX_CHARS), BeforeValidator(_name)]] = Field(
         None, description="default: the file stem")
     units: Annotated[Literal["mm"], BeforeValidator(_choice("mm"))] = Field(
         description="millimetres, declared")
@@ -642,8 +717,41 @@ class Mechanism(BaseModel):
 # YAML
 # ----------------------------------------------------------------------------------------------
 
+class _LimitError(Exception):
+    """A loader bound was exceeded (``mark`` is where)."""
+
+    def __init__(self, message: str, mark: Any):
+        super().__init__(message)
+        self.message, self.mark = message, mark
+
+
 class _SpecLoader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e-3`` as a float (YAML 1.2); duplicates are found by :func:`_parse`."""
+    """SafeLoader that reads ``1e-3`` as a float (YAML 1.2); duplicates are found by :func:`_parse`.
+
+    Composing is bounded: nesting depth, alias count and scalar length are checked as each node is
+    read, before anything is built from it."""
+
+    def __init__(self, stream: Any):
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                raise _LimitError(f"more than {MAX_ALIASES} aliases", event.start_mark)
+        elif isinstance(event, yaml.ScalarEvent) and len(event.value) > MAX_SCALAR_CHARS:
+            raise _LimitError(f"a value of {len(event.value)} characters (at most {MAX_SCALAR_CHARS})",
+                              event.start_mark)
+        self._depth += 1
+        if self._depth > MAX_DEPTH:
+            raise _LimitError(f"nested more than {MAX_DEPTH} levels deep", event.start_mark)
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 _SpecLoader.add_implicit_resolver(
@@ -653,15 +761,64 @@ _SpecLoader.add_implicit_resolver(
 )
 
 
+_INT_TAG, _FLOAT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_DECIMAL_INT = re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$")
+
+
+def _literal_problem(node: yaml.ScalarNode) -> str | None:
+    """Why a plain number literal would not be read as a person means it (YAML 1.1), or None."""
+    v = node.value
+    if node.tag == _INT_TAG:
+        if _DECIMAL_INT.match(v):
+            digits = len(v.lstrip("+-"))
+            return None if digits <= 15 else f"an integer of {digits} digits is out of range"
+        if ":" in v:
+            return f"{v} is read by YAML 1.1 as a base-60 number; write the decimal number you mean"
+        if "_" in v:
+            return f"{v}: write the number without '_'"
+        if re.match(r"^[-+]?0[0-7]+$", v):
+            return (f"{v} is read by YAML 1.1 as octal ({int(v.replace('0', '0o', 1), 0)}); "
+                    f"write {int(v, 10)} (or the number you mean) without the leading 0")
+        return f"{v}: write numbers in decimal"
+    if node.tag == _FLOAT_TAG:
+        if ":" in v:
+            return f"{v} is read by YAML 1.1 as a base-60 number; write the decimal number you mean"
+        if "_" in v:
+            return f"{v}: write the number without '_'"
+    return None
+
+
+def _expanded_size(node: yaml.Node, memo: dict[int, int]) -> int:
+    """How many values the document holds once every alias is expanded (memoised: never expands)."""
+    k = id(node)
+    if k not in memo:
+        memo[k] = 0  # a recursive alias counts once
+        if isinstance(node, yaml.MappingNode):
+            n = 1 + sum(_expanded_size(a, memo) + _expanded_size(b, memo) for a, b in node.value)
+        elif isinstance(node, yaml.SequenceNode):
+            n = 1 + sum(_expanded_size(a, memo) for a in node.value)
+        else:
+            n = 1
+        memo[k] = min(n, MAX_NODES + 1)
+    return memo[k]
+
+
 def _check_duplicates(file: str, node: yaml.Node, path: tuple, seen: set[int]) -> None:
-    """Refuse duplicate keys anywhere in the document, naming the mapping's field path."""
+    """Refuse duplicate keys anywhere in the document, naming the mapping's field path; also number
+    literals that YAML 1.1 would read otherwise than a person means them."""
     if id(node) in seen:
         return
     seen.add(id(node))
+    if isinstance(node, yaml.ScalarNode):
+        why = _literal_problem(node)
+        if why is not None:
+            m = node.start_mark
+            raise SpecError(file, _fmt_path(path) or "top level", f"{why} (line {m.line + 1}, column {m.column + 1})")
     if isinstance(node, yaml.MappingNode):
         keys: dict[Any, yaml.Node] = {}
         for knode, vnode in node.value:
             key = knode.value if isinstance(knode, yaml.ScalarNode) else None
+            _check_duplicates(file, knode, path, seen)
             if key is not None and key != "<<":
                 if key in keys:
                     where = _fmt_path(path) or "top level"
@@ -682,8 +839,16 @@ def _parse(file: str, text: str) -> Any:
         node = loader.get_single_node()
         if node is None:
             return None
+        if _expanded_size(node, {}) > MAX_NODES:
+            raise SpecError(file, "", f"more than {MAX_NODES} values once its aliases are expanded "
+                            "(an alias bomb?)")
         _check_duplicates(file, node, (), set())
         return loader.construct_document(node)
+    except _LimitError as e:
+        m = e.mark
+        raise SpecError(file, f"line {m.line + 1}, column {m.column + 1}" if m else "", e.message) from None
+    except RecursionError:
+        raise SpecError(file, "", f"nested too deeply (at most {MAX_DEPTH} levels)") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         problem = e.problem or e.context or "invalid YAML"
@@ -765,8 +930,9 @@ class _Builder:
         if self.spec.name is not None:
             return self.spec.name
         stem = self.source.stem
-        if not _NAME_RE.match(stem):
-            self.fail("name", f"the file stem '{stem}' is not a safe name; give name:")
+        if not _NAME_RE.match(stem) or len(stem) > NAME_MAX_CHARS:
+            self.fail("name", f"the file stem {_short(stem)} is not a safe name of at most "
+                      f"{NAME_MAX_CHARS} characters; give name:")
         return stem
 
     def known(self, path: str, what: str, value: str, options: list[str]) -> str:
@@ -906,6 +1072,11 @@ class _Builder:
             self.fail(*_split_sub("process.field", e.message), cause=e)
         if not smin > 0:
             self.fail("process.field", f"scale reaches {smin:.6g} <= 0 on the bed")
+        smax = float(np.max(fld.max_scale(bed)))
+        lo, hi = FIELD_SCALE_RANGE
+        if not (lo <= smin and smax <= hi):
+            self.fail("process.field", f"scales {smin:.6g} .. {smax:.6g} on the bed; they must stay within "
+                      f"[{_num(lo)}, {_num(hi)}]")
         return fld
 
     def bed_fits(self, bed: tuple[float, float], links: dict[str, LinkSpec]) -> None:
@@ -967,6 +1138,24 @@ class _Builder:
 # Public API
 # ----------------------------------------------------------------------------------------------
 
+def _read_bounded(source: Path, file: str) -> bytes:
+    """The file's bytes: a regular file of at most MAX_SPEC_BYTES (``/dev/zero`` is refused, not read)."""
+    import os
+    import stat
+
+    try:
+        with open(source, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise SpecError(file, "", "not a regular file")
+            data = fh.read(MAX_SPEC_BYTES + 1)
+    except OSError as e:
+        raise SpecError(file, "", f"cannot read: {e.strerror or e}") from e
+    if len(data) > MAX_SPEC_BYTES:
+        raise SpecError(file, "", f"larger than {MAX_SPEC_BYTES // (1 << 20)} MiB (a spec is a small text file)")
+    return data
+
+
 def load_spec(path: str | Path) -> Mechanism:
     """Read, validate and build the mechanism spec at ``path``.
 
@@ -975,10 +1164,7 @@ def load_spec(path: str | Path) -> Mechanism:
     """
     source = Path(path)
     file = str(path)
-    try:
-        data = source.read_bytes()
-    except OSError as e:
-        raise SpecError(file, "", f"cannot read: {e.strerror or e}") from e
+    data = _read_bounded(source, file)
     digest = hashlib.sha256(data).hexdigest()
     try:
         text = data.decode("utf-8")
@@ -994,7 +1180,40 @@ def load_spec(path: str | Path) -> Mechanism:
     except ValidationError as e:
         where, message = _pydantic_message(e.errors()[0])
         raise SpecError(file, where, message) from e
-    return _Builder(file, source, digest, raw, spec).build()
+    mech = _Builder(file, source, digest, raw, spec).build()
+    _check_motion(file, mech)
+    return mech
+
+
+def _check_motion(file: str, mech: Mechanism, samples: int = 721) -> None:
+    """``motion`` must be one the linkage can make: the input drives it, and (for one input turning
+    relative to the ground) some assembly branch closes at every sampled angle of ``range_deg``."""
+    mo = mech.motion
+    if mo is None:
+        return
+    import itertools
+
+    from pipeline.errors import KinematicsError
+    from pipeline.kinematics import Linkage
+
+    try:
+        lk = Linkage.from_mechanism(mech)
+    except KinematicsError:
+        return  # the optimizer reports it, naming the links
+    names = [i.link for i in lk.inputs]
+    if names and mo.input not in names:
+        raise SpecError(file, "motion.input", f"link '{mo.input}' cannot drive this linkage "
+                        f"(input{'s' if len(names) > 1 else ''}: {', '.join(names)})")
+    if mo.range_deg is None or len(names) != 1 or mo.relative_to != mech.ground:
+        return
+    lo, hi = mo.range_deg
+    th = np.radians(np.linspace(lo, hi, samples))[:, None]
+    for br in itertools.product((1, -1), repeat=lk.n_dyads):
+        if np.all(np.asarray(lk.solve(th, np.asarray(br, int)).ok, bool)):
+            return
+    raise SpecError(file, "motion.range_deg", f"link '{mo.input}' cannot turn through "
+                    f"[{_num(lo)}, {_num(hi)}] deg: the linkage does not close over that range on any "
+                    "assembly branch")
 
 
 def mechanism_json_schema() -> dict[str, Any]:

@@ -313,18 +313,18 @@ BAD = [
     ("joint-name-unsafe", m_set("joints", {"A": {}, "B": {}, "C": {}, "D": {}, "a b": {}}),
      "joints: joint name 'a b' is not a safe name (letters, digits, '_' and '-' only; quote it if YAML "
      "reads it as a number)"),
-    ("length-negative", m_set("links.crank.length", -3), "links.crank.length: must be > 0 (got -3)"),
-    ("length-zero", m_set("links.crank.length", 0), "links.crank.length: must be > 0 (got 0)"),
-    ("bed-zero", m_set("process.bed", [200, 0]), "process.bed[1]: must be > 0 (got 0)"),
+    ("length-negative", m_set("links.crank.length", -3), "links.crank.length: must be in [0.001, 100000] mm (got -3)"),
+    ("length-zero", m_set("links.crank.length", 0), "links.crank.length: must be in [0.001, 100000] mm (got 0)"),
+    ("bed-zero", m_set("process.bed", [200, 0]), "process.bed[1]: must be in [0.001, 100000] mm (got 0)"),
     ("angle-range", m_set("constraints.min_link_angle_deg", 200),
      "constraints.min_link_angle_deg: must be <= 180 (got 200)"),
     ("angle-negative", m_set("constraints.max_link_angle_deg", -1),
      "constraints.max_link_angle_deg: must be >= 0 (got -1)"),
     ("angle-order", m_set("constraints.max_link_angle_deg", 10),
      "constraints.min_link_angle_deg: must be <= max_link_angle_deg 10 (got 20)"),
-    ("margin-negative", m_set("constraints.bed_margin", -1), "constraints.bed_margin: must be >= 0 (got -1)"),
+    ("margin-negative", m_set("constraints.bed_margin", -1), "constraints.bed_margin: must be in [0, 100000] mm (got -1)"),
     ("spacing-negative", m_set("constraints.min_joint_spacing", -0.5),
-     "constraints.min_joint_spacing: must be >= 0 (got -0.5)"),
+     "constraints.min_joint_spacing: must be in [0, 100000] mm (got -0.5)"),
     ("objective-kind", m_set("objective.kind", "summ"),
      "objective.kind: must be one of sum, max, weighted (got 'summ'); did you mean 'sum'?"),
     ("weights-without-weighted", m_set("objective.weights", {"crank": 2}),
@@ -332,7 +332,7 @@ BAD = [
     ("weights-unknown-link", m_set("objective", {"kind": "weighted", "weights": {"crnak": 2}}),
      "objective.weights.crnak: unknown link 'crnak'; did you mean 'crank'?"),
     ("weights-nonpositive", m_set("objective", {"kind": "weighted", "weights": {"crank": 0}}),
-     "objective.weights.crank: must be > 0 (got 0)"),
+     "objective.weights.crank: must be in [1e-06, 1e+06] (got 0)"),
     # names that must refer to something
     ("unknown-joint", m_set("links.coupler.joints", ["B", "X"]), "links.coupler.joints[1]: unknown joint 'X'"),
     ("joint-on-no-link", m_set("joints.E", {}), "joints.E: on no link"),
@@ -408,10 +408,10 @@ BAD = [
      "joints.A.joint: mixes pin keys (pin_d) and insert keys (shaft_d); set kind"),
     ("fab-bushing", m_set("joints.A.joint", {"kind": "insert", "shaft_d": 6, "bushing_od": 6}),
      "joints.A.joint.bushing_od: must be > shaft_d 6 (got 6)"),
-    ("fab-width", m_set("fabrication.link.width", 0), "fabrication.link.width: must be > 0 (got 0)"),
-    ("fab-pin-d", m_set("fabrication.joint.pin_d", -5), "fabrication.joint.pin_d: must be > 0 (got -5)"),
+    ("fab-width", m_set("fabrication.link.width", 0), "fabrication.link.width: must be in [0.001, 100000] mm (got 0)"),
+    ("fab-pin-d", m_set("fabrication.joint.pin_d", -5), "fabrication.joint.pin_d: must be in [0.001, 100000] mm (got -5)"),
     ("fab-clearance", m_set("fabrication.joint.radial_clearance", -0.1),
-     "fabrication.joint.radial_clearance: must be >= 0 (got -0.1)"),
+     "fabrication.joint.radial_clearance: must be in [0, 100000] mm (got -0.1)"),
     ("fab-template", m_set("fabrication.link.template", ""), "fabrication.link.template: expected a non-empty string (got '')"),
     ("fab-params", m_set("links.crank.params", [1, 2]), "links.crank.params: expected a mapping (got [1, 2])"),
     ("layers-word", m_set("fabrication.layers", "automatic"),
@@ -459,7 +459,7 @@ def test_int_joint_name(in_tmp):
 
 def test_stem_not_a_safe_name(in_tmp):
     assert spec_error(spec_with(lambda d: d.pop("name")), "my model.yaml") == (
-        "name: the file stem 'my model' is not a safe name; give name:")
+        "name: the file stem 'my model' is not a safe name of at most 64 characters; give name:")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -582,7 +582,7 @@ def test_schema_describes_fields():
     assert proc["required"] == ["bed", "tolerance"]
     bed = proc["properties"]["bed"]
     assert bed["maxItems"] == 2 and bed["minItems"] == 2
-    assert bed["prefixItems"][0]["exclusiveMinimum"] == 0
+    assert bed["prefixItems"][0]["minimum"] == 1e-3 and bed["prefixItems"][0]["maximum"] == 1e5
     units = s["properties"]["units"]
     assert units.get("const") == "mm" or units.get("enum") == ["mm"]
     region = _resolve(s, proc["properties"]["tolerance"])
@@ -594,7 +594,7 @@ def test_schema_describes_fields():
 # ------------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("where,value,expected", [
-    ("joints.B.tolerance", {"ellipse": {"a": 1, "b": 0}}, "joints.B.tolerance.ellipse.b: must be > 0"),
+    ("joints.B.tolerance", {"ellipse": {"a": 1, "b": 0}}, "joints.B.tolerance.ellipse.b: must be in [1e-06, 1000] mm"),
     ("joints.C.tolerance", {"circle": {"rr": 1}}, "joints.C.tolerance.circle: unknown key 'rr'"),
     ("process.field", {"grid": {"x": [0, 200], "y": [0, 200], "sx": [[1, 1], [1, -1]], "sy": [[1, 1], [1, 1]]}},
      "process.field.grid.sx[1][1]: must be > 0"),
