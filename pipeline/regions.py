@@ -461,13 +461,25 @@ class PointsRegion(Region):
 
     kind = "points"
     smooth = False
-    __slots__ = ("points", "convex", "_hull")
+    __slots__ = ("points", "convex", "_hull", "measured")
 
-    def __init__(self, points: Sequence[Sequence[float]], *, _trusted: bool = False):
+    def __init__(self, points: Sequence[Sequence[float]], *, _trusted: bool = False, measured=None):
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         if not _trusted:
             _validate_points(p, "points")
-        self._set(points=_frozen(p), convex=bool(len(p) == 1), _hull=_frozen(convex_hull(p)))
+        self._set(points=_frozen(p), convex=bool(len(p) == 1), _hull=_frozen(convex_hull(p)),
+                  measured=_frozen(p if measured is None else np.asarray(measured, dtype=float)))
+
+    def reduced(self, rho: float) -> "PointsRegion":
+        """The points that can be the nearest point of the set to some point at distance >= ``rho``
+        (exact: see :func:`nearest_candidates`); ``measured`` keeps every point. Same hull, so the
+        same D_max; the same D_min for every joint vector whose D_min is at least ``rho``."""
+        if not rho > 0 or len(self.points) <= 3:
+            return self
+        keep = nearest_candidates(self.points, rho)
+        if keep.all():
+            return self
+        return PointsRegion(self.points[keep], _trusted=True, measured=self.measured)
 
     @property
     def circumradius(self) -> float:
@@ -477,7 +489,8 @@ class PointsRegion(Region):
         return self._hull
 
     def scaled(self, sx: float, sy: float) -> Region:
-        return PointsRegion(self.points * np.array([sx, sy]), _trusted=True)
+        s = np.array([sx, sy])
+        return PointsRegion(self.points * s, _trusted=True, measured=self.measured * s)
 
     def boundary(self, n: int = 256) -> np.ndarray:
         """The points themselves; n is ignored."""
@@ -488,6 +501,40 @@ class PointsRegion(Region):
 
     def _repr_args(self) -> str:
         return f"{self.points.tolist()!r}"
+
+
+def nearest_candidates(p: np.ndarray, rho: float) -> np.ndarray:
+    """Mask of the points of ``p`` that can be the nearest point of the set to some x with
+    |x - p_k| >= rho.
+
+    p_k is nearest to x iff the open disc D(x, |x - p_k|) holds no other point; that disc contains the
+    disc of radius rho tangent at p_k towards x, so p_k can be nearest at distance >= rho only if some
+    such rho-disc (direction u) is empty. Point q lies in it iff u.(q - p_k) > |q - p_k|^2 / (2 rho):
+    an open arc of directions of half-width arccos(|q - p_k| / (2 rho)). p_k is kept iff those arcs do
+    not cover the circle (arcs shrunk by 1e-9 rad, so rounding only ever keeps more points). Hull
+    vertices are always kept."""
+    n = len(p)
+    keep = np.ones(n, dtype=bool)
+    two_pi = 2.0 * math.pi
+    for k in range(n):
+        v = np.delete(p, k, axis=0) - p[k]
+        dist = np.hypot(v[:, 0], v[:, 1])
+        near = dist < 2.0 * rho
+        if not near.any():
+            continue
+        w = np.arccos(dist[near] / (2.0 * rho)) - 1e-9
+        th = np.arctan2(v[near, 1], v[near, 0]) % two_pi
+        ok = w > 0
+        s0, e0 = th[ok] - w[ok], th[ok] + w[ok]
+        S = np.concatenate([s0, s0 - two_pi, s0 + two_pi])
+        E = np.concatenate([e0, e0 - two_pi, e0 + two_pi])
+        order = np.argsort(S, kind="stable")
+        S, E = S[order], E[order]
+        reach = np.maximum.accumulate(E)
+        prev = np.concatenate([[-np.inf], reach[:-1]])
+        gap = (S >= prev) & (prev <= two_pi) & (S >= 0.0)
+        keep[k] = bool(gap.any() or reach[-1] <= two_pi)
+    return keep
 
 
 def _drop_straight(v: np.ndarray) -> np.ndarray:

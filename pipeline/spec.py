@@ -1126,12 +1126,37 @@ class _Builder:
         fab = self.fabrication(links)
         fld = self.field(bed)
         self.bed_fits(bed, links)
+        regions = _reduce_point_sets(regions, links, fld, bed)
         return Mechanism(
             name=name, source=self.source, spec_hash=self.digest, bed=bed, field=fld,
             joint_names=joint_names, regions=regions, links=links, ground=ground,
             constraints=s.constraints, objective=objective, branch=branch, motion=motion,
             fabrication=fab, drawn_pose=pose,
             joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw)
+
+
+def _reduce_point_sets(regions: dict, links: dict, fld: Any, bed: tuple[float, float]) -> dict:
+    """Measured point sets reduced exactly before the search (:meth:`PointsRegion.reduced`): a joint's
+    points that cannot be nearest at the smallest D_min any of its pairs can have (L minus both scaled
+    circumradii, halved as a margin) are dropped; the hull, and so D_max, is kept. Only for isotropic
+    fields (uniform, linear, radial), where scaling keeps the nearest-point geometry."""
+    from pipeline.regions import PointsRegion
+
+    if not any(isinstance(r, PointsRegion) for r in regions.values()) or fld.kind == "grid":
+        return regions
+    smax = max(1.0, float(np.max(fld.max_scale(bed))))
+    out = dict(regions)
+    for j, r in regions.items():
+        if not isinstance(r, PointsRegion):
+            continue
+        rho = math.inf
+        for lk in links.values():
+            for ji, jj, L in lk.pairs():
+                if j in (ji, jj):
+                    rho = min(rho, (L - smax * (regions[ji].circumradius + regions[jj].circumradius)) / smax)
+        if math.isfinite(rho) and rho > 0:
+            out[j] = r.reduced(0.5 * rho)
+    return out
 
 
 # ----------------------------------------------------------------------------------------------

@@ -240,3 +240,25 @@ def test_points_pieces_and_boundary():
     b = make_region({"ellipse": {"a": 2, "b": 1}}).boundary(64)
     assert b.shape == (64, 2)
     assert np.allclose((b[:, 0] / 2) ** 2 + b[:, 1] ** 2, 1)
+
+
+def test_point_set_reduction_keeps_every_possible_nearest_point():
+    """Exact reduction of a measured point set: the nearest point (and so D_min) from any x at least
+    rho away is the same with the reduced set; the hull (D_max) is unchanged."""
+    from pipeline.regions import PointsRegion, nearest_candidates
+
+    rng = np.random.default_rng(7)
+    pts = np.clip(rng.normal(size=(600, 2)) * [0.05, 0.015], -0.1, 0.1)
+    pts[0] = 0.0
+    R = PointsRegion(pts)
+    rho = 2.0
+    red = R.reduced(rho)
+    assert len(red.points) < len(pts) // 3 and len(red.measured) == len(pts)
+    assert np.array_equal(np.sort(red.hull(), axis=0), np.sort(R.hull(), axis=0))
+    keep = nearest_candidates(pts, rho)
+    ang = rng.uniform(0, 2 * np.pi, 4000)
+    rad = rho + 0.2 + rng.uniform(0, 50, 4000)
+    x = np.stack([rad * np.cos(ang), rad * np.sin(ang)], -1)
+    full = np.hypot(*(x[:, None, :] - pts[None]).transpose(2, 0, 1)).min(1)
+    part = np.hypot(*(x[:, None, :] - pts[keep][None]).transpose(2, 0, 1)).min(1)
+    assert np.array_equal(full, part)
