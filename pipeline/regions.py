@@ -461,13 +461,25 @@ class PointsRegion(Region):
 
     kind = "points"
     smooth = False
-    __slots__ = ("points", "convex", "_hull")
+    __slots__ = ("points", "convex", "_hull", "measured")
 
-    def __init__(self, points: Sequence[Sequence[float]], *, _trusted: bool = False):
+    def __init__(self, points: Sequence[Sequence[float]], *, _trusted: bool = False, measured=None):
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         if not _trusted:
             _validate_points(p, "points")
-        self._set(points=_frozen(p), convex=bool(len(p) == 1), _hull=_frozen(convex_hull(p)))
+        self._set(points=_frozen(p), convex=bool(len(p) == 1), _hull=_frozen(convex_hull(p)),
+                  measured=_frozen(p if measured is None else np.asarray(measured, dtype=float)))
+
+    def reduced(self, rho: float) -> "PointsRegion":
+        """The points that can be the nearest point of the set to some point at distance >= ``rho``
+        (exact: see :func:`nearest_candidates`); ``measured`` keeps every point. Same hull, so the
+        same D_max; the same D_min for every joint vector whose D_min is at least ``rho``."""
+        if not rho > 0 or len(self.points) <= 3:
+            return self
+        keep = nearest_candidates(self.points, rho)
+        if keep.all():
+            return self
+        return PointsRegion(self.points[keep], _trusted=True, measured=self.measured)
 
     @property
     def circumradius(self) -> float:
@@ -477,7 +489,8 @@ class PointsRegion(Region):
         return self._hull
 
     def scaled(self, sx: float, sy: float) -> Region:
-        return PointsRegion(self.points * np.array([sx, sy]), _trusted=True)
+        s = np.array([sx, sy])
+        return PointsRegion(self.points * s, _trusted=True, measured=self.measured * s)
 
     def boundary(self, n: int = 256) -> np.ndarray:
         """The points themselves; n is ignored."""
@@ -488,6 +501,40 @@ class PointsRegion(Region):
 
     def _repr_args(self) -> str:
         return f"{self.points.tolist()!r}"
+
+
+def nearest_candidates(p: np.ndarray, rho: float) -> np.ndarray:
+    """Mask of the points of ``p`` that can be the nearest point of the set to some x with
+    |x - p_k| >= rho.
+
+    p_k is nearest to x iff the open disc D(x, |x - p_k|) holds no other point; that disc contains the
+    disc of radius rho tangent at p_k towards x, so p_k can be nearest at distance >= rho only if some
+    such rho-disc (direction u) is empty. Point q lies in it iff u.(q - p_k) > |q - p_k|^2 / (2 rho):
+    an open arc of directions of half-width arccos(|q - p_k| / (2 rho)). p_k is kept iff those arcs do
+    not cover the circle (arcs shrunk by 1e-9 rad, so rounding only ever keeps more points). Hull
+    vertices are always kept."""
+    n = len(p)
+    keep = np.ones(n, dtype=bool)
+    two_pi = 2.0 * math.pi
+    for k in range(n):
+        v = np.delete(p, k, axis=0) - p[k]
+        dist = np.hypot(v[:, 0], v[:, 1])
+        near = dist < 2.0 * rho
+        if not near.any():
+            continue
+        w = np.arccos(dist[near] / (2.0 * rho)) - 1e-9
+        th = np.arctan2(v[near, 1], v[near, 0]) % two_pi
+        ok = w > 0
+        s0, e0 = th[ok] - w[ok], th[ok] + w[ok]
+        S = np.concatenate([s0, s0 - two_pi, s0 + two_pi])
+        E = np.concatenate([e0, e0 - two_pi, e0 + two_pi])
+        order = np.argsort(S, kind="stable")
+        S, E = S[order], E[order]
+        reach = np.maximum.accumulate(E)
+        prev = np.concatenate([[-np.inf], reach[:-1]])
+        gap = (S >= prev) & (prev <= two_pi) & (S >= 0.0)
+        keep[k] = bool(gap.any() or reach[-1] <= two_pi)
+    return keep
 
 
 def _drop_straight(v: np.ndarray) -> np.ndarray:
@@ -506,14 +553,27 @@ def _suggest(word: str, valid: Sequence[str]) -> str:
     return f"; did you mean '{m[0]}'?" if m else ""
 
 
-def _number(x: Any, path: str, *, positive: bool = False) -> float:
+#: Admissible sizes (half-widths, radii, semi-axes) and coordinates of a region, in mm: from 1 nm
+#: (far below any process, and far above subnormal numbers) to 1 m.
+REGION_SIZE_RANGE = (1e-6, 1e3)
+#: Any number read here is at most this in magnitude (regions; fields add their own checks).
+NUMBER_MAX = 1e15
+
+
+def _number(x: Any, path: str, *, positive: bool = False, bound: float = NUMBER_MAX) -> float:
+    """A finite number of magnitude <= ``bound``; ``positive``: within REGION_SIZE_RANGE."""
     if isinstance(x, bool) or not isinstance(x, Real):
-        raise RegionError(f"{path}: expected a number, got {type(x).__name__} {x!r}", x)
+        raise RegionError(f"{path}: expected a number, got {type(x).__name__} {str(x)[:40]}", x)
+    if isinstance(x, int) and abs(x) > NUMBER_MAX:
+        raise RegionError(f"{path}: out of range (an integer of {len(str(abs(x)))} digits)", x)
     v = float(x)
     if not math.isfinite(v):
         raise RegionError(f"{path}: must be finite, got {x!r}", x)
-    if positive and not v > 0:
-        raise RegionError(f"{path}: must be > 0, got {x!r}", x)
+    if positive and not REGION_SIZE_RANGE[0] <= v <= REGION_SIZE_RANGE[1]:
+        raise RegionError(f"{path}: must be in [{REGION_SIZE_RANGE[0]:g}, {REGION_SIZE_RANGE[1]:g}] mm, "
+                          f"got {v:g}", x)
+    if abs(v) > bound:
+        raise RegionError(f"{path}: must be in [{-bound:g}, {bound:g}], got {v:g}", x)
     return v
 
 
@@ -538,8 +598,8 @@ def _point_list(obj: Any, path: str, min_len: int) -> np.ndarray:
     for k, p in enumerate(obj):
         if isinstance(p, (str, bytes)) or not isinstance(p, Sequence) or len(p) != 2:
             raise RegionError(f"{path}[{k}]: expected [x, y], got {p!r}", obj)
-        out[k, 0] = _number(p[0], f"{path}[{k}][0]")
-        out[k, 1] = _number(p[1], f"{path}[{k}][1]")
+        out[k, 0] = _number(p[0], f"{path}[{k}][0]", bound=REGION_SIZE_RANGE[1])
+        out[k, 1] = _number(p[1], f"{path}[{k}][1]", bound=REGION_SIZE_RANGE[1])
     return out
 
 
@@ -625,7 +685,7 @@ def _build_box(val: Any) -> Region:
         m = _mapping(val, "box", ("hx", "hy"), ("angle_deg",))
         hx = _number(m["hx"], "box.hx", positive=True)
         hy = _number(m["hy"], "box.hy", positive=True)
-        ang = _number(m.get("angle_deg", 0.0), "box.angle_deg")
+        ang = _number(m.get("angle_deg", 0.0), "box.angle_deg", bound=720.0)
         return BoxRegion(hx, hy, math.radians(ang))
     if isinstance(val, (str, bytes)) or not isinstance(val, Sequence):
         raise RegionError(f"box: expected [hx, hy] or {{hx, hy, angle_deg}}, got {val!r}", val)
@@ -649,7 +709,7 @@ def _build_ellipse(val: Any) -> Region:
     m = _mapping(val, "ellipse", ("a", "b"), ("angle_deg",))
     a = _number(m["a"], "ellipse.a", positive=True)
     b = _number(m["b"], "ellipse.b", positive=True)
-    ang = _number(m.get("angle_deg", 0.0), "ellipse.angle_deg")
+    ang = _number(m.get("angle_deg", 0.0), "ellipse.angle_deg", bound=720.0)
     if a == b and ang == 0.0:
         return EllipseRegion(a, b, 0.0)
     return EllipseRegion(a, b, math.radians(ang))

@@ -34,6 +34,20 @@ Defaults (documented, never silent guesses):
 - Per-link fabrication overrides are ``links.<l>.template`` and ``links.<l>.params``; per-joint
   overrides are ``joints.<j>.joint`` (see :meth:`Mechanism.link_template`, :meth:`Mechanism.joint_fab`).
 
+Limits (a spec is read as a person means it, or refused with file, field and the admissible range):
+
+- The file: a regular file of at most :data:`MAX_SPEC_BYTES`; YAML nesting at most :data:`MAX_DEPTH`,
+  at most :data:`MAX_ALIASES` aliases, at most :data:`MAX_NODES` values once aliases are expanded,
+  every scalar at most :data:`MAX_SCALAR_CHARS` characters (checked while parsing, before any use).
+- Numbers: an integer is plain decimal (``020``, YAML 1.1 octal, ``1:20``, base 60, ``0x1f`` and
+  ``1_000`` are refused, never silently converted); at most 15 significant digits.
+- Names (mechanism, joints, links): at most :data:`NAME_MAX_CHARS` characters (they become file names).
+- Lengths (bed, link lengths, widths, diameters): within :data:`LENGTH_RANGE` mm; clearances, margins
+  and spacings within [0, 1e5] mm; coordinates (``shape``, ``pose``) within +-1e5 mm; objective weights
+  within :data:`WEIGHT_RANGE`; ``motion.range_deg`` within +-720 degrees. Region sizes and
+  coordinates within :data:`pipeline.regions.REGION_SIZE_RANGE`; a field's scale on the bed within
+  :data:`FIELD_SCALE_RANGE`.
+
 Other decisions: clearances must be >= 0 and sizes > 0 here (process minimums are checked later);
 pin keys and insert keys do not mix in one ``joint`` mapping; ``fabrication.layers`` as a mapping
 must give every link; a drawn ``pose`` gives every joint and keeps each link's joint distances within
@@ -59,6 +73,8 @@ from pipeline.mechanism import LinkSpec, Mechanism, Motion, Objective, _dist
 from pipeline.regions import make_region
 from pipeline.spec_schema import (
     FIELD_KINDS,
+    FIELD_SCALE_RANGE,
+    NAME_MAX_CHARS,
     NAME_PATTERN,
     POSE_RTOL,
     PROCESSES,
@@ -83,15 +99,56 @@ from pipeline.spec_schema import (
     _unknown,
 )
 
-__all__ = ["load_spec", "mechanism_json_schema", *_mechanism.__all__, *_schema.__all__]
+__all__ = ["load_spec", "mechanism_json_schema", "MAX_SPEC_BYTES", "MAX_DEPTH", "MAX_ALIASES", "MAX_NODES",
+           "MAX_SCALAR_CHARS", *_mechanism.__all__, *_schema.__all__]
+
+#: Bounds of the loader (see the module doc).
+MAX_SPEC_BYTES = 4 << 20
+MAX_DEPTH = 32
+MAX_ALIASES = 256
+MAX_NODES = 500_000
+MAX_SCALAR_CHARS = 1024
 
 
 # ----------------------------------------------------------------------------------------------
 # YAML
 # ----------------------------------------------------------------------------------------------
 
+class _LimitError(Exception):
+    """A loader bound was exceeded (``mark`` is where)."""
+
+    def __init__(self, message: str, mark: Any):
+        super().__init__(message)
+        self.message, self.mark = message, mark
+
+
 class _SpecLoader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e-3`` as a float (YAML 1.2); duplicates are found by :func:`_parse`."""
+    """SafeLoader that reads ``1e-3`` as a float (YAML 1.2); duplicates are found by :func:`_parse`.
+
+    Composing is bounded: nesting depth, alias count and scalar length are checked as each node is
+    read, before anything is built from it."""
+
+    def __init__(self, stream: Any):
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                raise _LimitError(f"more than {MAX_ALIASES} aliases", event.start_mark)
+        elif isinstance(event, yaml.ScalarEvent) and len(event.value) > MAX_SCALAR_CHARS:
+            raise _LimitError(f"a value of {len(event.value)} characters (at most {MAX_SCALAR_CHARS})",
+                              event.start_mark)
+        self._depth += 1
+        if self._depth > MAX_DEPTH:
+            raise _LimitError(f"nested more than {MAX_DEPTH} levels deep", event.start_mark)
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 _SpecLoader.add_implicit_resolver(
@@ -101,15 +158,64 @@ _SpecLoader.add_implicit_resolver(
 )
 
 
+_INT_TAG, _FLOAT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_DECIMAL_INT = re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$")
+
+
+def _literal_problem(node: yaml.ScalarNode) -> str | None:
+    """Why a plain number literal would not be read as a person means it (YAML 1.1), or None."""
+    v = node.value
+    if node.tag == _INT_TAG:
+        if _DECIMAL_INT.match(v):
+            digits = len(v.lstrip("+-"))
+            return None if digits <= 15 else f"an integer of {digits} digits is out of range"
+        if ":" in v:
+            return f"{v} is read by YAML 1.1 as a base-60 number; write the decimal number you mean"
+        if "_" in v:
+            return f"{v}: write the number without '_'"
+        if re.match(r"^[-+]?0[0-7]+$", v):
+            return (f"{v} is read by YAML 1.1 as octal ({int(v.replace('0', '0o', 1), 0)}); "
+                    f"write {int(v, 10)} (or the number you mean) without the leading 0")
+        return f"{v}: write numbers in decimal"
+    if node.tag == _FLOAT_TAG:
+        if ":" in v:
+            return f"{v} is read by YAML 1.1 as a base-60 number; write the decimal number you mean"
+        if "_" in v:
+            return f"{v}: write the number without '_'"
+    return None
+
+
+def _expanded_size(node: yaml.Node, memo: dict[int, int]) -> int:
+    """How many values the document holds once every alias is expanded (memoised: never expands)."""
+    k = id(node)
+    if k not in memo:
+        memo[k] = 0  # a recursive alias counts once
+        if isinstance(node, yaml.MappingNode):
+            n = 1 + sum(_expanded_size(a, memo) + _expanded_size(b, memo) for a, b in node.value)
+        elif isinstance(node, yaml.SequenceNode):
+            n = 1 + sum(_expanded_size(a, memo) for a in node.value)
+        else:
+            n = 1
+        memo[k] = min(n, MAX_NODES + 1)
+    return memo[k]
+
+
 def _check_duplicates(file: str, node: yaml.Node, path: tuple, seen: set[int]) -> None:
-    """Refuse duplicate keys anywhere in the document, naming the mapping's field path."""
+    """Refuse duplicate keys anywhere in the document, naming the mapping's field path; also number
+    literals that YAML 1.1 would read otherwise than a person means them."""
     if id(node) in seen:
         return
     seen.add(id(node))
+    if isinstance(node, yaml.ScalarNode):
+        why = _literal_problem(node)
+        if why is not None:
+            m = node.start_mark
+            raise SpecError(file, _fmt_path(path) or "top level", f"{why} (line {m.line + 1}, column {m.column + 1})")
     if isinstance(node, yaml.MappingNode):
         keys: dict[Any, yaml.Node] = {}
         for knode, vnode in node.value:
             key = knode.value if isinstance(knode, yaml.ScalarNode) else None
+            _check_duplicates(file, knode, path, seen)
             if key is not None and key != "<<":
                 if key in keys:
                     where = _fmt_path(path) or "top level"
@@ -130,8 +236,16 @@ def _parse(file: str, text: str) -> Any:
         node = loader.get_single_node()
         if node is None:
             return None
+        if _expanded_size(node, {}) > MAX_NODES:
+            raise SpecError(file, "", f"more than {MAX_NODES} values once its aliases are expanded "
+                            "(an alias bomb?)")
         _check_duplicates(file, node, (), set())
         return loader.construct_document(node)
+    except _LimitError as e:
+        m = e.mark
+        raise SpecError(file, f"line {m.line + 1}, column {m.column + 1}" if m else "", e.message) from None
+    except RecursionError:
+        raise SpecError(file, "", f"nested too deeply (at most {MAX_DEPTH} levels)") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         problem = e.problem or e.context or "invalid YAML"
@@ -209,8 +323,9 @@ class _Builder:
         if self.spec.name is not None:
             return self.spec.name
         stem = self.source.stem
-        if not _NAME_RE.match(stem):
-            self.fail("name", f"the file stem '{stem}' is not a safe name; give name:")
+        if not _NAME_RE.match(stem) or len(stem) > NAME_MAX_CHARS:
+            self.fail("name", f"the file stem {_short(stem)} is not a safe name of at most "
+                      f"{NAME_MAX_CHARS} characters; give name:")
         return stem
 
     def known(self, path: str, what: str, value: str, options: list[str]) -> str:
@@ -350,6 +465,11 @@ class _Builder:
             self.fail(*_split_sub("process.field", e.message), cause=e)
         if not smin > 0:
             self.fail("process.field", f"scale reaches {smin:.6g} <= 0 on the bed")
+        smax = float(np.max(fld.max_scale(bed)))
+        lo, hi = FIELD_SCALE_RANGE
+        if not (lo <= smin and smax <= hi):
+            self.fail("process.field", f"scales {smin:.6g} .. {smax:.6g} on the bed; they must stay within "
+                      f"[{_num(lo)}, {_num(hi)}]")
         return fld
 
     def bed_fits(self, bed: tuple[float, float], links: dict[str, LinkSpec]) -> None:
@@ -399,6 +519,7 @@ class _Builder:
         fab = self.fabrication(links)
         fld = self.field(bed)
         self.bed_fits(bed, links)
+        regions = _reduce_point_sets(regions, links, fld, bed)
         return Mechanism(
             name=name, source=self.source, spec_hash=self.digest, bed=bed, field=fld,
             joint_names=joint_names, regions=regions, links=links, ground=ground,
@@ -407,9 +528,51 @@ class _Builder:
             joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw)
 
 
+def _reduce_point_sets(regions: dict, links: dict, fld: Any, bed: tuple[float, float]) -> dict:
+    """Measured point sets reduced exactly before the search (:meth:`PointsRegion.reduced`): a joint's
+    points that cannot be nearest at the smallest D_min any of its pairs can have (L minus both scaled
+    circumradii, halved as a margin) are dropped; the hull, and so D_max, is kept. Only for isotropic
+    fields (uniform, linear, radial), where scaling keeps the nearest-point geometry."""
+    from pipeline.regions import PointsRegion
+
+    if not any(isinstance(r, PointsRegion) for r in regions.values()) or fld.kind == "grid":
+        return regions
+    smax = max(1.0, float(np.max(fld.max_scale(bed))))
+    out = dict(regions)
+    for j, r in regions.items():
+        if not isinstance(r, PointsRegion):
+            continue
+        rho = math.inf
+        for lk in links.values():
+            for ji, jj, L in lk.pairs():
+                if j in (ji, jj):
+                    rho = min(rho, (L - smax * (regions[ji].circumradius + regions[jj].circumradius)) / smax)
+        if math.isfinite(rho) and rho > 0:
+            out[j] = r.reduced(0.5 * rho)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # Public API
 # ----------------------------------------------------------------------------------------------
+
+def _read_bounded(source: Path, file: str) -> bytes:
+    """The file's bytes: a regular file of at most MAX_SPEC_BYTES (``/dev/zero`` is refused, not read)."""
+    import os
+    import stat
+
+    try:
+        with open(source, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise SpecError(file, "", "not a regular file")
+            data = fh.read(MAX_SPEC_BYTES + 1)
+    except OSError as e:
+        raise SpecError(file, "", f"cannot read: {e.strerror or e}") from e
+    if len(data) > MAX_SPEC_BYTES:
+        raise SpecError(file, "", f"larger than {MAX_SPEC_BYTES // (1 << 20)} MiB (a spec is a small text file)")
+    return data
+
 
 def load_spec(path: str | Path) -> Mechanism:
     """Read, validate and build the mechanism spec at ``path``.
@@ -419,10 +582,7 @@ def load_spec(path: str | Path) -> Mechanism:
     """
     source = Path(path)
     file = str(path)
-    try:
-        data = source.read_bytes()
-    except OSError as e:
-        raise SpecError(file, "", f"cannot read: {e.strerror or e}") from e
+    data = _read_bounded(source, file)
     digest = hashlib.sha256(data).hexdigest()
     try:
         text = data.decode("utf-8")
@@ -438,7 +598,40 @@ def load_spec(path: str | Path) -> Mechanism:
     except ValidationError as e:
         where, message = _pydantic_message(e.errors()[0])
         raise SpecError(file, where, message) from e
-    return _Builder(file, source, digest, raw, spec).build()
+    mech = _Builder(file, source, digest, raw, spec).build()
+    _check_motion(file, mech)
+    return mech
+
+
+def _check_motion(file: str, mech: Mechanism, samples: int = 721) -> None:
+    """``motion`` must be one the linkage can make: the input drives it, and (for one input turning
+    relative to the ground) some assembly branch closes at every sampled angle of ``range_deg``."""
+    mo = mech.motion
+    if mo is None:
+        return
+    import itertools
+
+    from pipeline.errors import KinematicsError
+    from pipeline.kinematics import Linkage
+
+    try:
+        lk = Linkage.from_mechanism(mech)
+    except KinematicsError:
+        return  # the optimizer reports it, naming the links
+    names = [i.link for i in lk.inputs]
+    if names and mo.input not in names:
+        raise SpecError(file, "motion.input", f"link '{mo.input}' cannot drive this linkage "
+                        f"(input{'s' if len(names) > 1 else ''}: {', '.join(names)})")
+    if mo.range_deg is None or len(names) != 1 or mo.relative_to != mech.ground:
+        return
+    lo, hi = mo.range_deg
+    th = np.radians(np.linspace(lo, hi, samples))[:, None]
+    for br in itertools.product((1, -1), repeat=lk.n_dyads):
+        if np.all(np.asarray(lk.solve(th, np.asarray(br, int)).ok, bool)):
+            return
+    raise SpecError(file, "motion.range_deg", f"link '{mo.input}' cannot turn through "
+                    f"[{_num(lo)}, {_num(hi)}] deg: the linkage does not close over that range on any "
+                    "assembly branch")
 
 
 def mechanism_json_schema() -> dict[str, Any]:

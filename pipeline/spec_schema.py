@@ -40,6 +40,10 @@ __all__ = [
     "SHAPE_RTOL",
     "POSE_RTOL",
     "NAME_PATTERN",
+    "NAME_MAX_CHARS",
+    "LENGTH_RANGE",
+    "WEIGHT_RANGE",
+    "FIELD_SCALE_RANGE",
 ]
 
 #: Region kinds accepted under a ``tolerance:`` key (validated in detail by ``make_region``).
@@ -55,6 +59,17 @@ POSE_RTOL = 1e-3
 #: Names of the mechanism, joints and links (they end up in file names).
 NAME_PATTERN = r"^[A-Za-z0-9_-]+$"
 _NAME_RE = re.compile(NAME_PATTERN)
+#: Names are at most this long (a file name is at most 255 bytes, and a part adds suffixes).
+NAME_MAX_CHARS = 64
+#: Admissible lengths (mm) and objective weights.
+LENGTH_RANGE = (1e-3, 1e5)
+WEIGHT_RANGE = (1e-6, 1e6)
+#: A field's scale anywhere on the bed stays within this range.
+FIELD_SCALE_RANGE = (1e-3, 1e3)
+_COORD_MAX = 1e5
+_ANGLE_MAX = 720.0
+#: Larger numbers are refused before any arithmetic (floats stay exact integers below 2**53).
+_NUMBER_MAX = 1e15
 
 
 # ----------------------------------------------------------------------------------------------
@@ -122,9 +137,38 @@ def _is_number(x: Any) -> bool:
 def _number(v: Any) -> float:
     if not _is_number(v):
         raise _err(f"expected a number (got {_short(v)})")
+    if isinstance(v, int) and abs(v) > _NUMBER_MAX:
+        raise _err(f"out of range (an integer of {len(str(abs(v)))} digits)")
     if not math.isfinite(v):
         raise _err(f"must be finite (got {_short(v)})")
+    if abs(v) > _NUMBER_MAX:
+        raise _err(f"out of range (got {_short(v)})")
     return float(v)
+
+
+def _ranged(lo: float, hi: float, unit: str = "", lo_open: bool = False) -> Callable[[Any], float]:
+    """A number within ``[lo, hi]`` (``(lo, hi]`` if ``lo_open``), refused with the admissible range."""
+
+    def check(v: Any) -> float:
+        rng = f"must be in {'(' if lo_open else '['}{_num(lo)}, {_num(hi)}]{unit}"
+        if _is_number(v) and isinstance(v, int) and abs(v) > _NUMBER_MAX:
+            raise _err(f"{rng} (got an integer of {len(str(abs(v)))} digits)")
+        if _is_number(v) and math.isfinite(v) and not (((lo < v) if lo_open else (lo <= v)) and v <= hi):
+            raise _err(f"{rng} (got {_short(float(v))})")
+        return _number(v)
+
+    return check
+
+
+def _name(v: Any) -> str:
+    """A safe name of at most NAME_MAX_CHARS characters."""
+    v = _string(v)
+    if len(v) > NAME_MAX_CHARS:
+        raise _err(f"is {len(v)} characters long; names are at most {NAME_MAX_CHARS} "
+                   "(they become file names)")
+    if not _NAME_RE.match(v):
+        raise _err(f"{_short(v)} is not a safe name (letters, digits, '_' and '-' only)")
+    return v
 
 
 def _string(v: Any) -> str:
@@ -163,6 +207,9 @@ def _named_mapping(what: str, allow_null_values: bool = False) -> Callable[[Any]
             if not isinstance(k, str) or not _NAME_RE.match(k):
                 raise _err(f"{what} name {_short(k)} is not a safe name "
                            f"(letters, digits, '_' and '-' only; quote it if YAML reads it as a number)")
+            if len(k) > NAME_MAX_CHARS:
+                raise _err(f"{what} name {_short(k)} is {len(k)} characters long; names are at most "
+                           f"{NAME_MAX_CHARS} (they become file names)")
         if allow_null_values:
             v = {k: ({} if x is None else x) for k, x in v.items()}
         return v
@@ -185,9 +232,12 @@ def _choice(*options: Any) -> Callable[[Any], Any]:
     return check
 
 
-Num = Annotated[float, BeforeValidator(_number)]
-PosNum = Annotated[float, Field(gt=0), BeforeValidator(_number)]
-NonNegNum = Annotated[float, Field(ge=0), BeforeValidator(_number)]
+Num = Annotated[float, Field(ge=-_COORD_MAX, le=_COORD_MAX), BeforeValidator(_ranged(-_COORD_MAX, _COORD_MAX, " mm"))]
+AngleNum = Annotated[float, Field(ge=-_ANGLE_MAX, le=_ANGLE_MAX),
+                     BeforeValidator(_ranged(-_ANGLE_MAX, _ANGLE_MAX, " degrees"))]
+PosNum = Annotated[float, Field(ge=LENGTH_RANGE[0], le=LENGTH_RANGE[1]), BeforeValidator(_ranged(*LENGTH_RANGE, " mm"))]
+NonNegNum = Annotated[float, Field(ge=0, le=LENGTH_RANGE[1]), BeforeValidator(_ranged(0.0, LENGTH_RANGE[1], " mm"))]
+Weight = Annotated[float, Field(ge=WEIGHT_RANGE[0], le=WEIGHT_RANGE[1]), BeforeValidator(_ranged(*WEIGHT_RANGE))]
 Angle180 = Annotated[float, Field(ge=0, le=180), BeforeValidator(_number)]
 Str = Annotated[str, BeforeValidator(_string)]
 Bool = Annotated[bool, BeforeValidator(_boolean)]
@@ -395,7 +445,7 @@ class ObjectiveSpec(_Strict):
 
     kind: Annotated[Literal["sum", "max", "weighted"],
                     BeforeValidator(_choice("sum", "max", "weighted"))] = "sum"
-    weights: Optional[Annotated[dict[str, PosNum], BeforeValidator(_mapping)]] = Field(
+    weights: Optional[Annotated[dict[str, Weight], BeforeValidator(_mapping)]] = Field(
         None, description="only with kind weighted; a link without a weight weighs 1")
 
     @model_validator(mode="after")
@@ -420,7 +470,7 @@ class MotionSpec(_Strict):
     """The working motion: the input link's angle relative to ``relative_to`` about ``joint``."""
 
     input: Str = Field(description="the input link")
-    range_deg: Optional[Vec2] = Field(None, description="[lo, hi] in degrees; default from kinematics")
+    range_deg: Optional[Annotated[tuple[AngleNum, AngleNum], BeforeValidator(_pair)]] = Field(None, description="[lo, hi] in degrees; default from kinematics")
     joint: Optional[Str] = Field(None, description="default: the joint input shares with relative_to")
     relative_to: Optional[Str] = Field(None, description="default: the ground link")
 
@@ -440,7 +490,7 @@ class SpecFile(_Strict):
 
     model_config = ConfigDict(title="Mechanism spec")
 
-    name: Optional[Annotated[str, Field(pattern=NAME_PATTERN), BeforeValidator(_string)]] = Field(
+    name: Optional[Annotated[str, Field(pattern=NAME_PATTERN, max_length=NAME_MAX_CHARS), BeforeValidator(_name)]] = Field(
         None, description="default: the file stem")
     units: Annotated[Literal["mm"], BeforeValidator(_choice("mm"))] = Field(
         description="millimetres, declared")

@@ -91,21 +91,21 @@ def test_regions_are_immutable():
 BAD = [
     ({"boxx": [1, 1]}, "unknown region kind 'boxx' (valid: box, circle, ellipse, polygon, points); did you mean 'box'?"),
     ({"elipse": {"a": 1, "b": 1}}, "unknown region kind 'elipse'"),
-    ({"box": [1, 0]}, "box[1]: must be > 0"),
-    ({"box": [-1, 1]}, "box[0]: must be > 0"),
+    ({"box": [1, 0]}, "box[1]: must be in [1e-06, 1000] mm"),
+    ({"box": [-1, 1]}, "box[0]: must be in [1e-06, 1000] mm"),
     ({"box": [1]}, "box: expected [hx, hy]"),
     ({"box": [1, "a"]}, "box[1]: expected a number"),
     ({"box": [True, 1]}, "box[0]: expected a number"),
     ({"box": [float("inf"), 1]}, "box[0]: must be finite"),
     ({"box": {"hx": 1, "hz": 1}}, "box: unknown key 'hz' (valid: hx, hy, angle_deg); did you mean"),
     ({"box": {"hx": 1}}, "box.hy: missing"),
-    ({"box": {"hx": 1, "hy": 0}}, "box.hy: must be > 0"),
+    ({"box": {"hx": 1, "hy": 0}}, "box.hy: must be in [1e-06, 1000] mm"),
     ({"box": {"hx": 1, "hy": 1, "angle_deg": "x"}}, "box.angle_deg: expected a number"),
-    ({"circle": 0}, "circle: must be > 0"),
-    ({"circle": {"r": -1}}, "circle.r: must be > 0"),
+    ({"circle": 0}, "circle: must be in [1e-06, 1000] mm"),
+    ({"circle": {"r": -1}}, "circle.r: must be in [1e-06, 1000] mm"),
     ({"circle": {"radius": 1}}, "circle: unknown key 'radius'"),
-    ({"ellipse": {"a": 1, "b": 0}}, "ellipse.b: must be > 0"),
-    ({"ellipse": {"a": 0, "b": 1}}, "ellipse.a: must be > 0"),
+    ({"ellipse": {"a": 1, "b": 0}}, "ellipse.b: must be in [1e-06, 1000] mm"),
+    ({"ellipse": {"a": 0, "b": 1}}, "ellipse.a: must be in [1e-06, 1000] mm"),
     ({"ellipse": {"a": 1, "b": 1, "angle": 3}}, "ellipse: unknown key 'angle' (valid: a, b, angle_deg); did you mean 'angle_deg'?"),
     ({"ellipse": 1}, "ellipse: expected {a, b, angle_deg}"),
     ({"polygon": [[0, 0], [1, 1], [1, 0], [0, 1]]}, "polygon: self-intersecting (edges 0 and 2)"),
@@ -240,3 +240,25 @@ def test_points_pieces_and_boundary():
     b = make_region({"ellipse": {"a": 2, "b": 1}}).boundary(64)
     assert b.shape == (64, 2)
     assert np.allclose((b[:, 0] / 2) ** 2 + b[:, 1] ** 2, 1)
+
+
+def test_point_set_reduction_keeps_every_possible_nearest_point():
+    """Exact reduction of a measured point set: the nearest point (and so D_min) from any x at least
+    rho away is the same with the reduced set; the hull (D_max) is unchanged."""
+    from pipeline.regions import PointsRegion, nearest_candidates
+
+    rng = np.random.default_rng(7)
+    pts = np.clip(rng.normal(size=(600, 2)) * [0.05, 0.015], -0.1, 0.1)
+    pts[0] = 0.0
+    R = PointsRegion(pts)
+    rho = 2.0
+    red = R.reduced(rho)
+    assert len(red.points) < len(pts) // 3 and len(red.measured) == len(pts)
+    assert np.array_equal(np.sort(red.hull(), axis=0), np.sort(R.hull(), axis=0))
+    keep = nearest_candidates(pts, rho)
+    ang = rng.uniform(0, 2 * np.pi, 4000)
+    rad = rho + 0.2 + rng.uniform(0, 50, 4000)
+    x = np.stack([rad * np.cos(ang), rad * np.sin(ang)], -1)
+    full = np.hypot(*(x[:, None, :] - pts[None]).transpose(2, 0, 1)).min(1)
+    part = np.hypot(*(x[:, None, :] - pts[keep][None]).transpose(2, 0, 1)).min(1)
+    assert np.array_equal(full, part)
