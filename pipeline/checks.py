@@ -1058,26 +1058,6 @@ def write_checks(out_dir: str | Path, result: Mapping) -> Path:
     return path
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise PipelineError(f"{path}: cannot read ({e})", str(path)) from e
-
-
-def _load_meshes(out_dir: Path, names: Sequence[str]) -> dict | None:
-    import trimesh
-
-    meshes = {}
-    for n in names:
-        f = out_dir / "parts" / f"{n}.stl"
-        if not f.exists():
-            return None
-        m = trimesh.load_mesh(f, process=False)
-        meshes[n] = (np.asarray(m.vertices, float), np.asarray(m.faces))
-    return meshes
-
-
 class RunResult(dict):
     @property
     def verdict(self) -> str:
@@ -1085,6 +1065,8 @@ class RunResult(dict):
 
     @property
     def text(self) -> str:
+        from .verify import summary_lines
+
         lines = [f"checks: {self['verdict']}"]
         st = self.get("static", {})
         if st.get("worst"):
@@ -1105,64 +1087,25 @@ class RunResult(dict):
             lines.append(f"  mesh: {self['mesh']['verdict']}")
         if self.get("offending_pairs"):
             lines.append("  offending pairs: " + ", ".join(self["offending_pairs"]))
-        return "\n".join(lines)
+        return "\n".join(lines + summary_lines(self))
 
 
 def run_checks(out_dir: str | Path, *, meshes: bool = True, write: bool = True) -> RunResult:
-    """Re-run every check on a built output directory.
-
-    Reads ``pose.json`` (the joints in bed coordinates, the spec path) and ``manifest.json``; the
-    plan from ``plan.json`` when the build wrote one (``Assembly.to_json``), else rebuilt from the
-    spec with the layers recorded in the pose/manifest; the meshes from ``parts/<part>.stl``.
-    Writes ``checks.json`` and returns its content."""
+    """Re-run every check on a built output directory and verify its deliverables
+    (:mod:`pipeline.verify`): inputs are the output's own ``manifest.json``, ``pose.json``,
+    ``plan.json`` and ``spec.yaml`` (PipelineError, exit 2, when one is unreadable); the meshes of the
+    mesh clearance check are ``parts/<part>.stl``. Writes ``checks.json`` (and re-hashes it in the
+    manifest) and returns its content."""
     from .kinematics import Linkage
-    from .parts import Assembly
-    from .spec import load_spec
+    from . import verify
 
-    d = Path(out_dir)
-    if not d.is_dir():
-        raise PipelineError(f"{d}: not a directory", str(d))
-    manifest = _read_json(d / "manifest.json") if (d / "manifest.json").exists() else {}
-    pose = _read_json(d / "pose.json") if (d / "pose.json").exists() else {}
-    spec_path = (manifest.get("spec") or manifest.get("spec_path") or pose.get("spec")
-                 or pose.get("spec_path") or pose.get("source"))
-    if isinstance(spec_path, dict):
-        spec_path = spec_path.get("path")
-    name = manifest.get("name") or pose.get("mechanism") or d.name
-    cands = [Path(spec_path)] if spec_path else []
-    if spec_path and not Path(spec_path).is_absolute():
-        cands.append(d / spec_path)
-    cands += [Path("models") / f"{name}.yaml", d.resolve().parent.parent / "models" / f"{name}.yaml"]
-    sp = next((c for c in cands if c.is_file()), None)
-    if sp is None:
-        raise PipelineError(f"{d}: cannot find the spec (manifest.json/pose.json name none; tried "
-                         f"{', '.join(map(str, cands))})", str(d))
-    mech = load_spec(sp)
-    want = manifest.get("spec_hash") or pose.get("spec_hash")
-    if want and getattr(mech, "spec_hash", want) != want:
-        raise PipelineError(f"{sp}: spec changed since the build (sha256 {mech.spec_hash[:12]}..., "
-                         f"the build recorded {str(want)[:12]}...)", str(sp))
-    L = Linkage.from_mechanism(mech)
-    if (d / "plan.json").exists():
-        asm = Assembly.from_json(_read_json(d / "plan.json"))
-    else:
-        from .fabrication import resolve
-        from .parts import plan_parts
-
-        joints = pose.get("joints") or pose.get("pose", {}).get("joints")
-        if not joints:
-            raise PipelineError(f"{d}: pose.json has no joints", str(d))
-        layers = manifest.get("layers") or pose.get("layers")
-        fab = resolve(mech)
-        if not layers:  # not recorded: the motion-aware assignment the build makes
-            layers = motion_aware_layers(mech, joints, fab, linkage=L)
-        asm = plan_parts(mech, {k: tuple(v) for k, v in joints.items()}, layers, fab)
-    ms = _load_meshes(d, [p.name for p in asm.parts]) if meshes else None
-    res = RunResult(check_assembly(mech, L, asm, meshes=ms))
-    res["source"] = {"dir": str(d), "spec": str(sp), "plan": "plan.json" if (d / "plan.json").exists()
-                     else "rebuilt from spec", "meshes": "parts/*.stl" if ms else None}
+    out = verify.read_output(out_dir)
+    ms, mesh_source = verify.part_meshes(out) if meshes else (None, "not requested")
+    res = RunResult(check_assembly(out.mech, Linkage.from_mechanism(out.mech), out.asm, meshes=ms))
+    res["source"] = {"dir": str(out.dir), "spec": "spec.yaml", "plan": "plan.json", "meshes": mesh_source}
+    verify.verify_output(out, res, mesh_source=mesh_source)
     if write:
-        write_checks(d, res)
+        verify.write_result(out.dir, res)
     return res
 
 

@@ -42,8 +42,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-interference", action="store_true",
                    help="write the output even if checks fail (still reported, and the exit status is still 1)")
 
-    p = sub.add_parser("check", help="re-run the clearance checks on a built output directory", epilog=EXIT_CODES)
-    p.add_argument("dir", type=Path)
+    p = sub.add_parser("check", help="verify a built output directory (hashes, STEP, meshes, pose, clearance), "
+                       "or any STEP assembly's pairwise clearance", epilog=EXIT_CODES)
+    p.add_argument("dir", type=Path, metavar="DIR|FILE.step", help="a built output directory, or a STEP file")
+    p.add_argument("--clearance", type=float, default=None, metavar="C",
+                   help="with FILE.step: the smallest gap (mm) any two solids may have (required there)")
 
     p = sub.add_parser("report", help="(re)write report.html / report.md of a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
@@ -110,6 +113,10 @@ def cmd_build(args) -> int:
 
 
 def cmd_check(args) -> int:
+    if args.dir.suffix.lower() in (".step", ".stp") and not args.dir.is_dir():
+        return _check_step(args)
+    if args.clearance is not None:
+        raise PipelineError(f"--clearance: only with a STEP file ({args.dir} is not one)")
     from .checks import run_checks
 
     result = run_checks(args.dir)
@@ -117,6 +124,22 @@ def cmd_check(args) -> int:
         print(result.text if hasattr(result, "text") else json.dumps(result, indent=1))
     verdict = result.verdict if hasattr(result, "verdict") else result.get("verdict")
     return 0 if verdict in (True, "pass", "ok") else 1
+
+
+def _check_step(args) -> int:
+    from .cad.step_check import check_step_file
+
+    if args.clearance is None:
+        raise PipelineError(f"--clearance: required with a STEP file ({args.dir})")
+    res = check_step_file(args.dir, args.clearance)
+    if not args.quiet:
+        print(f"{args.dir}: {len(res['solids'])} solids, {len(res['pairs'])} pairs, clearance {args.clearance:g} mm: "
+              f"{res['verdict']}")
+        for p in res["pairs"]:
+            why = ("OVERLAP" if p["overlap"] else "gap below clearance") if not p["ok"] else "ok"
+            print(f"  {p['a']}-{p['b']}: common volume {p['common_volume']:.6g} mm^3, min distance "
+                  f"{p['min_distance']:.6g} mm: {why}")
+    return 0 if res["verdict"] == "pass" else 1
 
 
 def cmd_report(args) -> int:

@@ -833,6 +833,8 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     d = Path(out_dir)
     if not (d / "pose.json").exists():
         raise PipelineError(f"{d}: no pose.json (build the mechanism first)")
+    ours = ["report.md", "report.html", "build_plan.json", *IMAGES.values()]
+    before = {f: _stat(d / f) for f in ours}
     if build_plan and not (d / "build_plan.json").exists():
         try:
             from .handoff import write_build_plan
@@ -847,7 +849,18 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     page = to_html(doc, d)
     path = d / "report.html"
     _atomic_write(path, page)
+    from .export import manifest
+
+    manifest.refresh(d, [f for f in ours if _stat(d / f) != before[f]])  # what this call wrote
     return path
+
+
+def _stat(p: Path):
+    try:
+        st = p.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .files import FileSet, sha256
 
-__all__ = ["PACKAGES", "versions", "build_manifest", "write"]
+__all__ = ["PACKAGES", "versions", "build_manifest", "write", "refresh"]
 
 PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
 
@@ -46,3 +46,22 @@ def build_manifest(assembly, files: FileSet, name: str) -> dict:
 
 def write(manifest: dict, files: FileSet) -> Path:
     return files.write_bytes("manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
+
+
+def refresh(out_dir: Path | str, rels) -> dict | None:
+    """Re-hash the files ``rels`` (paths relative to ``out_dir``) that a command rewrote, so
+    ``manifest.json`` stays true for them; every other entry is left as it was (a file changed by
+    someone else stays detectable). No manifest: nothing to keep true, None."""
+    root = Path(out_dir)
+    path = root / "manifest.json"
+    if not path.is_file():
+        return None
+    man = json.loads(path.read_text(encoding="utf-8"))
+    entries = man.setdefault("files", {})
+    for rel in rels:
+        f = root / rel
+        if f.is_file():
+            entries[rel] = {"sha256": sha256(f), "bytes": f.stat().st_size}
+    man["files"] = dict(sorted(entries.items()))
+    write(man, FileSet(root))
+    return man
