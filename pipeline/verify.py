@@ -417,12 +417,14 @@ def _pose_check(out: Output, c: _Check, tol: float) -> None:
         bed = np.array([joints[j] for j in js])
         R, t = rigid_fit(loc, bed)
         res = np.linalg.norm(loc @ R.T + t - bed, axis=1)
-        worst = max(worst, float(res.max()))
+        iu = np.triu_indices(len(js), 1)
+        dl = np.abs(np.linalg.norm(bed[iu[1]] - bed[iu[0]], axis=1) - np.linalg.norm(loc[iu[1]] - loc[iu[0]], axis=1))
+        worst = max(worst, float(dl.max()) if len(dl) else 0.0)
         if res.max() > tol:
             k = int(np.argmax(res))
             c.fail(f"pose.json: links.{name}: joint {js[k]} is {res[k]:.6g} mm from where the spec's link "
                    f"puts it (lengths {', '.join(f'{js[a]}{js[b]} {np.linalg.norm(bed[b] - bed[a]):.6f}' for a in range(len(js)) for b in range(a + 1, len(js)))} mm)")
-    c.detail["max_link_residual_mm"] = worst
+    c.detail["max_length_error_mm"] = worst
     for j, p in out.asm.joints.items():
         if j not in joints or np.hypot(*(np.asarray(p, float) - joints[j])) > tol:
             c.fail(f"plan.json: joints.{j}: not the pose's joint {j}")

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline import checks
 from pipeline import clearance as cl
-from pipeline.errors import CheckError
+from pipeline.errors import CheckError, PipelineError
 from pipeline.fabrication import resolve
 from pipeline.kinematics import Linkage
 from pipeline.parts import Assembly, Disc, Prism, plan_parts
@@ -384,34 +384,19 @@ def test_brep_distances_agree_with_exact(good):
 
 
 # --------------------------------------------------------------------------------- checks.json
-def test_run_checks_on_an_output_directory(tmp_path, fourbar, good):
-    import trimesh
-
-    m, L, fab, P = fourbar
+def test_run_checks_refuses_a_directory_it_cannot_verify(tmp_path, good):
+    """A hand-made directory (a plan and a pose, no hashed manifest, no spec copy) is not checked as if
+    it were a build: the missing input is named (exit 2). Whole outputs: tests/test_verify.py."""
     d = tmp_path / "out"
-    (d / "parts").mkdir(parents=True)
+    d.mkdir()
     (d / "plan.json").write_text(json.dumps(good.to_json()))
     (d / "pose.json").write_text(json.dumps({"joints": {k: list(v) for k, v in good.joints.items()}}))
+    with pytest.raises(PipelineError, match="manifest.json: missing"):
+        checks.run_checks(d)
     (d / "manifest.json").write_text(json.dumps({"spec": str(FOURBAR), "layers": GOOD}))
-    for name, man in checks.plan_meshes(good, good.chord_error).items():
-        mesh = man.to_mesh()
-        trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts),
-                        process=False).export(d / "parts" / f"{name}.stl")
-    res = checks.run_checks(d)
-    assert res.verdict == "pass", res.text
-    js = json.loads((d / "checks.json").read_text())
-    assert js["verdict"] == "pass"
-    assert js["static"]["pairs_checked"] == 6 and js["mesh"]["verdict"] == "pass"
-    assert js["swept"]["range_deg"] == [0.0, 360.0] and js["swept"]["resolution_deg"]["max_step"] > 0
-    assert js["circuit"]["ok"]
-    # rebuilt from the spec when no plan.json is there: same verdict
-    (d / "plan.json").unlink()
-    assert checks.run_checks(d, meshes=False).verdict == "pass"
-    # a plan with a collision fails, naming the pair
-    bad = plan_parts(m, P, {"ground": 0, "coupler": 0, "crank": 1, "rocker": 1}, fab)
-    (d / "plan.json").write_text(json.dumps(bad.to_json()))
-    res = checks.run_checks(d, meshes=False)
-    assert res.verdict == "fail" and any("ground-coupler" in s for s in res["offending_pairs"])
+    with pytest.raises(PipelineError, match="manifest.json: name: missing"):
+        checks.run_checks(d)
+    assert not (d / "checks.json").exists()
 
 
 # ------------------------------------------------------------------------ every model in models/
