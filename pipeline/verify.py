@@ -516,7 +516,11 @@ def _step_check(out: Output, c: _Check, tol: float) -> None:
         if db > tol * max(1.0, float(np.abs(box).max())):
             c.fail(f"{f.name}: {n}: bounding box off the plan's by {db:.6g} mm")
     req, contacts, default = pair_requirements(out.asm)
-    pairs = pair_measures(solids, tol)
+    try:
+        pairs = pair_measures(solids, tol)
+    except CheckError as e:
+        c.fail(f"{f.name}: {e}")
+        return
     for q in pairs:
         k = frozenset((q["a"], q["b"]))
         q["required"] = 0.0 if k in contacts else req.get(k, default)

@@ -304,3 +304,55 @@ def test_step_mode_junk_file_is_exit_2(tmp_path, capsys):
     assert cli.main(["check", str(p), "--clearance", "0.3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "junk.step" in err[0] and "not a STEP file" in err[0]
+
+
+def _slicer_3mf(out: Path, path: Path, shift=(10.0, -5.0, 0.0), transform: bool = True) -> None:
+    """The slicer layout: one object holding every part's triangles, each part a volume (triangle range
+    and name in Metadata/Slic3r_PE_model.config), placed by the build item's transform (``shift``;
+    without ``transform`` the item is not moved, so the parts lie ``-shift`` off their place)."""
+    import zipfile
+
+    import numpy as np
+    import trimesh
+
+    vs, fs, vols, base, t0 = [], [], [], 0, 0
+    for p in ("ground", "crank", "coupler", "rocker"):
+        m = trimesh.load_mesh(out / "parts" / f"{p}.stl", process=False)
+        vs.append(np.asarray(m.vertices) - shift)
+        fs.append(np.asarray(m.faces) + base)
+        vols.append((t0, t0 + len(m.faces) - 1, p))
+        base, t0 = base + len(m.vertices), t0 + len(m.faces)
+    v, f = np.vstack(vs), np.vstack(fs)
+    model = ('<?xml version="1.0" encoding="UTF-8"?>\n<model unit="millimeter" '
+             'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"><resources>'
+             '<object id="1" type="model"><mesh><vertices>'
+             + "".join(f'<vertex x="{x:.6f}" y="{y:.6f}" z="{z:.6f}"/>' for x, y, z in v)
+             + "</vertices><triangles>" + "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in f)
+             + "</triangles></mesh></object></resources><build>"
+             + (f'<item objectid="1" transform="1 0 0 0 1 0 0 0 1 {shift[0]} {shift[1]} {shift[2]}"/>' if transform
+                else '<item objectid="1"/>') + "</build></model>")
+    cfg = ('<?xml version="1.0" encoding="UTF-8"?>\n<config><object id="1" instances_count="1">'
+           + "".join(f'<volume firstid="{a}" lastid="{b}"><metadata type="volume" key="name" value="{n}"/>'
+                     '<metadata type="volume" key="volume_type" value="ModelPart"/></volume>' for a, b, n in vols)
+           + "</object></config>")
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("3D/3dmodel.model", model)
+        z.writestr("Metadata/Slic3r_PE_model.config", cfg)
+
+
+def test_3mf_as_one_object_with_volumes_is_verified_per_part(out, capsys):
+    from pipeline.verify import read_meshes
+
+    p = out / f"{NAME}.3mf"
+    _slicer_3mf(out, p)
+    assert sorted(m.name for m in read_meshes(p)) == ["coupler", "crank", "ground", "rocker"]
+    rehash(out, f"{NAME}.3mf")
+    rc, text, ck = check(out, capsys)
+    assert rc == 0, text
+    assert ck["verified"]["meshes"]["files"][f"{NAME}.3mf"]["per_part"] == ["coupler", "crank", "ground", "rocker"]
+    # the same file with the item's transform dropped: every part is 10 mm off the plan
+    _slicer_3mf(out, p, transform=False)
+    rehash(out, f"{NAME}.3mf")
+    rc, _, ck = check(out, capsys)
+    assert rc == 1
+    assert any(f"{NAME}.3mf: ground: bounds off the plan's by 10" in x for x in ck["verified"]["meshes"]["failures"])

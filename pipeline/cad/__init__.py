@@ -6,6 +6,8 @@
   checked by manifold3d.
 - :func:`write_step` (``step.py``): solids -> a named, coloured STEP assembly.
 - :func:`brep_distance`, :func:`brep_volume`, :func:`brep_common_volume` (``measure.py``): exact B-rep measurements for checks.
+- :func:`read_step_solids`, :func:`pair_measures`, :func:`check_step_file` (``step_check.py``): any STEP
+  file's solids (names, volumes, bounding boxes) and every pair's common volume and distance.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Any
 
 __all__ = [
     "build_solids", "tessellate", "brep_distance", "brep_volume", "brep_common_volume", "is_valid",
-    "import_step_parts", "write_step",
+    "import_step_parts", "write_step", "read_step_solids", "pair_measures", "check_step_file",
 ]
 
 _WHERE = {
@@ -25,6 +27,9 @@ _WHERE = {
     "brep_common_volume": "measure",
     "import_step_parts": "measure",
     "write_step": "step",
+    "read_step_solids": "step_check",
+    "pair_measures": "step_check",
+    "check_step_file": "step_check",
 }
 
 

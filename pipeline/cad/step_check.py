@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..errors import PipelineError
+from ..errors import CheckError, PipelineError
+from .measure import brep_common_volume, brep_distance, brep_volume
 
 __all__ = ["STEP_TOL", "StepSolid", "read_step_solids", "pair_measures", "check_step_file"]
 
@@ -39,14 +40,13 @@ class StepSolid:
                 "bbox": [round(v, 6) for v in self.bbox]}
 
 
-def _props(shape) -> tuple[float, float]:
+def _area(shape) -> float:
     from OCP.BRepGProp import BRepGProp
     from OCP.GProp import GProp_GProps
 
-    vp, sp = GProp_GProps(), GProp_GProps()
-    BRepGProp.VolumeProperties_s(shape, vp)
+    sp = GProp_GProps()
     BRepGProp.SurfaceProperties_s(shape, sp)
-    return float(vp.Mass()), float(sp.Mass())
+    return float(sp.Mass())
 
 
 def _bbox(shape) -> tuple:
@@ -101,31 +101,10 @@ def read_step_solids(path: str | Path) -> list[StepSolid]:
         for k, s in enumerate(solids):
             label = getattr(leaf, "label", "") or ""
             name = (label if len(solids) == 1 else f"{label}#{k}") if label else f"solid{len(out)}"
-            vol, area = _props(s)
-            out.append(StepSolid(name, s, vol, area, _bbox(s)))
+            out.append(StepSolid(name, s, brep_volume(s), _area(s), _bbox(s)))
     if not out:
         raise PipelineError(f"{p}: the STEP file holds no solid", str(p))
     return out
-
-
-def _common_volume(a, b) -> float:
-    from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
-
-    op = BRepAlgoAPI_Common(a, b)
-    op.Build()
-    if not op.IsDone():
-        raise PipelineError("BRepAlgoAPI_Common failed")
-    return _props(op.Shape())[0]
-
-
-def _distance(a, b) -> float:
-    from OCP.BRepExtrema import BRepExtrema_DistShapeShape
-
-    d = BRepExtrema_DistShapeShape(a, b)
-    d.Perform()
-    if not d.IsDone():
-        raise PipelineError("BRepExtrema_DistShapeShape failed")
-    return float(d.Value())
 
 
 def pair_measures(solids: Sequence[StepSolid], tol: float = STEP_TOL) -> list[dict]:
@@ -135,10 +114,12 @@ def pair_measures(solids: Sequence[StepSolid], tol: float = STEP_TOL) -> list[di
     for i in range(len(solids)):
         for j in range(i + 1, len(solids)):
             a, b = solids[i], solids[j]
-            common = max(0.0, _common_volume(a.shape, b.shape))
+            try:
+                common, dist = max(0.0, brep_common_volume(a.shape, b.shape)), brep_distance(a.shape, b.shape)
+            except RuntimeError as e:  # the kernel could not measure this pair: not a pass
+                raise CheckError(f"{a.name}-{b.name}: {e}", (a.name, b.name)) from e
             out.append({"a": a.name, "b": b.name, "common_volume": round(common, 9),
-                        "volume_tolerance": tol * min(a.area, b.area),
-                        "min_distance": round(_distance(a.shape, b.shape), 9)})
+                        "volume_tolerance": tol * min(a.area, b.area), "min_distance": round(dist, 9)})
     return out
 
 
