@@ -833,6 +833,9 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     d = Path(out_dir)
     if not (d / "pose.json").exists():
         raise PipelineError(f"{d}: no pose.json (build the mechanism first)")
+    from .export import manifest
+
+    manifest.read(d)  # a manifest the report cannot keep true is refused before anything is written
     ours = ["report.md", "report.html", "build_plan.json", *IMAGES.values()]
     before = {f: _stat(d / f) for f in ours}
     if build_plan and not (d / "build_plan.json").exists():
@@ -849,8 +852,6 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     page = to_html(doc, d)
     path = d / "report.html"
     _atomic_write(path, page)
-    from .export import manifest
-
     manifest.refresh(d, [f for f in ours if _stat(d / f) != before[f]])  # what this call wrote
     return path
 

@@ -132,6 +132,7 @@ def read_output(out_dir: str | Path) -> Output:
     for j, v in joints.items():
         _point(v, pp, f"joints.{j}")
     plan = _read_json(lp)
+    _plan_types(plan, lp)
     try:
         asm = Assembly.from_json(plan)
     except KeyError as e:
@@ -143,6 +144,57 @@ def read_output(out_dir: str | Path) -> Output:
     if not sp.is_file():
         raise PipelineError(f"{sp}: missing (the output's copy of its spec)", str(sp))
     return Output(d, man, pose, plan, load_spec(sp), asm)
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _plan_types(plan: dict, lp: Path) -> None:
+    """The numbers of ``plan.json`` are finite numbers where the checks compute with them."""
+    def need(ok: bool, field: str, what: str) -> None:
+        if not ok:
+            raise PipelineError(f"{lp}: {field}: must be {what}", field)
+
+    def pt(v, field):
+        need(isinstance(v, list) and len(v) == 2 and all(map(_num, v)), field, "[x, y] (two finite numbers)")
+
+    for k in ("chord_error", "clearance", "axial_gap"):
+        need(_num(plan.get(k, 0.0)), k, "a finite number")
+    for k in ("parts", "clearance_pairs", "contacts"):
+        need(isinstance(plan.get(k), list), k, "a list")
+    for k in ("joints", "layers", "layer_z"):
+        need(isinstance(plan.get(k), dict), k, "an object")
+    for j, v in plan["joints"].items():
+        pt(v, f"joints.{j}")
+    for i, p in enumerate(plan["parts"]):
+        need(isinstance(p, dict) and isinstance(p.get("name"), str) and isinstance(p.get("prisms"), list)
+             and p["prisms"], f"parts[{i}]", "a part {name, prisms: [...]}")
+        for k, q in enumerate(p["prisms"]):
+            f = f"parts[{i}].prisms[{k}]"
+            need(isinstance(q, dict) and _num(q.get("z0")) and _num(q.get("z1")), f, "a prism {z0, z1, ...}")
+            prof = q.get("profile") or {}
+            if "disc" in prof:
+                d = prof["disc"]
+                need(isinstance(d, dict) and _num(d.get("r")), f"{f}.profile.disc", "{center, r}")
+                pt(d.get("center"), f"{f}.profile.disc.center")
+            else:
+                h = prof.get("hull")
+                need(isinstance(h, dict) and isinstance(h.get("radii"), list) and all(map(_num, h["radii"]))
+                     and isinstance(h.get("centers"), list), f"{f}.profile", "{disc: ...} or {hull: {centers, radii}}")
+                for n, c in enumerate(h["centers"]):
+                    pt(c, f"{f}.profile.hull.centers[{n}]")
+            need(isinstance(q.get("holes"), list), f"{f}.holes", "a list")
+            for n, h in enumerate(q["holes"]):
+                need(isinstance(h, dict) and _num(h.get("r")), f"{f}.holes[{n}]", "{center, r}")
+                pt(h.get("center"), f"{f}.holes[{n}].center")
+    for i, c in enumerate(plan["clearance_pairs"]):
+        f = f"clearance_pairs[{i}]"
+        need(isinstance(c, dict) and all(_num(c.get(k)) for k in ("pin_r", "bore_r", "radial"))
+             and (c.get("axial") is None or _num(c["axial"])), f, "{a, b, pin_r, bore_r, radial, axial, ...}")
+        pt(c.get("center"), f"{f}.center")
+    for k, v in plan["layer_z"].items():
+        pt(v, f"layer_z.{k}")
 
 
 # ======================================================================================= meshes
@@ -460,7 +512,7 @@ def _replan_check(out: Output, c: _Check, tol: float) -> None:
     try:
         again = plan_parts(out.mech, {j: tuple(v) for j, v in out.pose["joints"].items()}, layers,
                            resolve(out.mech))
-    except (PipelineError, KeyError, ValueError) as e:
+    except (PipelineError, KeyError, ValueError, TypeError) as e:
         c.fail(f"plan.json: cannot be re-derived from spec.yaml and pose.json ({e})")
         return
     # ``source`` is the spec path as given at build time: informative, not geometry

@@ -258,6 +258,23 @@ def test_manifest_of_the_wrong_shape_is_exit_2(out, capsys, field, value, expect
     assert len(err) == 1 and "manifest.json" in err[0] and expect in err[0]
 
 
+@pytest.mark.parametrize("rel,edit,expect", [
+    ("plan.json", lambda o: o["clearance_pairs"][0].__setitem__("radial", "0.3"), "plan.json: clearance_pairs[0]: must be"),
+    ("plan.json", lambda o: o["parts"][1]["prisms"][0].__setitem__("z0", None), "plan.json: parts[1].prisms[0]: must be"),
+    ("plan.json", lambda o: o.pop("parts"), "plan.json: parts: must be a list"),
+    ("pose.json", lambda o: o["joints"].__setitem__("B", "here"), "pose.json: joints.B: must be [x, y]"),
+    ("pose.json", lambda o: o.pop("joints"), "pose.json: joints: missing"),
+    ("manifest.json", lambda o: o["files"]["plan.json"].__setitem__("sha256", "xyz"), "files.plan.json.sha256: must be"),
+])
+def test_fields_of_the_wrong_kind_are_exit_2(out, capsys, rel, edit, expect):
+    obj = json.loads((out / rel).read_text())
+    edit(obj)
+    (out / rel).write_text(json.dumps(obj))
+    assert cli.main(["check", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+
+
 def test_manifest_pointing_outside_the_output_is_refused(out, capsys):
     man = json.loads((out / "manifest.json").read_text())
     man["files"]["../../etc/passwd"] = {"sha256": "0" * 64, "bytes": 1}

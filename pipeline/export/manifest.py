@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .files import FileSet, sha256
 
-__all__ = ["PACKAGES", "versions", "build_manifest", "write", "refresh"]
+__all__ = ["PACKAGES", "versions", "build_manifest", "write", "read", "refresh"]
 
 PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
 
@@ -48,16 +48,32 @@ def write(manifest: dict, files: FileSet) -> Path:
     return files.write_bytes("manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
 
 
+def read(out_dir: Path | str) -> dict | None:
+    """``manifest.json`` of an output (None when there is none); PipelineError (exit 2) when it is not
+    a JSON object with a ``files`` object."""
+    from ..errors import PipelineError
+
+    path = Path(out_dir) / "manifest.json"
+    if not path.is_file():
+        return None
+    try:
+        man = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise PipelineError(f"{path}: cannot read as JSON ({e})", str(path)) from e
+    if not isinstance(man, dict) or not isinstance(man.get("files"), dict):
+        raise PipelineError(f"{path}: files: missing or not an object", str(path))
+    return man
+
+
 def refresh(out_dir: Path | str, rels) -> dict | None:
     """Re-hash the files ``rels`` (paths relative to ``out_dir``) that a command rewrote, so
     ``manifest.json`` stays true for them; every other entry is left as it was (a file changed by
     someone else stays detectable). No manifest: nothing to keep true, None."""
     root = Path(out_dir)
-    path = root / "manifest.json"
-    if not path.is_file():
+    man = read(root)
+    if man is None:
         return None
-    man = json.loads(path.read_text(encoding="utf-8"))
-    entries = man.setdefault("files", {})
+    entries = man["files"]
     for rel in rels:
         f = root / rel
         if f.is_file():
