@@ -328,18 +328,22 @@ READERS = {".stl": _stl, ".glb": _glb, ".3mf": _3mf}
 """File suffix -> reader ``(path) -> [Mesh]`` (bed coordinates, mm)."""
 
 
-def read_meshes(path: Path) -> list[Mesh]:
-    """The meshes of a deliverable; raises CheckError naming the file when it cannot be read."""
+def read_meshes(path: Path, label: str | None = None) -> list[Mesh]:
+    """The meshes of a deliverable; raises CheckError naming the file (``label``, default its name)
+    when it is missing or cannot be read."""
+    label = label or path.name
+    if not path.is_file():
+        raise CheckError(f"{label}: missing", str(path))
     try:
         got = READERS[path.suffix.lower()](path)
     except Exception as e:  # noqa: BLE001 - readers of hostile files raise every kind of error
-        raise CheckError(f"{path.name}: unreadable as {path.suffix[1:].upper()} ({type(e).__name__}: {e})"[:300],
+        raise CheckError(f"{label}: unreadable as {path.suffix[1:].upper()} ({type(e).__name__}: {e})"[:300],
                          str(path)) from e
     if not got or any(len(m.faces) == 0 or not np.all(np.isfinite(m.vertices)) for m in got):
-        raise CheckError(f"{path.name}: holds no mesh, an empty one or non-finite vertices", str(path))
+        raise CheckError(f"{label}: holds no mesh, an empty one or non-finite vertices", str(path))
     for m in got:
         if m.faces.min() < 0 or m.faces.max() >= len(m.vertices):
-            raise CheckError(f"{path.name}: a triangle refers to a vertex that does not exist", str(path))
+            raise CheckError(f"{label}: a triangle refers to a vertex that does not exist", str(path))
     return got
 
 
@@ -359,11 +363,8 @@ def part_meshes(out: Output) -> tuple[dict | None, str]:
     """Meshes of ``parts/<part>.stl`` for the mesh clearance check, or None and why not."""
     meshes = {}
     for p in out.asm.parts:
-        f = out.dir / "parts" / f"{p.name}.stl"
-        if not f.is_file():
-            return None, f"parts/{p.name}.stl missing"
         try:
-            m = read_meshes(f)[0]
+            m = read_meshes(out.dir / "parts" / f"{p.name}.stl", f"parts/{p.name}.stl")[0]
         except CheckError as e:
             return None, str(e)
         meshes[p.name] = (m.vertices, m.faces)
@@ -592,10 +593,10 @@ def _mesh_file_check(out: Output, rel: str, c: _Check, only: str | None = None) 
     if only is not None:
         plan = {only: plan[only]}
     try:
-        meshes = read_meshes(f)
-        measured = [(m.name, *_measure(m, f"{rel}:{m.name or 'mesh'}")[1:]) for m in meshes]
+        meshes = read_meshes(f, rel)
+        measured = [(m.name, *_measure(m, f"{rel}: {m.name or 'mesh'}")[1:]) for m in meshes]
     except CheckError as e:
-        c.fail(str(e) if str(e).startswith(rel) else f"{rel}: {e}")
+        c.fail(str(e))
         return
     scale = max(1.0, max(float(np.abs(b[1]).max()) for b in plan.values()))
     ltol = ch + LENGTH_TOL * scale
