@@ -347,8 +347,8 @@ def read_meshes(path: Path, label: str | None = None) -> list[Mesh]:
     return got
 
 
-def _measure(m: Mesh, label: str):
-    """(manifold, volume, area, bbox (6,)) of a mesh, vertices merged; CheckError unless watertight."""
+def _measure(m: Mesh, label: str) -> tuple[float, float, np.ndarray]:
+    """(volume, area, bbox (6,)) of a mesh, vertices merged; CheckError unless watertight (manifold3d)."""
     from .cad.mesh import merge_vertices, to_manifold
 
     used = np.unique(m.faces)
@@ -356,7 +356,7 @@ def _measure(m: Mesh, label: str):
     v, f = merge_vertices(m.vertices, m.faces, 1e-9 * scale)
     man = to_manifold(v, f, label)
     keep = np.unique(f)
-    return man, float(man.volume()), float(man.surface_area()), np.concatenate([v[keep].min(0), v[keep].max(0)])
+    return float(man.volume()), float(man.surface_area()), np.concatenate([v[keep].min(0), v[keep].max(0)])
 
 
 def part_meshes(out: Output) -> tuple[dict | None, str]:
@@ -414,19 +414,17 @@ class _Check:
                 **({"notes": self.notes} if self.notes else {}), **self.detail}
 
 
-def _manifest_check(out: Output, c: _Check) -> set[str]:
-    """Hashes and sizes of every listed file; every deliverable listed. Returns the intact files."""
+def _manifest_check(out: Output, c: _Check) -> None:
+    """Hashes and sizes of every listed file; every deliverable listed."""
     from .export.files import sha256
 
-    d, files, intact = out.dir, out.manifest["files"], set()
+    d, files = out.dir, out.manifest["files"]
     for rel, ent in sorted(files.items()):
         f = d / rel
         if not f.is_file():
             c.fail(f"{rel}: missing (listed in manifest.json)")
         elif f.stat().st_size != ent["bytes"] or sha256(f) != ent["sha256"]:
             c.fail(f"{rel}: changed since the build (sha256 differs from manifest.json)")
-        else:
-            intact.add(rel)
     n = out.name
     need = [f"{n}.step", f"{n}.stl", f"{n}.3mf", f"{n}.glb", "plan.json", "pose.json", "spec.yaml"]
     need += [f"parts/{p.name}.stl" for p in out.asm.parts]
@@ -444,7 +442,6 @@ def _manifest_check(out: Output, c: _Check) -> set[str]:
     if extra:
         c.notes.append("not listed (not checked): " + ", ".join(extra))
     c.detail["files_checked"] = len(files)
-    return intact
 
 
 def _pose_check(out: Output, c: _Check, tol: float) -> None:
@@ -594,7 +591,7 @@ def _mesh_file_check(out: Output, rel: str, c: _Check, only: str | None = None) 
         plan = {only: plan[only]}
     try:
         meshes = read_meshes(f, rel)
-        measured = [(m.name, *_measure(m, f"{rel}: {m.name or 'mesh'}")[1:]) for m in meshes]
+        measured = [(m.name, *_measure(m, f"{rel}: {m.name or 'mesh'}")) for m in meshes]
     except CheckError as e:
         c.fail(str(e))
         return
@@ -610,12 +607,11 @@ def _mesh_file_check(out: Output, rel: str, c: _Check, only: str | None = None) 
             c.fail(f"{rel}: {label}: bounds off the plan's by {db:.4g} mm (allowed {ltol:.4g})")
 
     named = {n: (v, a, b) for n, v, a, b in measured if n in plan}
-    if only is not None:
-        n, v, a, b = measured[0] if len(measured) == 1 else (None, 0, 0, None)
+    if only is not None:  # the file of one part: its mesh is that part, whatever the file names it
         if len(measured) != 1:
             c.fail(f"{rel}: {len(measured)} meshes, expected one (part {only})")
             return
-        named = {only: (v, a, b)}
+        named = {only: measured[0][1:]}
     elif named and set(named) != set(plan):
         c.fail(f"{rel}: meshes named {sorted(named)} are not the plan's parts {sorted(plan)}")
     for n, (v, a, b) in named.items():
