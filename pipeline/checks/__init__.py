@@ -15,8 +15,9 @@ of each check, in the order a build runs them:
   :func:`motion_aware_layers`): the layer conflicts of the whole motion, before the plan exists.
 * :mod:`.mesh` (:func:`mesh_check`, :func:`plan_meshes`): independent confirmation on meshes with
   manifold3d volumes and gaps.
-* :mod:`.run` (:func:`check_assembly`, :func:`run_checks`, :func:`write_checks`): all of them into
-  ``checks.json``, from a plan or from a built output directory.
+* :mod:`.run` (:func:`check_assembly`, :func:`write_checks`): all of them into ``checks.json``, from a
+  plan. Re-checking a built output directory (and verifying its deliverables) is
+  :func:`pipeline.verify.run_checks`.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from .bodies import TOL, Body, bodies_of
 from .circuits import CircuitResult, circuit_check, motion_range
 from .mesh import MeshResult, mesh_check, plan_meshes
 from .motion_layers import motion_aware_layers, swept_columns, swept_conflicts
-from .run import RunResult, benchmark, check_assembly, checks_json, run_checks, write_checks
+from .run import benchmark, check_assembly, checks_json, write_checks
 from .static import PairCheck, StaticResult, static_check
 from .swept import SweptResult, swept_check, swept_gap_curve
 
@@ -36,7 +37,6 @@ __all__ = [
     "SweptResult",
     "CircuitResult",
     "MeshResult",
-    "RunResult",
     "bodies_of",
     "static_check",
     "swept_check",
@@ -50,7 +50,6 @@ __all__ = [
     "motion_aware_layers",
     "checks_json",
     "write_checks",
-    "run_checks",
     "benchmark",
     "check_assembly",
 ]

@@ -2,6 +2,7 @@
 spec hash."""
 from __future__ import annotations
 
+import json
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -9,7 +10,8 @@ from pathlib import Path
 from .. import jsonio
 from .files import FileSet, sha256
 
-__all__ = ["SCHEMA", "SCHEMA_VERSION", "PACKAGES", "UNHASHED", "versions", "listed", "build_manifest", "write"]
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "PACKAGES", "UNHASHED", "versions", "listed", "build_manifest",
+           "write", "read", "refresh"]
 
 #: Names a manifest this pipeline wrote (only such an output may be replaced by a later build).
 SCHEMA = "planar-mechanism-build"
@@ -67,3 +69,38 @@ def build_manifest(assembly, files: FileSet, name: str) -> dict:
 
 def write(manifest: dict, files: FileSet) -> Path:
     return files.write_bytes("manifest.json", (jsonio.dumps(manifest, indent=2) + "\n").encode())
+
+
+def read(out_dir: Path | str) -> dict | None:
+    """``manifest.json`` of an output (None when there is none); PipelineError (exit 2) when it is not
+    a JSON object with a ``files`` object."""
+    from ..errors import PipelineError
+
+    path = Path(out_dir) / "manifest.json"
+    if not path.is_file():
+        return None
+    try:
+        man = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise PipelineError(f"{path}: cannot read as JSON ({e})", str(path)) from e
+    if not isinstance(man, dict) or not isinstance(man.get("files"), dict):
+        raise PipelineError(f"{path}: files: missing or not an object", str(path))
+    return man
+
+
+def refresh(out_dir: Path | str, rels) -> dict | None:
+    """Re-hash the files ``rels`` (paths relative to ``out_dir``) that a command rewrote, so
+    ``manifest.json`` stays true for them; every other entry is left as it was (a file changed by
+    someone else stays detectable). No manifest: nothing to keep true, None."""
+    root = Path(out_dir)
+    man = read(root)
+    if man is None:
+        return None
+    entries = man["files"]
+    for rel in rels:
+        f = root / rel
+        if f.is_file():
+            entries[rel] = {"sha256": sha256(f), "bytes": f.stat().st_size}
+    man["files"] = dict(sorted(entries.items()))
+    write(man, FileSet(root))
+    return man
