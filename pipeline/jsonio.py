@@ -1,9 +1,11 @@
 """Every JSON file the pipeline writes goes through :func:`dumps`: one encoder, one number format.
 
-Floats are written with ``SIGNIFICANT`` (12) significant digits, which keeps every value honest (far
-below any tolerance the pipeline reports, 1e-9 mm at 100 mm) and removes the noise that binary
-arithmetic on spec values leaves in the last digits (``29.999999999999996`` is written ``30.0``,
-``0.022500000000000853`` as ``0.0225``). numpy scalars and arrays become plain numbers and lists.
+Floats are written with ``SIGNIFICANT`` (15) significant digits: every value stays exact to 5e-15
+of itself (far below any tolerance the pipeline reports), and the noise that binary arithmetic on
+spec values leaves in the last one or two digits goes (``29.999999999999996`` is written ``30.0``,
+``11.399999999999999`` as ``11.4``). A difference of two close numbers carries the noise of its
+operands, not of itself: :func:`difference` rounds it on the operands' grid
+(``50 - 49.9775`` is ``0.0225``, not ``0.022500000000000853``). numpy values become plain numbers.
 
 Run times do not belong in the reproducible files: :func:`pop_timings` takes them out of a
 result, and :func:`add_timings` collects them in ``timings.json`` (``TIMINGS_FILE``), the one file
@@ -16,11 +18,11 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-__all__ = ["SIGNIFICANT", "RELATIVE", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
+__all__ = ["SIGNIFICANT", "RELATIVE", "difference", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
 
-SIGNIFICANT = 12
+SIGNIFICANT = 15
 RELATIVE = 0.5 * 10.0 ** (1 - SIGNIFICANT)
-"""The largest relative change :func:`clean` makes to a float (5e-12)."""
+"""The largest relative change :func:`clean` makes to a float (5e-15)."""
 TIMINGS_FILE = "timings.json"
 _TIME_KEYS = ("seconds",)
 
@@ -29,6 +31,16 @@ def _float(x: float) -> float:
     if not math.isfinite(x) or x == 0.0:
         return x
     return float(f"{x:.{SIGNIFICANT}g}")
+
+
+def difference(a: float, b: float) -> float:
+    """``a - b`` rounded to ``SIGNIFICANT`` digits of the larger operand (its honest precision)."""
+    a, b = float(a), float(b)
+    d = a - b
+    big = max(abs(a), abs(b))
+    if not math.isfinite(d) or big == 0.0:
+        return d
+    return _float(round(d, SIGNIFICANT - 1 - math.floor(math.log10(big))))
 
 
 def clean(obj: Any, default: Callable[[Any], Any] | None = None) -> Any:

@@ -61,7 +61,9 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    """PNG at ``DPI``, quantized to a 256-colour palette (a third of the size, no visible change)."""
+    """PNG at ``DPI``, quantized to a 256-colour palette (a third of the size, no visible change).
+    Reproducible: Pillow writes no time stamp or software chunk, and matplotlib's fallback is told
+    to write none."""
     path = Path(path)
     fig.set_dpi(DPI)
     fig.canvas.draw()
@@ -75,7 +77,7 @@ def _save(fig, path: Path) -> Path:
         img.save(tmp, format="PNG", optimize=True)
         tmp.replace(path)
     except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        _plt().imsave(path, rgba)
+        _plt().imsave(path, rgba, metadata={"Software": None})
     return path
 
 

@@ -330,7 +330,7 @@ def _margin(c: Mapping) -> float | None:
         v, lim = float(c["value"]), float(c["limit"])
     except (KeyError, TypeError, ValueError):
         return None
-    return v - lim if c.get("sense", ">=") == ">=" else lim - v
+    return jsonio.difference(v, lim) if c.get("sense", ">=") == ">=" else jsonio.difference(lim, v)
 
 
 def _file_rows(d: Path, manifest: dict | None, N: _Numbers, extra: Sequence[str]) -> list[list[Cell]]:
@@ -616,8 +616,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
 
 def _link_row(N: _Numbers, k: str, label: str, L: Mapping) -> list[Cell]:
     nom, dmin, dmax = L.get("nominal"), L.get("d_min"), L.get("d_max")
-    over = None if dmax is None or nom is None else dmax - nom
-    under = None if dmin is None or nom is None else nom - dmin
+    over = None if dmax is None or nom is None else jsonio.difference(dmax, nom)
+    under = None if dmin is None or nom is None else jsonio.difference(nom, dmin)
     return [_t(label), N.cell(f"{k}.nominal", nom, 4), N.cell(f"{k}.d_min", dmin, 6), N.cell(f"{k}.d_max", dmax, 6),
             N.cell(f"{k}.variability", L.get("variability"), 6), N.cell(f"{k}.oversize", over, 6),
             N.cell(f"{k}.undersize", under, 6)]

@@ -29,7 +29,7 @@ def test_optimize_json_is_one_object_with_the_contract():
     o = js["objective"]
     assert o["kind"] == "sum" and o["lower_bound"] <= o["value"]
     assert (o["value"] - o["lower_bound"]) <= 1e-6 * o["value"]
-    # the JSON carries 12 significant digits (pipeline.jsonio): the sum agrees to that
+    # the JSON carries 15 significant digits (pipeline.jsonio): the sum agrees to that
     assert sum(l["variability"] for l in js["links"].values()) == pytest.approx(o["value"], rel=4 * jsonio.RELATIVE)
     for c in js["constraints"].values():
         assert set(c) >= {"value", "limit", "satisfied"}

@@ -30,7 +30,7 @@ def _dir(spec: Path, out: Path) -> tuple[Path, dict, object]:
     fab = resolve(mech)
     asm = plan_parts(mech, res.positions, plan_layers(mech, res.positions, fab), fab)
     out.mkdir(parents=True)
-    (out / "pose.json").write_text(jsonio.dumps(js))  # the build's encoder (12 significant digits)
+    (out / "pose.json").write_text(jsonio.dumps(js))  # the build's encoder (pipeline.jsonio)
     (out / "plan.json").write_text(jsonio.dumps(asm.to_json()))
     shutil.copy(spec, out / "spec.yaml")
     return out, json.loads((out / "pose.json").read_text()), asm

@@ -214,14 +214,15 @@ def test_numbers_equal_pose_json(built, name):
             continue
         for f in ("nominal", "d_min", "d_max", "variability"):
             assert cells[f"links.{ln}.{f}"] == L[f], (ln, f)
-        assert cells[f"links.{ln}.oversize"] == jsonio.clean(L["d_max"] - L["nominal"])
-        assert cells[f"links.{ln}.undersize"] == jsonio.clean(L["nominal"] - L["d_min"])
+        assert cells[f"links.{ln}.oversize"] == jsonio.difference(L["d_max"], L["nominal"])
+        assert cells[f"links.{ln}.undersize"] == jsonio.difference(L["nominal"], L["d_min"])
         assert cells[f"links.{ln}.oversize"] > 0 and cells[f"links.{ln}.undersize"] > 0
     for cn, c in pose["constraints"].items():
         assert cells[f"constraints.{cn}.value"] == c["value"]
         assert cells[f"constraints.{cn}.limit"] == c["limit"]
         m = cells[f"constraints.{cn}.margin"]
-        assert m == jsonio.clean(c["value"] - c["limit"] if c["sense"] == ">=" else c["limit"] - c["value"])
+        assert m == (jsonio.difference(c["value"], c["limit"]) if c["sense"] == ">="
+                     else jsonio.difference(c["limit"], c["value"]))
         assert (m >= -1e-9) == c["satisfied"]
     for j, (x, y) in pose["joints"].items():
         assert cells[f"joints.{j}.x"] == x and cells[f"joints.{j}.y"] == y

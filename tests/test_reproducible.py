@@ -90,14 +90,19 @@ def test_json_outputs_carry_no_float_noise(two_builds):
         text = (a / name).read_text()
         for x in floats(json.loads(text)):
             assert len(repr(abs(x)).replace(".", "").lstrip("0").split("e")[0]) <= jsonio.SIGNIFICANT, (name, x)
-        assert "99999999" not in text and "00000000001" not in text, name
+        assert "9999999999" not in text and "0000000000001" not in text, name
 
 
 def test_clean_rounds_arithmetic_noise_and_keeps_exact_values():
     assert jsonio.clean(29.999999999999996) == 30.0
-    assert jsonio.clean(0.022500000000000853) == 0.0225
+    assert jsonio.clean(11.399999999999999) == 11.4
     assert jsonio.clean(0.005000000000000001) == 0.005
-    assert jsonio.clean(0.810854123456789) == 0.810854123457
+    assert jsonio.clean(0.1 + 0.2) == 0.3
+    assert jsonio.clean(0.12345678901234567) == 0.123456789012346  # 15 significant digits kept
+    assert abs(jsonio.clean(29.94655046554672) - 29.94655046554672) <= jsonio.RELATIVE * 30
+    # a difference is rounded on its operands' grid: cancellation noise goes, the value stays
+    assert 50 - 49.9775 == 0.022500000000000853 and jsonio.difference(50, 49.9775) == 0.0225
+    assert jsonio.difference(1e-3, 1e-3 - 1e-12) == 1e-12 and jsonio.difference(2.0, 2.0) == 0.0
     assert jsonio.clean(1e-300) == 1e-300 and jsonio.clean(0.0) == 0.0
     assert jsonio.clean({"a": np.float64(0.1) + np.float64(0.2), "n": np.int64(3), "v": np.array([1.5, 2.0]),
                          "b": True, "s": "x", "i": 7}) == {"a": 0.3, "n": 3, "v": [1.5, 2.0], "b": True, "s": "x", "i": 7}
