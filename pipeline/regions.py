@@ -515,25 +515,38 @@ def nearest_candidates(p: np.ndarray, rho: float) -> np.ndarray:
     vertices are always kept."""
     n = len(p)
     keep = np.ones(n, dtype=bool)
+    h = convex_hull(p)
+    if len(h) >= 3:
+        # a point deeper than D^2 / (2 rho) inside the hull is blocked in every direction u by the hull
+        # vertex extreme in u (u.(q - p) >= depth > |q - p|^2 / (2 rho)): only the band near the boundary
+        a, b = h, np.roll(h, -1, axis=0)
+        e = b - a
+        depth = (_cross(a[None], b[None], p[:, None]) / np.hypot(e[:, 0], e[:, 1])[None]).min(1)
+        diam = float(np.max(np.hypot(*(h[:, None, :] - h[None, :, :]).transpose(2, 0, 1))))
+        keep = depth <= diam * diam / (2.0 * rho) * (1 + 1e-9) + 1e-12
+    cand = np.flatnonzero(keep)
+    q = p[cand]  # the blockers: fewer than all points only ever keeps more
     two_pi = 2.0 * math.pi
-    for k in range(n):
-        v = np.delete(p, k, axis=0) - p[k]
-        dist = np.hypot(v[:, 0], v[:, 1])
-        near = dist < 2.0 * rho
-        if not near.any():
-            continue
-        w = np.arccos(dist[near] / (2.0 * rho)) - 1e-9
-        th = np.arctan2(v[near, 1], v[near, 0]) % two_pi
-        ok = w > 0
-        s0, e0 = th[ok] - w[ok], th[ok] + w[ok]
-        S = np.concatenate([s0, s0 - two_pi, s0 + two_pi])
-        E = np.concatenate([e0, e0 - two_pi, e0 + two_pi])
-        order = np.argsort(S, kind="stable")
-        S, E = S[order], E[order]
-        reach = np.maximum.accumulate(E)
-        prev = np.concatenate([[-np.inf], reach[:-1]])
+    chunk = max(1, 200_000 // max(len(q), 1))
+    for c0 in range(0, len(cand), chunk):
+        idx = cand[c0:c0 + chunk]
+        v = q[None, :, :] - p[idx, None, :]                      # (c, m, 2): q - p_k
+        dist = np.hypot(v[..., 0], v[..., 1])
+        blocks = (dist > 0) & (dist < 2.0 * rho)
+        w = np.where(blocks, np.arccos(np.minimum(dist / (2.0 * rho), 1.0)) - 1e-9, -1.0)
+        blocks &= w > 0
+        th = np.arctan2(v[..., 1], v[..., 0]) % two_pi
+        s0 = np.where(blocks, th - w, -100.0)                    # non-blocking: an empty arc far left
+        e0 = np.where(blocks, th + w, -100.0)
+        S = np.concatenate([s0, s0 - two_pi, s0 + two_pi], axis=1)
+        E = np.concatenate([e0, e0 - two_pi, e0 + two_pi], axis=1)
+        order = np.argsort(S, axis=1, kind="stable")
+        S = np.take_along_axis(S, order, 1)
+        E = np.take_along_axis(E, order, 1)
+        reach = np.maximum.accumulate(E, axis=1)
+        prev = np.concatenate([np.full((len(idx), 1), -np.inf), reach[:, :-1]], axis=1)
         gap = (S >= prev) & (prev <= two_pi) & (S >= 0.0)
-        keep[k] = bool(gap.any() or reach[-1] <= two_pi)
+        keep[idx] = gap.any(axis=1) | (reach[:, -1] <= two_pi)
     return keep
 
 

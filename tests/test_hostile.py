@@ -310,3 +310,39 @@ def test_mutated_gallery_specs_never_crash_optimize(tmp_path, capsys, case):
     assert "Traceback" not in err
     if code == 2:
         assert len(err.strip().splitlines()) == 1, err
+
+
+# ---------------------------------------------------------------------------------------------
+# A measured point set of thousands of points is a normal input
+# ---------------------------------------------------------------------------------------------
+
+def test_a_2000_point_region_certifies_exactly(tmp_path):
+    """2,000 measured points per joint: certified within the default time limit, and the reported
+    D_min / D_max of every link equal the brute force over all measured points at the returned pose."""
+    import numpy as np
+
+    from pipeline.optimizer import optimize
+    from pipeline.spec import load_spec
+
+    rng = np.random.default_rng(3)
+    pts = np.clip(rng.normal(size=(2000, 2)) * [0.05, 0.015], -0.1, 0.1)
+    pts[0] = 0.0
+    spec = tmp_path / "scan.yaml"
+    spec.write_text(_sub("{box: [0.10, 0.025]}",
+                         "{points: [" + ", ".join(f"[{x:.6f}, {y:.6f}]" for x, y in pts) + "]}"))
+    mech = load_spec(spec)
+    assert all(len(r.measured) == 2000 and len(r.points) < 2000 for r in mech.regions.values())
+    res = optimize(mech)
+    assert res.certified
+    js = res.to_json()
+    P = np.asarray(mech.regions["A"].measured)  # the points as read (6 decimals)
+    for name, lk in mech.links.items():
+        (ji, jj, _), = lk.pairs()
+        d = np.asarray(js["joints"][jj]) - np.asarray(js["joints"][ji])
+        D = np.hypot(*(d + P[None, :, :] - P[:, None, :]).reshape(-1, 2).T)
+        Ri, Rj = mech.regions[ji].points, mech.regions[jj].points
+        Dr = np.hypot(*(d + Rj[None, :, :] - Ri[:, None, :]).reshape(-1, 2).T)
+        assert (Dr.min(), Dr.max()) == (D.min(), D.max())  # the reduction is exact
+        # the pose is reported in JSON (joint coordinates rounded): agreement to 1e-6 mm
+        assert js["links"][name]["d_min"] == pytest.approx(D.min(), abs=1e-6)
+        assert js["links"][name]["d_max"] == pytest.approx(D.max(), abs=1e-6)
