@@ -54,7 +54,7 @@ def region_json(region: Any, scale=(1.0, 1.0)) -> dict:
     elif k == "polygon":
         out = {"kind": "polygon", "vertices": np.asarray(R.vertices, float).tolist()}
     elif k == "points":
-        out = {"kind": "points", "points": np.asarray(R.points, float).tolist()}
+        out = {"kind": "points", "points": np.asarray(R.measured, float).tolist()}
     else:  # pragma: no cover - every region kind is listed above
         raise PipelineError(f"unknown region kind {k!r}")
     ex = np.array([[1.0, 0.0], [0.0, 1.0]])

@@ -324,7 +324,7 @@ def _region_label(R: Any) -> str:
     if k == "polygon":
         return f"polygon ({len(R.vertices)} vertices)"
     if k == "points":
-        return f"{len(R.points)} measured points"
+        return f"{len(R.measured)} measured points"
     return k
 
 

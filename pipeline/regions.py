@@ -493,8 +493,8 @@ class PointsRegion(Region):
         return PointsRegion(self.points * s, _trusted=True, measured=self.measured * s)
 
     def boundary(self, n: int = 256) -> np.ndarray:
-        """The points themselves; n is ignored."""
-        return self.points
+        """Every measured point (also those the reduction dropped); n is ignored."""
+        return self.measured
 
     def convex_pieces(self) -> list[np.ndarray]:
         return [self.points[k:k + 1] for k in range(len(self.points))]
