@@ -346,3 +346,17 @@ def test_a_2000_point_region_certifies_exactly(tmp_path):
         # the pose is reported in JSON (joint coordinates rounded): agreement to 1e-6 mm
         assert js["links"][name]["d_min"] == pytest.approx(D.min(), abs=1e-6)
         assert js["links"][name]["d_max"] == pytest.approx(D.max(), abs=1e-6)
+
+
+@pytest.mark.parametrize("cmd", ["check", "report"])
+@pytest.mark.parametrize("eno, text", [(28, "No space left on device"), (30, "Read-only file system"),
+                                       (13, "Permission denied")])
+def test_full_or_read_only_disk_in_check_and_report_is_one_line(tmp_path, capsys, monkeypatch, cmd, eno, text):
+    import pipeline.cli as cli
+
+    def fails(args):
+        raise OSError(eno, text, str(tmp_path / "out" / "report.html"))
+
+    monkeypatch.setitem(cli.COMMANDS, cmd, fails)
+    code, _, err = run([cmd, tmp_path / "out"], capsys)
+    one_line_error(code, err, "report.html", text)
