@@ -31,12 +31,27 @@ import numpy as np
 
 from . import distances
 from .constraints import ConstraintSet
-from .errors import InfeasibleError, KinematicsError
+from .errors import InfeasibleError, KinematicsError, SpecError
 from .kinematics import cos_range, sin_range
 
-__all__ = ["optimize", "Result", "Problem", "evaluate_pose"]
+__all__ = ["optimize", "Result", "Problem", "evaluate_pose", "ScaleError"]
+
+EPS = float(np.finfo(float).eps)
+ROUND_FACTOR = 64.0
+"""Rounding budget per pair: ``ROUND_FACTOR * eps * (L + rho_i + rho_j + bed)`` mm (a generous count of
+the few dozen floating-point operations between a pose and its variability, each rounding by at most
+eps times the magnitudes involved: link length, region size and, for reported positions, bed coordinates)."""
+SCALE_SHARE = 0.1
+"""The rounding budget may use at most this share of the requested gap, else the spec is refused."""
+
+
+class ScaleError(SpecError):
+    """A spec whose magnitudes double precision cannot certify to the requested gap (regions too small for
+    the links, a bed too large for its regions): names the field."""
 
 TWO_PI = 2.0 * np.pi
+DEFAULT_TIME_LIMIT = 600.0
+"""Default time limit of a search (s): generous; a stop before the gap is reported, never hidden."""
 
 
 # ------------------------------------------------------------------------------------------ geometry
@@ -232,12 +247,13 @@ class Pair:
     global_lb: float
     dist: object
     wit: object = None  # Witness (uniform field): points of M for the second-order bound
+    round: float = 0.0  # rounding budget (mm) of this pair's variability
 
 
 class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
-    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=()):
+    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6):
         self.mech = mech
         self.lk = linkage
         self.joints = list(linkage.joints)
@@ -257,7 +273,12 @@ class Problem:
         )
         obj = mech.objective
         self.kind = obj.kind
-        self.weights = np.array([float((obj.weights or {}).get(n, 1.0)) if obj.kind == "weighted" else 1.0 for n in self.links])
+        w = np.array([float((obj.weights or {}).get(n, 1.0)) if obj.kind == "weighted" else 1.0 for n in self.links])
+        # weights are normalised by a power of two (exact in binary floating point) so that the search
+        # works with weights of order 1 whatever their magnitude (1e-300 weights neither underflow nor
+        # meet an absolute slack); reported values are multiplied back (``wscale``).
+        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1])
+        self.weights = w / self.wscale
         # scale bounds over the bed (for Lipschitz constants under a field)
         if self.uniform:
             self.smax_bed = 1.0
@@ -275,13 +296,18 @@ class Problem:
                     L = float(np.hypot(*(pj - pi)))
                     off = float(np.arctan2(pj[1] - pi[1], pj[0] - pi[0]))
                     Ri, Rj = mech.regions[i], mech.regions[j]
-                    dist = distances.PairDistance(Ri, Rj)
+                    # D_min/D_max error bound: at most 1 % of the gap on the pair's own size
+                    tol = min(1e-9, 1e-2 * gap * (Ri.circumradius + Rj.circumradius))
+                    dist = distances.PairDistance(Ri, Rj, tol=tol)
                     lip = self._angle_lip(Ri, Rj, L)
                     p = Pair(name, i, j, self.jindex[i], self.jindex[j], L, off, li, lip, 0.0, dist)
+                    # rounding budget (see ROUND_FACTOR); reported positions are bed coordinates
+                    p.round = ROUND_FACTOR * EPS * (L + Ri.circumradius + Rj.circumradius + max(self.bed))
                     p.global_lb = self._global_lb(p)
                     p.wit = Witness(Ri, Rj, L, self.smax_bed)
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
+        self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs))
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
         if not self.uniform:
@@ -293,6 +319,35 @@ class Problem:
         self.dhi = np.array([d[2] for d in dims])
         self.branch_sets = self._branch_sets()
         self.sens = self._sensitivities()
+        self.gap = float(gap)
+        if self.uniform:
+            per_link = np.zeros((1, len(self.links)))
+            for p in self.pairs:
+                per_link[0, p.link_index] += p.global_lb
+            self.check_scale(float(self._combine(per_link)[0]))
+
+    def check_scale(self, value: float) -> None:
+        """Refuse (ScaleError, naming the field) when the rounding budget exceeds ``SCALE_SHARE`` of the
+        requested gap on ``value``, a value the optimum is known to reach or exceed (a priori: the sum of
+        the pairs' certified global bounds; during the search: nothing smaller than the optimum is used)."""
+        if self.round_budget <= SCALE_SHARE * self.gap * value:
+            return
+        src = getattr(self.mech, "source", self.mech.name)
+        span = max(self.bed)
+        longest = max(p.length for p in self.pairs)
+        no_bed = sum(self.weights[p.link_index] * p.round * (1.0 - span / (p.round / (ROUND_FACTOR * EPS)))
+                     for p in self.pairs)
+        if no_bed <= SCALE_SHARE * self.gap * value:  # the bed's coordinates alone break the budget
+            field, what = "process.bed", f"a bed of {span:.3g} mm"
+        else:
+            raw_j = (getattr(self.mech, "raw", None) or {}).get("joints") or {}
+            j = min(self.joints, key=lambda k: self.rho[k])
+            own = isinstance(raw_j.get(j), dict) and "tolerance" in raw_j[j]
+            field = f"joints.{j}.tolerance" if own else "process.tolerance"
+            what = f"regions of {self.rho[j]:.3g} mm on links up to {longest:.3g} mm"
+        raise ScaleError(src, field, f"{what}: double-precision rounding (about {self.round_budget * self.wscale:.2g} mm) "
+                         f"exceeds {SCALE_SHARE:g} of the requested gap {self.gap:g} on an objective of "
+                         f"{value * self.wscale:.3g} mm; the optimum cannot be certified at this scale", obj=self.mech)
 
     # -------------------------------------------------------------- helpers
     def _angle_lip(self, Ri, Rj, L):
@@ -308,6 +363,9 @@ class Problem:
         ex = p.dist(d, si, sj)
         return np.asarray(ex.dmin), np.asarray(ex.dmax), np.asarray(ex.err)
 
+    def rho_of(self, p: Pair):
+        return (float(self.mech.regions[p.i].circumradius), float(self.mech.regions[p.j].circumradius))
+
     def _global_lb(self, p: Pair) -> float:
         """A certified lower bound of the pair's variability over all directions (and scales)."""
         n = 2048
@@ -315,9 +373,9 @@ class Problem:
         d = p.length * np.stack([np.cos(phi), np.sin(phi)], -1)
         if self.uniform:
             dmin, dmax, err = self.pair_values(p, d)
-            v = dmax - dmin - 2 * err
+            v = dmax - dmin - 2 * err - ROUND_FACTOR * EPS * (p.length + 2 * max(self.rho_of(p)))
             lip = p.lip
-            return float(np.min(v) - lip * math.pi / n) if np.isfinite(lip) else 0.0
+            return max(0.0, float(np.min(v) - lip * math.pi / n)) if np.isfinite(lip) else 0.0
         return 0.0
 
     def _branch_sets(self):
@@ -374,7 +432,8 @@ class Problem:
         return pos, np.asarray(sol.ok, bool)
 
     def objective_at(self, pos):
-        """Objective (K,), per-pair (dmin, dmax) lists, from bed positions (K, J, 2)."""
+        """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
+        from bed positions (K, J, 2)."""
         K = pos.shape[0]
         per_link = np.zeros((K, len(self.links)))
         detail = []
@@ -387,14 +446,16 @@ class Problem:
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             per_link[:, p.link_index] += dmax - dmin
             detail.append((dmin, dmax, err))
-        return self._combine(per_link), per_link, detail
+        return self._combine(per_link) * self.wscale, per_link, detail
 
     def _combine(self, per_link):
         if self.kind == "max":
             return per_link.max(axis=1)
         return per_link @ self.weights
 
-    def evaluate_points(self, q, br):
+    def evaluate_points(self, q, br, internal: bool = False):
+        """Objective at poses q (K, D) of branch set br; inf where the pose does not close or is infeasible.
+        ``internal``: in the search's normalised units (divided by ``wscale``, exact)."""
         pos, ok = self.poses(q, br)
         val = np.full(q.shape[0], np.inf)
         if ok.any():
@@ -402,6 +463,8 @@ class Problem:
             ang = self.lk.link_angles(pk)
             feas = self.cons.feasible(pk, ang, self.uniform)
             v, _, _ = self.objective_at(pk)
+            if internal:
+                v = v / self.wscale
             vv = np.where(feas, v, np.inf)
             val[np.flatnonzero(ok)] = vv
         return val
@@ -460,7 +523,7 @@ class Problem:
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             value_c[:, p.link_index] += dmax - dmin
-            lb = dmax - dmin - 2 * err - p.lip * h - pen
+            lb = dmax - dmin - 2 * err - p.round - p.lip * h - pen
             if self.uniform:
                 lb = np.where(h >= math.pi, p.global_lb, np.maximum(lb, p.global_lb))
             else:
@@ -547,7 +610,7 @@ class Problem:
             ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
             t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
             lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-        lb = F + lin - quad - pen - 1e-12
+        lb = F + lin - quad - pen - self.round_budget
         out[idx] = np.where(ok, lb, -np.inf)
         return out
 
@@ -569,14 +632,15 @@ class Result:
     boxes: int
     seconds: float
     optima: list = dc_field(default_factory=list)  # single link: every optimal orientation (deg)
+    stop: str = "gap reached"  # why the search ended: "gap reached", or the limit that stopped it
 
     def to_json(self) -> dict:
         return pose_json(self)
 
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
-             max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0,
-             progress=None) -> Result:
+             max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
+             deadline: float | None = None, progress=None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -584,18 +648,32 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
     (hulls of discs of radius r at their joints); by default derived from explicit ``fabrication.layers``
     when ``constraints.layer_non_crossing`` is on. ``progress(best, lower_bound, boxes)`` is called
-    after every round (for progress bars). Raises InfeasibleError when no pose is feasible.
+    after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
+    True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
+    when double precision cannot carry the requested gap at the spec's magnitudes.
+
+    Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
+    ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
+    search stops at the earlier of the two and the result then says ``certified`` False, the gap reached
+    and ``stop`` (why).
+
+    Certificate: the search stops when ``UB - LB <= gap * UB`` with no absolute slack. Every lower bound
+    subtracts the distances' certified error and a rounding budget (``ROUND_FACTOR``), so LB is a proved
+    bound in floating point; weights are normalised by a power of two, so their magnitude is immaterial.
     """
     from .kinematics import Linkage
 
     t0 = time.perf_counter()
+    stop_at = math.inf if time_limit is None else time.monotonic() + float(time_limit)
+    if deadline is not None:
+        stop_at = min(stop_at, float(deadline))
     try:
         lk = linkage or _parametrization(mech, Linkage)
     except KinematicsError as err:  # name the file, like every other bad-input message
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
     if same_layer is None:
         same_layer = same_layer_pairs(mech)
-    P = Problem(mech, lk, margin=margin, same_layer=same_layer)
+    P = Problem(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
@@ -631,26 +709,37 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
 
     update(LO, HI, BR, UBX)
     certified = False
+    stop = ""
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
+    scale_checked = P.uniform
     while True:
         if np.isfinite(ub):
+            if not scale_checked:
+                P.check_scale(ub)  # the optimum is at most ub: refuse when rounding would eat the gap
+                scale_checked = True
             # prune at half the gap so that a later, better incumbent still certifies the pruned boxes
             eps = 0.5 * gap * abs(ub)
-            cut = ub + 1e-15 if all_optima else ub - eps
+            cut = ub if all_optima else ub - eps
             keep = LB <= cut
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
             LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
         glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
         if progress is not None:
-            progress(ub, glb, nbox)
-        if np.isfinite(ub) and ub - glb <= gap * abs(ub) + 1e-15:
-            if not all_optima or np.all(UBX - LB <= gap * abs(ub) + 1e-15):
+            progress(ub * P.wscale, glb * P.wscale, nbox)
+        if np.isfinite(ub) and ub - glb <= gap * abs(ub):
+            if not all_optima or np.all(UBX - LB <= gap * abs(ub)):
                 certified = True
+                stop = "gap reached"
                 break
         if not len(LB):
+            stop = "every box pruned"
             break
-        if nbox >= max_boxes or time.perf_counter() - t0 > time_limit:
+        if nbox >= max_boxes:
+            stop = f"box limit ({max_boxes} boxes) reached"
+            break
+        if time.monotonic() > stop_at:
+            stop = "time limit reached" + (f" ({time_limit:g} s)" if time_limit is not None and deadline is None else "")
             break
         # choose boxes to split
         if all_optima and np.isfinite(ub) and ub - glb <= gap * abs(ub):
@@ -685,16 +774,27 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
     if best is None:
-        raise InfeasibleError(f"{getattr(mech, 'source', mech.name)}: {_infeasibility_message(P)}", obj=mech)
+        src = getattr(mech, "source", mech.name)
+        if not len(LB):
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox)}", obj=mech)
+            err.proved = True
+        else:
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox, proved=False, stop=stop)}", obj=mech)
+            err.proved = False
+        raise err
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
         q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
-    res_gap = (ub - glb) / abs(ub) if ub > 0 else 0.0
+    res_gap = (ub - glb) / abs(ub) if ub > 0 else (0.0 if glb >= ub else math.inf)
+    certified = certified or res_gap <= gap  # the polish may close the gap
+    if certified:
+        stop = "gap reached"
     pos = _final_positions(P, q, P.branch_sets[bi])
-    res = Result(mech, P, q, P.branch_sets[bi], ub, glb, res_gap, certified, pos, nbox, time.perf_counter() - t0)
+    res = Result(mech, P, q, P.branch_sets[bi], ub * P.wscale, glb * P.wscale, res_gap, certified, pos, nbox,
+                 time.perf_counter() - t0, stop=stop)
     if all_optima:
-        res.optima = _clusters(LO, HI, UBX, ub, gap)
+        res.optima = _clusters(LO, HI, UBX, ub, gap, P.wscale)
     return res
 
 
@@ -780,7 +880,7 @@ def _polish(P: Problem, q, br, value, step, iters: int = 16):
     for _ in range(iters):
         cand = np.concatenate([q + eye * step, q - eye * step])
         cand = np.clip(cand, P.dlo, P.dhi)
-        v = P.evaluate_points(cand, br)
+        v = P.evaluate_points(cand, br, internal=True)
         k = int(np.argmin(v))
         if v[k] < value:
             q, value = cand[k], float(v[k])
@@ -816,11 +916,11 @@ def _eval(P: Problem, LO, HI, BR):
         if ubx is not None:
             UBX[live] = ubx[~bad]
         elif len(live):
-            UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br)
+            UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br, internal=True)
     return LB, UBX
 
 
-def _clusters(LO, HI, UBX, ub, gap):
+def _clusters(LO, HI, UBX, ub, gap, wscale=1.0):
     """Every optimal orientation of a single link: clusters of surviving psi intervals."""
     order = np.argsort(LO[:, 0])
     lo, hi, val = LO[order, 0], HI[order, 0], UBX[order]
@@ -836,11 +936,11 @@ def _clusters(LO, HI, UBX, ub, gap):
     out = []
     for g in groups:
         k = g[int(np.argmin(val[g]))]
-        if val[k] <= ub + gap * abs(ub) + 1e-15:
+        if val[k] <= ub + gap * abs(ub):
             out.append({
                 "angle_deg": float(np.degrees(0.5 * (lo[k] + hi[k])) % 360.0),
                 "from_deg": float(np.degrees(lo[g[0]])), "to_deg": float(np.degrees(hi[g[-1]])),
-                "value": float(val[k]),
+                "value": float(val[k]) * wscale,
             })
     return out
 
@@ -854,7 +954,15 @@ def _final_positions(P: Problem, q, br) -> dict:
     return {j: (float(pos[k, 0]), float(pos[k, 1])) for k, j in enumerate(P.joints)}
 
 
-def _infeasibility_message(P: Problem) -> str:
+def _infeasibility_message(P: Problem, boxes: int = 0, proved: bool = True, stop: str = "") -> str:
+    """Which constraint no pose meets, how close the best sampled pose comes, and whether infeasibility is
+    proved (the search showed every one of its ``boxes`` surely infeasible) or not (a limit stopped it)."""
+    how = (f" (proved: all {boxes} boxes of the search are infeasible)" if proved else
+           f" (NOT proved infeasible: {stop or 'the search stopped'} after {boxes} boxes without a feasible pose)")
+    return _infeasibility_reason(P) + how
+
+
+def _infeasibility_reason(P: Problem) -> str:
     """Which constraint no pose meets, and how close the best sampled pose comes."""
     rng = np.random.default_rng(1)
     K = 20000
@@ -945,7 +1053,7 @@ def pose_json(res: Result) -> dict:
         "joints": {j: [x, y] for j, (x, y) in res.positions.items()},
         "links": ev["links"],
         "objective": {"kind": P.kind, "value": ev["objective"], "lower_bound": res.lower_bound,
-                      "gap": res.gap, "certified": res.certified},
+                      "gap": res.gap, "certified": res.certified, "stop": res.stop},
         "constraints": ev["constraints"],
         "pose": pose,
         "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets)},
