@@ -530,10 +530,9 @@ class Problem:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
         lb1 = self._combine(per_link)
-        if self.kind != "max":
-            extra = None if self.uniform else (s_lo, s_hi)
-            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                     centres=(cq, cok, cpos, a_c)))
+        extra = None if self.uniform else (s_lo, s_hi)
+        lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
+                                                 centres=(cq, cok, cpos, a_c)))
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -546,12 +545,24 @@ class Problem:
         return lb1, bad, good, ubx
 
     def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
-        """Mean-value (second-order) lower bound of a sum objective over boxes (uniform field).
+        """Mean-value (second-order) lower bound of the objective over boxes.
 
-        F(q) >= sum_p w_p [psi_p(phi_c) + psi_p'(phi_c) dphi_p - K_p dphi_p^2 / 2] with the witness functions
-        psi_p <= V_p; the linear term is sum_l A_l (dpsi + dalpha_l(theta)), bounded with the interval
-        enclosure of the link angles' Jacobian (mean value theorem); dphi^2 with the angle intervals.
-        Only for boxes where every configuration closes (status 1); -inf elsewhere.
+        Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
+        witness functions psi_p <= V_p (fixed points of M, smooth, |psi''| <= K_p). For any weights W_l >= 0,
+        sum_l W_l V_l(q) >= sum_l W_l F_l + lin(W) - sum_l W_l Q_l, where the linear term
+        sum_l W_l A_l (dpsi + dalpha_l(theta)) is bounded with the interval enclosure of the link angles'
+        Jacobian (mean value theorem) and dphi^2 with the angle intervals.
+
+        * sum / weighted: W = the weights (the objective itself).
+        * max: max_l V_l >= sum_l W_l V_l for every W in the simplex; the bound is the best of the single
+          links (W = e_l) and of the mixture of the two links largest at the centre, whose weight is
+          chosen by golden-section search (the bound is concave in W, and every W gives a valid bound).
+          At a tie, where the optimum of a minimax sits, the mixture cancels the two links' slopes, so
+          the bound stays second order there.
+
+        Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
+        over the box (rho * ds per joint) is subtracted. Only for boxes where every configuration closes
+        (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget.
         """
         from .kinematics import angle_jacobian_intervals
 
@@ -571,7 +582,13 @@ class Problem:
             ok = np.asarray(sol.ok, bool).copy()
             pos = np.where(ok[:, None, None], sol.pos, 0.0)
             a_c = self.lk.link_angles(pos)  # local frame angles at the centres
-        pen = np.zeros(len(idx))
+        n = len(idx)
+        nl = len(self.links)
+        Fl = np.zeros((n, nl))
+        Sl = np.zeros((n, nl))
+        Ql = np.zeros((n, nl))
+        Pl = np.zeros((n, nl))
+        Rl = np.zeros(nl)
         if scales is not None:
             # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
             s_lo, s_hi = scales[0][idx], scales[1][idx]
@@ -579,14 +596,10 @@ class Problem:
             s_c = self.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
             ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
             for p in self.pairs:
-                pen += self.weights[p.link_index] * 2.0 * (self.rho[p.i] * ds[:, p.ii] + self.rho[p.j] * ds[:, p.jj])
+                Pl[:, p.link_index] += 2.0 * (self.rho[p.i] * ds[:, p.ii] + self.rho[p.j] * ds[:, p.jj])
         if self.m:
             wlo, whi, valid = angle_jacobian_intervals(self.lk, ang_lo, ang_hi)
             ok &= valid
-        nl = len(self.links)
-        A = np.zeros((len(idx), nl))
-        F = np.zeros(len(idx))
-        quad = np.zeros(len(idx))
         for p in self.pairs:
             li = p.link_index
             phi = a_c[:, li] + c[:, 0] + p.offset
@@ -595,22 +608,54 @@ class Problem:
             else:
                 val, slope, good = witness_terms(p.wit, phi, s_c[:, p.ii], s_c[:, p.jj])
             ok &= good
-            w = self.weights[li]
-            F += w * val
-            A[:, li] += w * slope
+            Fl[:, li] += val
+            Sl[:, li] += slope
             # largest |dphi| over the box: angle interval vs the centre's angle (same 2 pi branch)
             mid = 0.5 * (ang_lo[:, li] + ang_hi[:, li])
             ac = a_c[:, li] + TWO_PI * np.round((mid - a_c[:, li]) / TWO_PI)
             dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
-            quad += 0.5 * w * p.wit.K * dmax ** 2
+            Ql[:, li] += 0.5 * p.wit.K * dmax ** 2
+            Rl[li] += p.round
         hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
-        lin = -np.abs(A.sum(1)) * hpsi
-        if self.m:
-            glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
-            ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
-            t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
-            lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-        lb = F + lin - quad - pen - self.round_budget
+        t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
+
+        def bound(W, Fl=Fl, Sl=Sl):
+            """The bound for link weights W (n, nl) >= 0 (Fl, Sl: the links' witness values and slopes)."""
+            A = W * Sl
+            lin = -np.abs(A.sum(1)) * hpsi
+            if self.m:
+                glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
+                ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
+                lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
+            return ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
+
+        if self.kind != "max":
+            lb = bound(np.broadcast_to(self.weights, (n, nl)))
+        else:
+            eye = np.eye(nl)
+            lb = np.max(np.stack([bound(np.broadcast_to(eye[l], (n, nl))) for l in range(nl)]), axis=0)
+            if nl > 1:
+                order = np.argsort(-Fl, axis=1)
+                e1, e2 = eye[order[:, 0]], eye[order[:, 1]]
+                g = 0.5 * (math.sqrt(5.0) - 1.0)
+
+                def mix(x):
+                    return bound(x[:, None] * e1 + (1.0 - x[:, None]) * e2)
+
+                a_, b_ = np.zeros(n), np.ones(n)
+                x1, x2 = b_ - g, a_ + g
+                f1, f2 = mix(x1), mix(x2)
+                best = np.maximum(f1, f2)
+                for _ in range(24):
+                    up = f1 < f2  # the maximum lies in [x1, b]
+                    a_ = np.where(up, x1, a_)
+                    b_ = np.where(up, b_, x2)
+                    xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
+                    fn = mix(xn)
+                    x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
+                                      np.where(up, xn, x1), np.where(up, fn, f1))
+                    best = np.maximum(best, fn)
+                lb = np.maximum(lb, best)
         out[idx] = np.where(ok, lb, -np.inf)
         return out
 
