@@ -3,6 +3,12 @@
 Baselines: a dense 0.01 degree scan for single links; for mechanisms, a dense grid over the pose variables
 refined until its best feasible value reaches the certified optimum (within the gap), or a time budget
 runs out (then the grid's shortfall is printed). Nothing here is asserted: it prints figures.
+
+Random families (issue 11): for each of :data:`FAMILIES`, a fixed seeded set (``--n``, default 30) of specs
+(:func:`random_spec`): the share certified, the median and maximum optimizer time, and a dense grid over
+the pose variables in the same run (its time, and counts of grid points beating the lower bound or of
+optima worse than the grid: both must be 0). ``--families fourbar,watt`` runs part of it, ``--only-random``
+skips the rest.
 """
 from __future__ import annotations
 
@@ -102,7 +108,166 @@ def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
         n *= 2
 
 
-def main() -> int:
+def _region(rng):
+    """A random tolerance region of every kind: box (axis-aligned, turned), ellipse, circle, polygon (often
+    non-convex), point set."""
+    k = rng.integers(0, 6)
+    s = rng.uniform(0.02, 0.12)
+    if k == 0: return {"box": [round(s,4), round(s*rng.uniform(0.2,1),4)]}
+    if k == 1: return {"box": {"hx": round(s,4), "hy": round(s*rng.uniform(0.2,1),4), "angle_deg": round(float(rng.uniform(-90,90)),2)}}
+    if k == 2: return {"ellipse": {"a": round(s,4), "b": round(s*rng.uniform(0.2,1),4), "angle_deg": round(float(rng.uniform(-90,90)),2)}}
+    if k == 3: return {"circle": round(s,4)}
+    if k == 4:  # star-ish polygon (maybe nonconvex)
+        n = int(rng.integers(4, 8)); a = np.sort(rng.uniform(0, 2*np.pi, n)); r = s*rng.uniform(0.3,1,n)
+        return {"polygon": [[round(float(r[i]*np.cos(a[i])),5), round(float(r[i]*np.sin(a[i])),5)] for i in range(n)]}
+    n = int(rng.integers(3, 9))
+    return {"points": [[round(float(v),5) for v in rng.uniform(-s, s, 2)] for _ in range(n)]}
+
+def _field(rng, kind):
+    if kind == "linear":
+        return {"linear": {"gradient": [round(float(rng.uniform(-0.003,0.003)),5), round(float(rng.uniform(-0.003,0.003)),5)], "origin": [100, 100]}}
+    if kind == "radial":
+        return {"radial": {"center": [round(float(rng.uniform(0,200)),2), round(float(rng.uniform(0,200)),2)], "rate": round(float(rng.uniform(0.0005,0.004)),5)}}
+    if kind == "grid":
+        return {"grid": {"x": [0, 100, 200], "y": [0, 100, 200],
+                          "sx": [[round(float(v),3) for v in rng.uniform(0.8,1.5,3)] for _ in range(3)],
+                          "sy": [[round(float(v),3) for v in rng.uniform(0.8,1.5,3)] for _ in range(3)]}}
+    return None
+
+def _fourbar(rng, fieldkind=None, objective=None):
+    """A random four-bar: Grashof or not (even odds), random regions, constraints and objective."""
+    grashof = rng.random() < 0.5
+    while True:
+        L = rng.uniform(15, 60, 4)
+        s = np.sort(L)
+        if s[3] >= s[0]+s[1]+s[2]-5: continue
+        if (s[0]+s[3] <= s[1]+s[2]) == grashof: break
+    g, c, k, r = [round(float(v),3) for v in L]
+    tol = _region(rng)
+    joints = {j: ({"tolerance": _region(rng)} if rng.random()<0.4 else {}) for j in "ABCD"}
+    proc = {"bed": [200, 200], "tolerance": tol}
+    if fieldkind and fieldkind != "uniform":
+        proc["field"] = _field(rng, fieldkind)
+    obj = objective or ["sum","max","weighted"][rng.integers(0,3)]
+    o = {"kind": obj}
+    if obj == "weighted":
+        o["weights"] = {n: round(float(rng.uniform(0.2,3)),3) for n in ["ground","crank","coupler","rocker"]}
+    return {"name": "r", "units": "mm", "process": proc, "joints": joints,
+            "links": {"ground": {"joints": ["A","D"], "length": g}, "crank": {"joints": ["A","B"], "length": c},
+                      "coupler": {"joints": ["B","C"], "length": k}, "rocker": {"joints": ["D","C"], "length": r}},
+            "constraints": {"min_link_angle_deg": round(float(rng.uniform(0,30)),2), "bed_margin": 5, "min_joint_spacing": 8},
+            "objective": o}
+
+def _sixbar(rng, kind, objective=None):
+    """The Watt or Stephenson model with every length perturbed, random regions, angle limit, objective."""
+    import yaml
+
+    raw = yaml.safe_load((ROOT / "models" / f"{kind}.yaml").read_text())
+    raw.pop("fabrication"); raw.pop("motion")
+    for name, link in raw["links"].items():
+        if "length" in link: link["length"] = round(float(link["length"]*rng.uniform(0.93,1.07)),3)
+        else: link["shape"] = {j: [round(float(v*rng.uniform(0.95,1.05)),3) for v in xy] for j, xy in link["shape"].items()}
+    raw["constraints"]["min_link_angle_deg"] = round(float(rng.uniform(5,20)),2)
+    raw["process"]["tolerance"] = _region(rng)
+    obj = objective or ["sum","max","weighted"][rng.integers(0,3)]
+    raw["objective"] = {"kind": obj}
+    if obj == "weighted":
+        raw["objective"]["weights"] = {n: round(float(rng.uniform(0.2,3)),3) for n in raw["links"]}
+    return raw
+
+
+FAMILIES = ("fourbar", "fourbar_field", "watt", "stephenson")
+"""Random spec families of ``make bench`` (and of tests/test_random_specs.py)."""
+
+
+def random_spec(family: str, seed: int) -> dict:
+    """A seeded random spec (a dict, as YAML would give) of one of :data:`FAMILIES`. ``fourbar_field`` cycles
+    through the linear, radial and grid fields."""
+    rng = np.random.default_rng(seed)
+    if family == "fourbar":
+        return _fourbar(rng)
+    if family == "fourbar_field":
+        return _fourbar(rng, ("linear", "radial", "grid")[seed % 3])
+    if family in ("watt", "stephenson"):
+        return _sixbar(rng, family)
+    raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
+
+
+def grid_best(P, n: int):
+    """Best feasible objective of a dense grid of n cell centres per pose variable (every branch set, on the
+    optimizer's circuits), in the spec's units."""
+    from .optimizer import circuit_domains
+
+    best = math.inf
+    for br, dom in zip(P.branch_sets, circuit_domains(P)):
+        if dom is None:
+            continue
+        axes = [dom[0][k] + (np.arange(n) + 0.5) * (dom[1][k] - dom[0][k]) / n for k in range(P.D)]
+        q = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], -1)
+        for chunk in np.array_split(q, max(1, len(q) // 100000)):
+            best = min(best, float(np.min(P.evaluate_points(chunk, br))))
+    return best
+
+
+def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, grid_points: int = 40000):
+    """For each family, n seeded random specs: share certified, median and max time, and a dense grid
+    (about ``grid_points`` poses per branch set) in the same run: its time, and whether any grid point
+    beats the certified lower bound or the optimum is worse than the grid's best (both must never happen)."""
+    import yaml
+
+    from .errors import InfeasibleError
+    from .spec import load_spec
+
+    print(f"\n== random specs: {n} per family, time limit {time_limit:g} s, against a dense grid ==")
+    with tempfile.TemporaryDirectory() as d:
+        for fam in families:
+            times, cert, infeas, worse, below, t_grid, gaps = [], 0, 0, 0, 0, [], []
+            for seed in range(n):
+                spec = random_spec(fam, seed)
+                path = Path(d) / f"{fam}_{seed}.yaml"
+                path.write_text(yaml.safe_dump(spec, sort_keys=False))
+                mech = load_spec(path)
+                t = time.perf_counter()
+                try:
+                    res = optimize(mech, time_limit=time_limit)
+                except InfeasibleError as err:
+                    times.append(time.perf_counter() - t)
+                    infeas += 1
+                    cert += bool(getattr(err, "proved", False))
+                    continue
+                times.append(time.perf_counter() - t)
+                cert += bool(res.certified)
+                gaps.append(res.gap)
+                P = res.problem
+                per = max(8, int(round(grid_points ** (1.0 / P.D))))
+                t = time.perf_counter()
+                g = grid_best(P, per)
+                t_grid.append(time.perf_counter() - t)
+                worse += res.value > g * (1 + max(res.gap, 1e-6))
+                below += g < res.lower_bound
+            tm = np.array(times)
+            print(f"{fam:>14}: certified {cert}/{n} ({100.0 * cert / n:.0f} %, {infeas} proved/unproved infeasible), "
+                  f"time median {np.median(tm):.2f} s max {tm.max():.2f} s; worst gap {max(gaps) if gaps else 0:.1e}; "
+                  f"grid {np.median(t_grid) if t_grid else 0:.2f} s median (ratio grid/optimizer "
+                  f"{(np.median(t_grid) / np.median(tm)) if t_grid else 0:.2f}x); optimum worse than grid: {worse}, "
+                  f"grid below the lower bound: {below}", flush=True)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--families", default=",".join(FAMILIES),
+                    help="comma-separated random spec families (empty: none); default all")
+    ap.add_argument("--n", type=int, default=30, help="random specs per family (default 30)")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="optimizer time limit per spec (s)")
+    ap.add_argument("--only-random", action="store_true", help="only the random spec families")
+    args = ap.parse_args(argv)
+    fams = [f for f in args.families.split(",") if f]
+    if fams:
+        random_families(fams, args.n, args.time_limit)
+    if args.only_random:
+        return 0
     rows = []
     print("== single link: certified optimum vs dense 0.01 deg scan ==")
     with tempfile.TemporaryDirectory() as d:

@@ -1,0 +1,103 @@
+"""Seeded random specs per family against dense grids; scale-correct certificates; proved infeasibility."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.bench import grid_best, random_spec
+from pipeline.errors import InfeasibleError
+from pipeline.optimizer import ScaleError, optimize
+from pipeline.spec import load_spec
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def load(tmp_path, data, name="s"):
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return load_spec(p)
+
+
+def closure_error(res):
+    m = res.mech
+    worst = 0.0
+    for name in m.links:
+        for i, j, L in m.link_pairs(name):
+            worst = max(worst, abs(float(np.hypot(*np.subtract(res.positions[i], res.positions[j]))) - L) / L)
+    return worst
+
+
+# (family, seed, grid cells per pose variable): one or two of each family, all four field kinds covered by
+# fourbar_field's cycle (seed % 3: linear, radial, grid)
+CASES = [("fourbar", 1, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
+         ("watt", 0, 150), ("stephenson", 1, 150)]
+
+
+@pytest.mark.parametrize("family,seed,n", CASES)
+def test_random_spec_never_worse_than_grid_and_bound_holds(tmp_path, family, seed, n):
+    """The returned pose is never worse than the dense grid's best feasible point (beyond the gap the
+    result states), and no grid point lies below the lower bound, certified or not."""
+    res = optimize(load(tmp_path, random_spec(family, seed)), time_limit=20)
+    assert closure_error(res) <= 1e-9
+    assert all(c["satisfied"] for c in res.to_json()["constraints"].values())
+    g = grid_best(res.problem, n)
+    assert res.lower_bound <= g
+    assert res.value <= g * (1 + max(res.gap, 1e-6))
+    if res.certified:
+        assert res.gap <= 1e-6
+    else:
+        assert res.stop != "gap reached" and res.to_json()["objective"]["certified"] is False
+
+
+def fourbar_raw():
+    raw = yaml.safe_load((MODELS / "fourbar.yaml").read_text())
+    raw.pop("fabrication")
+    return raw
+
+
+def test_tiny_weights_certify_at_their_scale(tmp_path):
+    """Weights of 1e-300 scale the objective exactly; the certificate keeps its relative gap (it used to be
+    'certified' with gap 0.38 through an absolute slack)."""
+    ref = optimize(load(tmp_path, fourbar_raw(), "ref"))
+    raw = fourbar_raw()
+    raw["objective"] = {"kind": "weighted", "weights": {k: 1e-300 for k in raw["links"]}}
+    res = optimize(load(tmp_path, raw, "w"))
+    assert res.certified and res.gap <= 1e-6
+    assert res.value == pytest.approx(ref.value * 1e-300, rel=2e-6)
+    assert res.lower_bound <= res.value and res.lower_bound >= res.value * (1 - 1e-6)
+    assert res.to_json()["objective"]["value"] == pytest.approx(res.value, rel=1e-9)
+
+
+@pytest.mark.parametrize("change,field", [
+    (lambda r: r["process"].update(tolerance={"box": [1e-12, 1e-12]}), "process.tolerance"),
+    (lambda r: r["joints"].update(B={"tolerance": {"box": [1e-12, 1e-12]}}) or
+     r["process"].update(tolerance={"box": [1e-12, 1e-12]}), "process.tolerance"),
+    (lambda r: r["process"].update(bed=[1e15, 1e15]), "process.bed"),
+])
+def test_scales_double_precision_cannot_carry_are_refused(tmp_path, change, field):
+    raw = fourbar_raw()
+    change(raw)
+    with pytest.raises(ScaleError) as e:
+        optimize(load(tmp_path, raw))
+    assert e.value.path == field
+    assert "cannot be certified" in str(e.value) and str(e.value).startswith(str(tmp_path))
+
+
+def test_infeasibility_is_proved_by_the_search(tmp_path):
+    raw = fourbar_raw()
+    raw["constraints"]["min_joint_spacing"] = 60
+    with pytest.raises(InfeasibleError) as e:
+        optimize(load(tmp_path, raw))
+    assert e.value.proved is True
+    assert "proved: all" in str(e.value) and "constraints.min_joint_spacing" in str(e.value)
+
+
+def test_a_stop_before_the_gap_is_reported(tmp_path):
+    res = optimize(load(tmp_path, fourbar_raw()), time_limit=0.0)
+    js = res.to_json()["objective"]
+    assert res.certified is False and js["certified"] is False
+    assert js["stop"].startswith("time limit reached")
+    assert js["gap"] > 1e-6 and js["lower_bound"] <= js["value"]
