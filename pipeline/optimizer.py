@@ -87,6 +87,23 @@ def rotate_boxes(lo, hi, psi_lo, psi_hi):
     return np.stack([xlo, ylo], -1), np.stack([xhi, yhi], -1)
 
 
+def star_shaped(R) -> bool:
+    """True when the region is star-shaped about its nominal point (the origin): then s R grows with s
+    (s R is contained in s' R for 0 < s <= s'). Boxes, circles and ellipses are (convex, centred); a polygon
+    is when the origin lies in its kernel (on the inner side of every edge); a point set is not."""
+    from .regions import BoxRegion, EllipseRegion, PolygonRegion
+
+    if isinstance(R, (BoxRegion, EllipseRegion)):
+        return True
+    if isinstance(R, PolygonRegion):
+        v = np.asarray(R.vertices, float)
+        w = np.roll(v, -1, axis=0)
+        area = float(np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]))
+        cr = (w[:, 0] - v[:, 0]) * (-v[:, 1]) - (w[:, 1] - v[:, 1]) * (-v[:, 0])
+        return bool(np.all(cr * np.sign(area) >= 0.0))
+    return False
+
+
 # ------------------------------------------------------------------------------------------ witnesses
 def _hull2(pts):
     from .regions import convex_hull
@@ -253,7 +270,8 @@ class Pair:
 class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
-    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6):
+    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6,
+                 eliminate_offset: bool = True):
         self.mech = mech
         self.lk = linkage
         self.joints = list(linkage.joints)
@@ -261,6 +279,15 @@ class Problem:
         self.links = list(mech.links)
         self.field = mech.field
         self.uniform = bool(getattr(self.field, "uniform", True))
+        # Linear field, star-shaped regions: the bed offset is not a search variable. The scale
+        # s = 1 + g.(p - o) is affine with one gradient for every joint, so for given (psi, theta) the
+        # offset that keeps every joint inside the bed less its margin and pushes the mechanism as far
+        # against g as the bed allows minimises every joint's scale at once; each region s R then shrinks
+        # (star-shaped: nested), so every D_max falls and every D_min rises: no other feasible offset has
+        # a smaller variability for any pair. The optimum over (psi, theta, x, y) is therefore the optimum
+        # over (psi, theta) with that offset (``corner_offset``), exactly.
+        self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
+                       and all(star_shaped(mech.regions[j]) for j in linkage.joints))
         self.m = len(linkage.inputs)
         self.bed = tuple(float(v) for v in mech.bed)
         c = mech.constraints
@@ -310,7 +337,7 @@ class Problem:
         self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs))
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
-        if not self.uniform:
+        if not self.uniform and not self.corner:
             X, Y = self.bed
             dims += [("x", self.margin, X - self.margin), ("y", self.margin, Y - self.margin)]
         self.dims = dims
@@ -407,7 +434,7 @@ class Problem:
                         dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
                         amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
             S[1:1 + self.m] = amp + 1e-9
-        if not self.uniform:
+        if not self.uniform and not self.corner:
             # per-axis rate of change of the field's scales, sampled over the bed
             rng = np.random.default_rng(1)
             pts = rng.uniform(0, 1, (512, 2)) * np.array(self.bed)
@@ -427,9 +454,29 @@ class Problem:
         q = np.atleast_2d(q)
         theta = q[:, 1:1 + self.m]
         sol = self.lk.solve(theta, np.asarray(br, int))
+        if self.corner:
+            pos = self.lk.place(sol.pos, q[:, 0], np.zeros((q.shape[0], 2)))
+            return pos + self.corner_offset(pos)[:, None, :], np.asarray(sol.ok, bool)
         off = q[:, -2:] if not self.uniform else np.zeros((q.shape[0], 2))
         pos = self.lk.place(sol.pos, q[:, 0], off)
         return pos, np.asarray(sol.ok, bool)
+
+    def corner_offset(self, pos):
+        """Linear-field offset (K, 2) for turned ground-frame positions (K, J, 2): per axis, the joints'
+        lowest coordinate on the margin where the gradient is positive, the highest where it is
+        negative, the joints' extent centred where it is zero."""
+        lo, hi = pos.min(axis=1), pos.max(axis=1)
+        return self._corner(lo, lo, hi, hi)[0]
+
+    def _corner(self, lo_min, lo_max, hi_min, hi_max):
+        """Offset interval for joint extents whose lowest coordinate lies in [lo_min, lo_max] and highest in
+        [hi_min, hi_max] (per axis, (K, 2)); the offset is non-increasing in both."""
+        g = self.field.gradient
+        m = self.margin
+        X = np.array(self.bed)
+        t_lo = np.where(g > 0, m - lo_max, np.where(g < 0, X - m - hi_max, 0.5 * X - 0.5 * (lo_max + hi_max)))
+        t_hi = np.where(g > 0, m - lo_min, np.where(g < 0, X - m - hi_min, 0.5 * X - 0.5 * (lo_min + hi_min)))
+        return t_lo, t_hi
 
     def objective_at(self, pos):
         """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
@@ -481,7 +528,11 @@ class Problem:
         plo = np.asarray(iv.pos_lo, float)
         phi_ = np.asarray(iv.pos_hi, float)
         blo, bhi = rotate_boxes(plo, phi_, lo[:, 0], hi[:, 0])
-        if not self.uniform:
+        if self.corner:
+            t_lo, t_hi = self._corner(blo.min(axis=1), bhi.min(axis=1), blo.max(axis=1), bhi.max(axis=1))
+            blo = blo + t_lo[:, None, :]
+            bhi = bhi + t_hi[:, None, :]
+        elif not self.uniform:
             blo = blo + lo[:, None, -2:]
             bhi = bhi + hi[:, None, -2:]
         # the box centres' configurations: for the incumbent, the lower bounds and the same-layer rule
@@ -491,14 +542,22 @@ class Problem:
         cpos = np.where(cok[:, None, None], np.asarray(cs.pos, float), 0.0)
         a_c = self.lk.link_angles(cpos)
         centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
-        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform, centre)
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre)
         bad |= status == 0
         good &= status == 1
         # objective lower bound (first order) and, with a uniform field, the centres' values
         per_link = np.zeros((B, len(self.links)))
         value_c = np.zeros((B, len(self.links)))
         if not self.uniform:
-            s_lo, s_hi = self.field.scale_range(blo.reshape(-1, 2), bhi.reshape(-1, 2))
+            # bound tightening: a feasible pose has every joint inside the bed less its margin, so the
+            # scales range over the joint boxes clipped to that rectangle (an empty clip is infeasible
+            # and already classified as such)
+            X, Y = self.bed
+            inner_lo = np.array([self.margin, self.margin])
+            inner_hi = np.array([X - self.margin, Y - self.margin])
+            clo = np.clip(blo, inner_lo, inner_hi)
+            chi = np.clip(bhi, inner_lo, inner_hi)
+            s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
             s_lo = s_lo.reshape(B, -1, 2)
             s_hi = s_hi.reshape(B, -1, 2)
         for p in self.pairs:
@@ -592,7 +651,11 @@ class Problem:
         if scales is not None:
             # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
             s_lo, s_hi = scales[0][idx], scales[1][idx]
-            bed = self.lk.place(pos, c[:, 0], c[:, -2:])
+            if self.corner:
+                bed = self.lk.place(pos, c[:, 0], np.zeros((len(c), 2)))
+                bed = bed + self.corner_offset(bed)[:, None, :]
+            else:
+                bed = self.lk.place(pos, c[:, 0], c[:, -2:])
             s_c = self.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
             ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
             for p in self.pairs:
@@ -722,7 +785,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
-    splits = [16] + [16] * P.m + ([8, 8] if not P.uniform else [])
+    splits = [16] + [16] * P.m + [8] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
     LOs, HIs, BRs = [], [], []
@@ -1089,7 +1152,12 @@ def pose_json(res: Result) -> dict:
     }
     if P.lk.fourbar is not None and report:
         pose["branch"] = next(iter(report.values()))["name"]
-    if not P.uniform:
+    if P.corner:
+        sol = P.lk.solve(q[None, 1:1 + P.m], np.asarray(res.branches, int))
+        turned = P.lk.place(sol.pos, q[0], np.zeros((1, 2)))
+        pose["offset"] = [float(v) for v in P.corner_offset(turned)[0]]
+        pose["placement"] = "pushed against the linear field's gradient to the bed margin (exact: every scale is smallest there)"
+    elif not P.uniform:
         pose["offset"] = [float(q[-2]), float(q[-1])]
     else:
         pose["placement"] = "joints' bounding box centred on the bed (uniform field)"

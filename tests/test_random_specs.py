@@ -101,3 +101,24 @@ def test_a_stop_before_the_gap_is_reported(tmp_path):
     assert res.certified is False and js["certified"] is False
     assert js["stop"].startswith("time limit reached")
     assert js["gap"] > 1e-6 and js["lower_bound"] <= js["value"]
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_linear_field_offset_elimination_against_a_grid_over_the_offset(tmp_path, seed):
+    """Under a linear field with star-shaped regions the bed offset is eliminated (pushed against the
+    gradient): a dense grid over psi, theta and the offset (x, y) never beats the certified value nor
+    its lower bound."""
+    from pipeline.kinematics import Linkage
+    from pipeline.optimizer import Problem
+
+    res = optimize(load(tmp_path, random_spec("fourbar_field", seed)), time_limit=20)
+    assert res.problem.corner and res.problem.D == 2
+    full = Problem(res.mech, res.problem.lk, eliminate_offset=False)
+    assert full.D == 4
+    g = grid_best(full, 16)
+    assert res.lower_bound <= g and res.value <= g * (1 + max(res.gap, 1e-6))
+    if res.certified:
+        # the eliminated search's optimum is a pose of the full problem too
+        q = np.concatenate([res.q, res.to_json()["pose"]["offset"]])
+        v = float(full.evaluate_points(q[None], res.branches)[0])
+        assert v == pytest.approx(res.value, rel=1e-9)
