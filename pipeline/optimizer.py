@@ -104,6 +104,37 @@ def star_shaped(R) -> bool:
     return False
 
 
+def _point_set(R) -> np.ndarray | None:
+    """The points whose set defines a polygonal region exactly (box corners, polygon vertices, points)."""
+    from .regions import BoxRegion, PointsRegion, PolygonRegion
+
+    if isinstance(R, BoxRegion):
+        return np.asarray(R.hull(), float)
+    if isinstance(R, PolygonRegion):
+        return np.asarray(R.vertices, float)
+    if isinstance(R, PointsRegion):
+        return np.asarray(R.points, float)
+    return None
+
+
+def _same_set(a: np.ndarray, b: np.ndarray) -> bool:
+    return sorted(map(tuple, np.round(a, 15).tolist())) == sorted(map(tuple, np.round(b, 15).tolist()))
+
+
+def region_symmetries(R) -> tuple[bool, bool]:
+    """(centrally symmetric, symmetric about the machine's x axis) for a region about its nominal point.
+    Ellipses are centrally symmetric, and mirror symmetric when an axis lies along x (or a circle);
+    polygonal regions when their point set equals its negation / its mirror image."""
+    from .regions import EllipseRegion
+
+    if isinstance(R, EllipseRegion):
+        return True, R.a == R.b or abs(math.sin(2.0 * R.angle)) <= 1e-15
+    pts = _point_set(R)
+    if pts is None:
+        return False, False
+    return _same_set(pts, -pts), _same_set(pts, pts * np.array([1.0, -1.0]))
+
+
 # ------------------------------------------------------------------------------------------ witnesses
 def _hull2(pts):
     from .regions import convex_hull
@@ -748,7 +779,7 @@ class Result:
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
              max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
-             deadline: float | None = None, progress=None) -> Result:
+             deadline: float | None = None, progress=None, symmetries: bool = True) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -758,7 +789,8 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     when ``constraints.layer_non_crossing`` is on. ``progress(best, lower_bound, boxes)`` is called
     after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
     True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
-    when double precision cannot carry the requested gap at the spec's magnitudes.
+    when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
+    exact symmetries of :func:`search_symmetries` to search less (False: search everything).
 
     Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
     ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
@@ -788,6 +820,15 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     splits = [16] + [16] * P.m + [8] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
+    sym = search_symmetries(P) if symmetries else []
+    P.symmetries = sym
+    for bi, dom in enumerate(domains):
+        if dom is None:
+            continue
+        if "half-turn" in sym:
+            dom[1][0] = math.pi
+        if "mirror" in sym and P.branch_sets[bi] and P.branch_sets[bi][0] < 0:
+            domains[bi] = None
     LOs, HIs, BRs = [], [], []
     for bi, dom in enumerate(domains):
         if dom is None:
@@ -904,6 +945,32 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     if all_optima:
         res.optima = _clusters(LO, HI, UBX, ub, gap, P.wscale)
     return res
+
+
+def search_symmetries(P: Problem) -> list:
+    """Exact symmetries of the objective and of the feasible set that let the search cover less.
+
+    * "half-turn": uniform field, every region centrally symmetric: each M = R_j (+) (-R_i) is (M = -M), so
+      D_min and D_max at -d equal those at d; turning the whole mechanism by pi changes no variability and
+      no constraint (angles, spacings and the bed extent are invariant): psi in [0, pi] suffices.
+    * "mirror": uniform field, every region symmetric about the machine's x axis, every link binary (its
+      mirror image is the same link), the branch free and no working range: the mirror image of a pose
+      about the x axis is a pose (all dyad signs flipped) with the same variabilities and constraint
+      values, so the branch sets whose first dyad sign is -1 need no search (a full-turn working range is
+      its own mirror image; a partial one is not, and keeps every branch).
+    Single links keep the whole circle (every optimal orientation is listed)."""
+    if not P.uniform or P.m == 0:
+        return []
+    cs, ms = zip(*(region_symmetries(P.mech.regions[j]) for j in P.joints))
+    out = []
+    if all(cs):
+        out.append("half-turn")
+    binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
+    if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
+            and (getattr(P, "motion_range_deg", None) is None
+                 or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
+        out.append("mirror")
+    return out
 
 
 def circuit_domains(P: Problem, n: int = 1440):
@@ -1169,7 +1236,8 @@ def pose_json(res: Result) -> dict:
                       "gap": res.gap, "certified": res.certified, "stop": res.stop},
         "constraints": ev["constraints"],
         "pose": pose,
-        "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets)},
+        "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets),
+                   "symmetries": list(getattr(P, "symmetries", [])), "stop": res.stop},
     }
     if res.optima:
         out["optimal_orientations"] = res.optima

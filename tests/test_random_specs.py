@@ -122,3 +122,28 @@ def test_linear_field_offset_elimination_against_a_grid_over_the_offset(tmp_path
         q = np.concatenate([res.q, res.to_json()["pose"]["offset"]])
         v = float(full.evaluate_points(q[None], res.branches)[0])
         assert v == pytest.approx(res.value, rel=1e-9)
+
+
+@pytest.mark.parametrize("model", ["fourbar", "fivebar"])
+def test_symmetries_change_nothing_but_the_work(model):
+    """The half-turn and mirror reductions are exact: the reduced search and the full one agree within the
+    gap and each one's lower bound holds for the other's value."""
+    mech = load_spec(MODELS / f"{model}.yaml")
+    red = optimize(mech)
+    full = optimize(mech, symmetries=False)
+    assert red.to_json()["search"]["symmetries"] == ["half-turn", "mirror"]
+    assert full.to_json()["search"]["symmetries"] == []
+    assert red.certified and full.certified
+    assert red.lower_bound <= full.value and full.lower_bound <= red.value
+    assert red.value == pytest.approx(full.value, rel=2e-6)
+    assert red.boxes < full.boxes
+
+
+def test_no_mirror_for_asymmetric_regions(tmp_path):
+    raw = fourbar_raw()
+    raw["joints"]["B"] = {"tolerance": {"box": {"hx": 0.1, "hy": 0.03, "angle_deg": 20}}}
+    res = optimize(load(tmp_path, raw))
+    assert res.to_json()["search"]["symmetries"] == ["half-turn"]
+    raw["joints"]["B"] = {"tolerance": {"points": [[0.05, 0.0], [-0.02, 0.03], [0.0, -0.04]]}}
+    res = optimize(load(tmp_path, raw, "p"))
+    assert res.to_json()["search"]["symmetries"] == []
