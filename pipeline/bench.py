@@ -108,9 +108,7 @@ def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
         n *= 2
 
 
-def _region(rng):
-    """A random tolerance region of every kind: box (axis-aligned, turned), ellipse, circle, polygon (often
-    non-convex), point set."""
+def _region_try(rng):
     k = rng.integers(0, 6)
     s = rng.uniform(0.02, 0.12)
     if k == 0: return {"box": [round(s,4), round(s*rng.uniform(0.2,1),4)]}
@@ -122,6 +120,22 @@ def _region(rng):
         return {"polygon": [[round(float(r[i]*np.cos(a[i])),5), round(float(r[i]*np.sin(a[i])),5)] for i in range(n)]}
     n = int(rng.integers(3, 9))
     return {"points": [[round(float(v),5) for v in rng.uniform(-s, s, 2)] for _ in range(n)]}
+
+def _region(rng):
+    """A random valid tolerance region of every kind: box (axis-aligned, turned), ellipse, circle, polygon
+    (often non-convex), point set; drawn again until the region is valid (a polygon or a point set must hold
+    the nominal point)."""
+    from .errors import PipelineError
+    from .regions import make_region
+
+    while True:
+        r = _region_try(rng)
+        try:
+            make_region(r)
+            return r
+        except PipelineError:
+            continue
+
 
 def _field(rng, kind):
     if kind == "linear":
@@ -215,7 +229,7 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
     beats the certified lower bound or the optimum is worse than the grid's best (both must never happen)."""
     import yaml
 
-    from .errors import InfeasibleError
+    from .errors import InfeasibleError, PipelineError
     from .spec import load_spec
 
     print(f"\n== random specs: {n} per family, time limit {time_limit:g} s, against a dense grid ==")
@@ -226,7 +240,11 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                 spec = random_spec(fam, seed)
                 path = Path(d) / f"{fam}_{seed}.yaml"
                 path.write_text(yaml.safe_dump(spec, sort_keys=False))
-                mech = load_spec(path)
+                try:
+                    mech = load_spec(path)
+                except PipelineError as err:  # a generator bug, reported rather than hidden
+                    print(f"{fam:>14}: seed {seed}: spec refused: {err}")
+                    continue
                 t = time.perf_counter()
                 try:
                     res = optimize(mech, time_limit=time_limit)
