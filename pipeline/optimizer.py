@@ -713,15 +713,19 @@ class Problem:
         hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
         t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
 
-        def bound(W, Fl=Fl, Sl=Sl):
-            """The bound for link weights W (n, nl) >= 0 (Fl, Sl: the links' witness values and slopes)."""
+        def bound(W, Fl=Fl, Sl=Sl, lam=None):
+            """The bound for link weights W (n, nl) >= 0 (Fl, Sl: the links' witness values and slopes);
+            ``lam`` (n,): multiplier of the most active link-angle constraint (see below)."""
             A = W * Sl
+            if lam is not None:
+                A = A + lam[:, None] * Cg
             lin = -np.abs(A.sum(1)) * hpsi
             if self.m:
                 glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
                 ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
                 lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-            return ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
+            val = ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
+            return val if lam is None else val - lam * g_c
 
         if self.kind != "max":
             lb = bound(np.broadcast_to(self.weights, (n, nl)))
@@ -750,6 +754,62 @@ class Problem:
                                       np.where(up, xn, x1), np.where(up, fn, f1))
                     best = np.maximum(best, fn)
                 lb = np.maximum(lb, best)
+        # Lagrangian term for the link-angle limits. Where the optimum lies on a limit the objective's slope
+        # does not vanish there and a plain bound stays first order. For a feasible pose g(q) >= 0, so
+        # F(q) >= F(q) - lam g(q) for every lam >= 0. Over a box whose angle difference x = phi_a + off_a -
+        # phi_b - off_b stays inside one half turn (2 pi k, 2 pi k + pi) or (2 pi k - pi, 2 pi k), the
+        # unsigned angle is sigma (x - 2 pi k), linear in the two links' angles (psi cancels), so
+        # g(q) = g(c) + s (dphi_a - dphi_b) exactly (s = sigma for a minimum, -sigma for a maximum): the
+        # term enters the same mean-value bound as extra slopes -lam s, +lam s and a constant -lam g(c).
+        # One term per box (the most nearly active), lam by golden-section search on [0, 2 sum |slopes|]
+        # (the bound is concave in lam; every lam >= 0 gives a valid bound for the feasible poses, and
+        # infeasible poses do not count).
+        if self.cons.active_angles and ok.any():
+            C = self.cons
+            xc = a_c[:, C._ta] + C._oa - a_c[:, C._tb] - C._ob
+            xlo = ang_lo[:, C._ta] + C._oa - ang_hi[:, C._tb] - C._ob
+            xhi = ang_hi[:, C._ta] + C._oa - ang_lo[:, C._tb] - C._ob
+            k0 = np.floor(xlo / math.pi)
+            one = (xhi < (k0 + 1) * math.pi) & (xlo > k0 * math.pi)  # strictly inside one half turn
+            sigma = np.where(k0 % 2 == 0, 1.0, -1.0)  # even half turn: |wrap x| grows with x
+            u_c = np.abs((xc + math.pi) % TWO_PI - math.pi)
+            cand = []
+            if C.min_angle > 0.0:
+                cand.append((u_c - C.min_angle, sigma))
+            if C.max_angle < math.pi:
+                cand.append((C.max_angle - u_c, -sigma))
+            gs = np.concatenate([g_ for g_, _ in cand], axis=1)
+            ss = np.concatenate([s_ for _, s_ in cand], axis=1)
+            valid = np.concatenate([one] * len(cand), axis=1)
+            gs_m = np.where(valid, np.abs(gs), np.inf)
+            kk = np.argmin(gs_m, axis=1)
+            use = ok & np.isfinite(gs_m[np.arange(n), kk])
+            if use.any():
+                nt = len(C._ta)
+                term = kk % nt
+                sg = ss[np.arange(n), kk]
+                Cg = np.zeros((n, nl))
+                np.add.at(Cg, (np.arange(n), C._ta[term]), -sg)
+                np.add.at(Cg, (np.arange(n), C._tb[term]), sg)
+                g_c = np.where(use, gs[np.arange(n), kk], 0.0)
+                Wl = (np.broadcast_to(self.weights, (n, nl)) if self.kind != "max"
+                      else np.eye(nl)[np.argmax(Fl, axis=1)])
+                top = 2.0 * np.sum(np.abs(Wl * Sl), axis=1) + 1e-300
+                g = 0.5 * (math.sqrt(5.0) - 1.0)
+                a_, b_ = np.zeros(n), top
+                x1, x2 = b_ - g * (b_ - a_), a_ + g * (b_ - a_)
+                f1, f2 = bound(Wl, lam=x1), bound(Wl, lam=x2)
+                best = np.maximum(f1, f2)
+                for _ in range(30):
+                    up = f1 < f2
+                    a_ = np.where(up, x1, a_)
+                    b_ = np.where(up, b_, x2)
+                    xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
+                    fn = bound(Wl, lam=xn)
+                    x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
+                                      np.where(up, xn, x1), np.where(up, fn, f1))
+                    best = np.maximum(best, fn)
+                lb = np.where(use, np.maximum(lb, best), lb)
         out[idx] = np.where(ok, lb, -np.inf)
         return out
 
