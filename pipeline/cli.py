@@ -9,6 +9,7 @@ import argparse
 import errno
 import json
 import sys
+import time
 from pathlib import Path
 
 from . import jsonio
@@ -67,16 +68,26 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _search_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--time-limit", type=float, default=120.0, metavar="SECONDS",
-                   help="stop the search after this long (default 120); the result then says NOT certified")
+    p.add_argument("--time-limit", type=float, default=600.0, metavar="SECONDS",
+                   help="stop the search when the command has run this long (default 600, set-up included); "
+                        "the result then says NOT certified")
     p.add_argument("--require-certified", action="store_true",
                    help=f"exit {EXIT_NOT_CERTIFIED} (and write no output) unless the optimum is certified")
+
+
+#: When this command started: ``--time-limit`` counts from here, so it covers the whole command.
+_STARTED = time.monotonic()
 
 
 def _time_limit(v: float) -> float:
     if not (0 < v <= 86400):
         raise PipelineError(f"--time-limit: must be in (0, 86400] seconds (got {v})")
     return v
+
+
+def _deadline(v: float) -> float:
+    """The ``time.monotonic()`` instant at which ``--time-limit`` seconds of this command are up."""
+    return _STARTED + _time_limit(v)
 
 
 def _not_certified(o: dict) -> str:
@@ -100,7 +111,7 @@ def cmd_optimize(args) -> int:
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
     res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), same_layer=same_layer_pairs(mech),
-                    time_limit=_time_limit(args.time_limit),
+                    time_limit=None, deadline=_deadline(args.time_limit),
                     progress=steps.progress("optimize"))
     js = res.to_json()
     code = EXIT_NOT_CERTIFIED if args.require_certified and not js["objective"]["certified"] else 0
@@ -139,7 +150,7 @@ def cmd_build(args) -> int:
 
     summary = build(args.spec, out=args.out, gap=_gap(args.gap), templates=args.templates,
                     allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose,
-                    time_limit=_time_limit(args.time_limit), require_certified=args.require_certified)
+                    deadline=_deadline(args.time_limit), require_certified=args.require_certified)
     if not args.quiet:
         print(summary.text)
     return summary.exit_code
