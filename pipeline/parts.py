@@ -446,6 +446,10 @@ class Assembly:
     """Path of the spec the plan was made from (as given to the loader)."""
     insert_sequence: list[dict] = field(default_factory=list)
     """SDM: joints to insert, in order, with machine coordinates and z of the insertion routine."""
+    bed: tuple[float, float] | None = None
+    """The machine's build area (x, y) the pose was optimized for (the slicer's bed shape)."""
+    layer_height: float | None = None
+    """The process's layer height the plan assumes (the slicer's layer height)."""
 
     def part(self, name: str) -> Part:
         for p in self.parts:
@@ -475,6 +479,8 @@ class Assembly:
             "clearance_pairs": [c.to_json() for c in self.clearance_pairs],
             "contacts": [c.to_json() for c in self.contacts],
             "insert_sequence": self.insert_sequence,
+            "bed": None if self.bed is None else list(self.bed),
+            "layer_height": self.layer_height,
         }
 
     @classmethod
@@ -514,6 +520,8 @@ class Assembly:
             spec_hash=obj.get("spec_hash"),
             source=obj.get("source"),
             insert_sequence=obj.get("insert_sequence", []),
+            bed=None if obj.get("bed") is None else tuple(obj["bed"]),
+            layer_height=obj.get("layer_height"),
         )
 
 
@@ -717,6 +725,8 @@ def plan_parts(
         spec_hash=getattr(mech, "spec_hash", None),
         source=None if getattr(mech, "source", None) is None else str(mech.source),
         insert_sequence=sequence,
+        bed=None if getattr(mech, "bed", None) is None else (float(mech.bed[0]), float(mech.bed[1])),
+        layer_height=fab.process.layer_height,
     )
     _check_plan(mech, asm, fab, file)
     return asm

@@ -362,7 +362,7 @@ def _describe(rel: str) -> str:
         return known[n]
     if rel.startswith("parts/") and ext == "stl":
         return "one part alone, in place (STL)"
-    return {"stl": "everything as placed, print in place (STL)", "3mf": "printer plate, one named object per part",
+    return {"stl": "everything as placed, print in place (STL)", "3mf": "printers: one object, a named volume per part, print settings",
             "step": "B-rep assembly, named colored solids", "glb": "viewer model", "png": "report figure"}.get(ext, "")
 
 

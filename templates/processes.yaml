@@ -6,6 +6,9 @@
 # chord_error: the absolute mesh chord error is fraction * (smallest clearance used), capped at max.
 # pin / insert: default joint parameters when the spec gives none; default_joint: the joint template
 # used when the spec names no kind.
+# max_bridge_mm: longest span the process prints over nothing (null: the process supports every overhang
+# itself, powder bed or sacrificial material). extrusion_width (FDM): the slicer's line width, written
+# into the 3MF so the slicer prints the widths the gaps were designed for.
 units: mm
 processes:
   fdm:
@@ -18,7 +21,11 @@ processes:
     chord_error: {fraction: 0.1, max: 0.05}
     default_joint: pin
     pin: {pin_d: 5.0, cap_thickness: 1.2}
+    max_bridge_mm: 10.0
+    extrusion_width: 0.45                          # PrusaSlicer's automatic width for a 0.4 mm nozzle
     source:
+      - "Hubs (Protolabs Network), 'Key design guidelines for 3D printing' (FDM): horizontal bridges up to 10 mm"
+      - "PrusaSlicer 2.5 documentation, 'Extrusion width': auto width 1.125 x nozzle diameter (0.45 mm for 0.4 mm)"
       - "Prusa Research knowledge base, 'Print in place' / 'Designing for FFF': 0.2-0.4 mm clearance per side, Z gap of at least one layer (0.2-0.3 mm)"
       - "Hubs (Protolabs Network), 'How to design parts for FDM 3D printing': connecting/moving parts clearance 0.3-0.5 mm, min wall 0.8-1.2 mm"
       - "Hergel and Lefebvre, '3D Fabrication of 2D Mechanisms', Computer Graphics Forum 34(2), 2015 (layered print-in-place linkages on FDM)"
@@ -32,7 +39,9 @@ processes:
     chord_error: {fraction: 0.1, max: 0.02}
     default_joint: pin
     pin: {pin_d: 4.0, cap_thickness: 0.8}
+    max_bridge_mm: 21.0
     source:
+      - "Formlabs, 'Design guide for SLA 3D printing': horizontal bridges (supported on both ends) up to 21 mm"
       - "Formlabs, 'Design guide for SLA 3D printing' / 'Print-in-place assemblies': clearance 0.15-0.3 mm, min unsupported wall 0.6 mm"
       - "Formlabs Form 3 technical specifications: build volume 14.5 x 14.5 x 18.5 cm"
   sls:
@@ -42,6 +51,7 @@ processes:
     min_wall: 0.8
     layer_height: 0.1
     max_height: 300.0                              # Formlabs Fuse 1: 165 x 165 x 300 mm
+    max_bridge_mm: null                            # the powder bed supports every overhang
     chord_error: {fraction: 0.1, max: 0.03}
     default_joint: pin
     pin: {pin_d: 5.0, cap_thickness: 1.2}
@@ -55,6 +65,7 @@ processes:
     min_wall: 0.8
     layer_height: 0.08
     max_height: 380.0                              # HP Jet Fusion 5200: 380 x 284 x 380 mm
+    max_bridge_mm: null                            # the powder bed supports every overhang
     chord_error: {fraction: 0.1, max: 0.04}
     default_joint: pin
     pin: {pin_d: 5.0, cap_thickness: 1.2}
@@ -68,6 +79,7 @@ processes:
     min_wall: 1.0
     layer_height: 0.5                              # deposit-and-machine layers are thick; pockets are milled
     max_height: 100.0                              # bench-top SDM cell (CNC mill Z travel with fixture)
+    max_bridge_mm: null                            # sacrificial support material fills every layer
     chord_error: {fraction: 0.1, max: 0.01}
     default_joint: insert
     pin: {pin_d: 3.0, cap_thickness: 1.0}

@@ -692,33 +692,39 @@ def test_step_reimports_with_the_link_names(fourbar_build):
 
 
 def _read_3mf(path: Path) -> dict:
-    """name -> (vertices (n,3) with the build item's transform applied, triangles (m,3))."""
+    """name -> (vertices (n,3) with the build item's transform applied, triangles (m,3)): the volumes
+    (triangle ranges in Metadata/Slic3r_PE_model.config) of the file's one object."""
     import xml.etree.ElementTree as ET
     import zipfile
 
     with zipfile.ZipFile(path) as z:
         model = [n for n in z.namelist() if n.lower().endswith(".model")]
         root = ET.fromstring(z.read(model[0]))
+        config = ET.fromstring(z.read("Metadata/Slic3r_PE_model.config"))
     ns = root.tag[: root.tag.index("}") + 1]
     objs = {}
     for obj in root.iter(f"{ns}object"):
         v = np.array([[float(e.get(k)) for k in "xyz"] for e in obj.iter(f"{ns}vertex")])
         f = np.array([[int(t.get(k)) for k in ("v1", "v2", "v3")] for t in obj.iter(f"{ns}triangle")])
-        objs[obj.get("id")] = (obj.get("name"), v, f)
+        objs[obj.get("id")] = (v, f)
+    (item,) = root.iter(f"{ns}item")
+    v, f = objs[item.get("objectid")]
+    t = item.get("transform")
+    if t:
+        m = np.array([float(x) for x in t.split()]).reshape(4, 3)
+        v = v @ m[:3] + m[3]
     out = {}
-    for item in root.iter(f"{ns}item"):
-        name, v, f = objs[item.get("objectid")]
-        t = item.get("transform")
-        if t:
-            m = np.array([float(x) for x in t.split()]).reshape(4, 3)
-            v = v @ m[:3] + m[3]
-        out[name] = (v, f)
+    for vol in config.iter("volume"):
+        tri = f[int(vol.get("firstid")): int(vol.get("lastid")) + 1]
+        name = next(m.get("value") for m in vol.iter("metadata") if m.get("key") == "name")
+        used, inv = np.unique(tri, return_inverse=True)
+        out[name] = (v[used], inv.reshape(tri.shape))
     return out
 
 
 def test_3mf_objects_named_and_on_the_plate(fourbar_build):
-    """Issues 4 and 6: the 3MF has one named, closed object per part, placed on the plate (z = 0 is the
-    bed) inside the bed."""
+    """Issues 4, 6 and 9: the 3MF's one object has one named, closed volume per part, placed on the
+    plate (z = 0 is the bed) inside the bed."""
     out, _ = fourbar_build
     objs = _read_3mf(out / "fourbar.3mf")
     assert set(objs) == set(yaml.safe_load(FOURBAR_TEXT)["links"])

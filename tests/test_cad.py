@@ -244,25 +244,68 @@ def test_stl_parts_watertight_in_place(built):
 
 
 def _read_3mf(path):
+    """name -> (vertices, triangles) of each part: the volumes (triangle ranges) of the one object,
+    as PrusaSlicer reads them from Metadata/Slic3r_PE_model.config."""
     with zipfile.ZipFile(path) as z:
         root = ET.fromstring(z.read("3D/3dmodel.model"))
+        config = ET.fromstring(z.read("Metadata/Slic3r_PE_model.config"))
     assert root.get("unit") == "millimeter"
-    out = {}
-    for obj in root.iter(f"{NS}object"):
-        v = np.array([[float(x.get(a)) for a in "xyz"] for x in obj.iter(f"{NS}vertex")])
-        f = np.array([[int(t.get(a)) for a in ("v1", "v2", "v3")] for t in obj.iter(f"{NS}triangle")])
-        out[obj.get("name")] = (v, f)
-    items = [i.get("objectid") for i in root.iter(f"{NS}item")]
-    assert len(items) == len(out)
+    objs = list(root.iter(f"{NS}object"))
+    items = list(root.iter(f"{NS}item"))
+    assert len(objs) == 1 and len(items) == 1 and items[0].get("objectid") == objs[0].get("id")
+    assert not list(root.iter(f"{NS}components"))
+    v = np.array([[float(x.get(a)) for a in "xyz"] for x in objs[0].iter(f"{NS}vertex")])
+    f = np.array([[int(t.get(a)) for a in ("v1", "v2", "v3")] for t in objs[0].iter(f"{NS}triangle")])
+    (cobj,) = config.iter("object")
+    assert cobj.get("id") == objs[0].get("id")
+    out, nxt = {}, 0
+    for vol in cobj.iter("volume"):
+        a, b = int(vol.get("firstid")), int(vol.get("lastid"))
+        assert a == nxt and b >= a
+        nxt = b + 1
+        meta = {m.get("key"): m.get("value") for m in vol.iter("metadata")}
+        assert meta["volume_type"] == "ModelPart"
+        tri = f[a:b + 1]
+        used = np.unique(tri)
+        assert used.max() - used.min() + 1 == len(used)  # each part's vertices are one block
+        out[meta["name"]] = (v[used.min():used.max() + 1], tri - used.min())
+    assert nxt == len(f)
     return out
 
 
-def test_3mf_one_named_watertight_object_per_part(built):
+def test_3mf_one_object_whose_volumes_are_the_parts(built):
     objs = _read_3mf(built["out"] / "fourbar.3mf")
-    assert set(objs) == {p.name for p in built["asm"].parts}
+    assert list(objs) == [p.name for p in built["asm"].parts]
     for name, (v, f) in objs.items():
         man = to_manifold(v, f, name)
         assert man.volume() == pytest.approx(built["meshes"][name].volume(), rel=1e-5)
+
+
+def test_3mf_colours_per_part_and_settings(built):
+    with zipfile.ZipFile(built["out"] / "fourbar.3mf") as z:
+        root = ET.fromstring(z.read("3D/3dmodel.model"))
+        cfg = z.read("Metadata/Slic3r_PE.config").decode()
+        infos = z.infolist()
+    assert [i.filename for i in infos] == sorted(i.filename for i in infos)
+    assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in infos)
+    bases = [b.get("name") for b in root.iter(f"{NS}base")]
+    assert bases == [p.name for p in built["asm"].parts]
+    # every triangle of part k carries base material k (the object's default is part 0's)
+    (obj,) = root.iter(f"{NS}object")
+    assert (obj.get("pid"), obj.get("pindex")) == ("1", "0")
+    parts = _read_3mf(built["out"] / "fourbar.3mf")
+    tris = list(obj.iter(f"{NS}triangle"))
+    k0 = 0
+    for k, (name, (_, f)) in enumerate(parts.items()):
+        got = {t.get("p1", "0") for t in tris[k0:k0 + len(f)]}
+        assert got == {str(k)}, name
+        k0 += len(f)
+    lines = cfg.splitlines()
+    assert not lines[0].startswith("; layer")  # PrusaSlicer never reads the first line
+    kv = dict(line[2:].split(" = ", 1) for line in lines[1:])
+    assert float(kv["layer_height"]) == float(kv["first_layer_height"]) == 0.2
+    assert kv["support_material"] == "0" and kv["thick_bridges"] == "0"
+    assert float(kv["slice_closing_radius"]) <= 0.25 * built["asm"].clearance
 
 
 def test_3mf_reads_with_lib3mf(built):
@@ -272,12 +315,19 @@ def test_3mf_reads_with_lib3mf(built):
     model = wrapper.CreateModel()
     model.QueryReader("3mf").ReadFromFile(str(built["out"] / "fourbar.3mf"))
     it = model.GetMeshObjects()
-    names = set()
+    names, tris = [], 0
     while it.MoveNext():
         obj = it.GetCurrentMeshObject()
         assert obj.IsManifoldAndOriented()
-        names.add(obj.GetName())
-    assert names == {p.name for p in built["asm"].parts}
+        names.append(obj.GetName())
+        tris += obj.GetTriangleCount()
+    assert names == ["fourbar"]
+    assert tris == sum(len(f) for _, f in _read_3mf(built["out"] / "fourbar.3mf").values())
+    items = model.GetBuildItems()
+    n = 0
+    while items.MoveNext():
+        n += 1
+    assert n == 1
 
 
 def test_glb_rereads(built):
