@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 MECH ?= fourbar
 ARGS ?=
 
-.PHONY: help venv optimize build check report test bench clean
+.PHONY: help venv slicer optimize build check report test bench clean
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -22,6 +22,17 @@ $(VENV)/.stamp: pyproject.toml
 	touch $@
 
 venv: $(VENV)/.stamp ## create .venv and install the project with its test extras
+
+SLICER_PKG := prusa-slicer
+
+slicer: ## install PrusaSlicer (Debian prusa-slicer) for the slice step and its tests
+	@if command -v prusa-slicer >/dev/null; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $(SLICER_PKG); \
+	else \
+		echo "make slicer: prusa-slicer is not installed and this is not root with apt-get: install the Debian package $(SLICER_PKG)" >&2; \
+		exit 1; \
+	fi
 
 optimize: venv ## certified optimal build pose of models/$(MECH).yaml
 	$(PY) -m pipeline optimize models/$(MECH).yaml $(ARGS)
@@ -35,7 +46,7 @@ check: venv ## re-run the clearance checks on out/$(MECH)/
 report: venv ## re-write the report of out/$(MECH)/
 	$(PY) -m pipeline report out/$(MECH) $(ARGS)
 
-test: venv ## run the test suite
+test: venv slicer ## run the test suite (installs the slicer first, see slicer)
 	$(PY) -m pytest tests -q
 
 bench: venv ## benchmarks (ratios against baselines from the same run)

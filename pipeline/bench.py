@@ -187,7 +187,8 @@ def fabrication_benchmarks():
         subprocess.run([sys.executable, "-c", "import build123d"], check=True)
         t_imp = time.perf_counter() - t
     print(f"{'fourbar':>14}: whole build {t_build:.2f} s; a bare 'python -c \"import build123d\"' {t_imp:.2f} s; "
-          f"ratio {t_build / t_imp:.1f}x (target: build < 10 s)")
+          f"ratio {t_build / t_imp:.1f}x (target: build < 10 s; the slice step, when a slicer is installed, "
+          "is the slicer's time, below)")
 
     print("\n== clearance checks: exact 2D vs meshes, certified sweep vs a dense 0.01 deg sampling ==")
     from .cad.mesh import to_manifold
@@ -204,6 +205,34 @@ def fabrication_benchmarks():
         print(f"{name:>14}: static exact {t_static * 1e3:.1f} ms vs mesh check {t_mesh * 1e3:.0f} ms "
               f"(ratio {t_mesh / t_static:.0f}x); certified sweep {t_sw * 1e3:.1f} ms ({sw.n_samples} samples) vs "
               f"0.01 deg sampling {t_dense * 1e3:.0f} ms (ratio {t_dense / t_sw:.0f}x)")
+
+    slicer_benchmark(*plans["fourbar"])
+
+
+def slicer_benchmark(mech, res, asm):
+    """The slicer round trip of the four-bar: PrusaSlicer's own time beside our reading and checking."""
+    from .cad import build_solids, tessellate
+    from .export import write_all
+    from .slicer import prusa
+    from .slicer.gcode import read_gcode
+    from .slicer.roundtrip import check_sliced
+    from .slicer.settings import slice_settings
+
+    print("\n== slicer round trip (PrusaSlicer on the 3MF as it is; G-code read back and checked) ==")
+    if prusa.find_slicer() is None:
+        print(f"{'fourbar':>14}: not run: {prusa.EXECUTABLE} not installed (Debian package {prusa.PACKAGE}; make slicer)")
+        return
+    with tempfile.TemporaryDirectory() as d:
+        solids = build_solids(asm)
+        meshes = {p.name: tessellate(solids[p.name], asm.chord_error, name=p.name) for p in asm.parts}
+        write_all(asm, solids, d, mech.name, meshes=meshes, formats=["3mf"])
+        t_slice, gcode = _time(lambda: prusa.slice_3mf(Path(d) / f"{mech.name}.3mf", Path(d) / "g"), repeat=1)
+        t_read, g = _time(lambda: read_gcode(gcode), repeat=1)
+        settings = slice_settings(asm)
+        t_check, out = _time(lambda: check_sliced(asm, gcode, settings), repeat=1)
+    print(f"{'fourbar':>14}: {out['slicer']} sliced in {t_slice:.2f} s ({out['layers']} layers, {len(g)} lines); "
+          f"G-code read {t_read:.2f} s, checked (read included) {t_check:.2f} s; ratio slicer/check "
+          f"{t_slice / t_check:.1f}x; verdict {out['verdict']}")
 
 
 if __name__ == "__main__":

@@ -108,6 +108,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
 
         mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
         result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
+        result["slice"] = steps.run("slice", _slice, tmp, asm)
         write_checks(tmp, result)
         _handoff_and_report(tmp, steps, mech, pose, asm, fab)
         manifest = _final_manifest(asm, tmp, mech.name)
@@ -127,6 +128,13 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
+
+
+def _slice(d: Path, asm) -> dict:
+    """The slicer round trip of the finished 3MF (``checks.json["slice"]``; "not run" without a slicer)."""
+    from .slicer.roundtrip import slice_step
+
+    return slice_step(d, asm.process)
 
 
 def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:
@@ -173,6 +181,12 @@ def _replace(src: Path, dst: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _slice_summary(res) -> str:
+    from .slicer.roundtrip import summary_line
+
+    return summary_line(res)
+
+
 def _summary(mech, pose, checks, out: Path, manifest) -> str:
     o = pose["objective"]
     st = (checks.get("static") or {}).get("worst") or {}
@@ -186,6 +200,7 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
+        f"  {_slice_summary(checks.get('slice'))}",
         f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
     ]
     if (out / "report.html").exists():

@@ -1052,6 +1052,10 @@ def checks_json(result: Mapping) -> str:
 
 def write_checks(out_dir: str | Path, result: Mapping) -> Path:
     path = Path(out_dir) / "checks.json"
+    if "slice" not in result and path.is_file():  # the slicer round trip is its own step: keep it
+        old = json.loads(path.read_text())
+        if "slice" in old:
+            result = dict(result, slice=old["slice"])
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(checks_json(result))
     tmp.replace(path)

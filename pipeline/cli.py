@@ -1,4 +1,4 @@
-"""Command line: ``pipeline build | optimize | check | report | list | schema``.
+"""Command line: ``pipeline build | optimize | check | slice | report | list | schema``.
 
 Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback).
 """
@@ -44,6 +44,11 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("check", help="re-run the clearance checks on a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
+
+    p = sub.add_parser("slice", help="slice a built output's 3MF with PrusaSlicer and check the G-code against its plan",
+                       epilog=EXIT_CODES)
+    p.add_argument("dir", type=Path)
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds the slicer may take (default 600)")
 
     p = sub.add_parser("report", help="(re)write report.html / report.md of a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
@@ -119,6 +124,27 @@ def cmd_check(args) -> int:
     return 0 if verdict in (True, "pass", "ok") else 1
 
 
+def cmd_slice(args) -> int:
+    from .checks import write_checks
+    from .report import write_report
+    from .slicer.roundtrip import slice_output, summary_line
+
+    d = args.dir
+    if not (d / "plan.json").is_file():
+        raise PipelineError(f"{d}: not a built output (no plan.json)", str(d))
+    res = slice_output(d, timeout=args.timeout)
+    ck = d / "checks.json"
+    old = json.loads(ck.read_text()) if ck.is_file() else {}
+    write_checks(d, dict(old, slice=res))
+    if (d / "report.html").is_file():
+        write_report(d)
+    if not args.quiet:
+        print(summary_line(res))
+        for f in res["failures"][1:]:
+            print(f"  {f}")
+    return 0 if res["verdict"] == "pass" else 1
+
+
 def cmd_report(args) -> int:
     from .report import write_report
 
@@ -147,7 +173,7 @@ def cmd_schema(args) -> int:
     return 0
 
 
-COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "report": cmd_report,
+COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "slice": cmd_slice, "report": cmd_report,
             "list": cmd_list, "schema": cmd_schema}
 
 

@@ -47,7 +47,7 @@ from .errors import PipelineError
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
 
 SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective", "clearance",
-            "model", "files")
+            "slicer", "model", "files")
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
@@ -573,6 +573,11 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     tm["clearance"] = time.perf_counter() - t
     sections.append(S)
 
+    # ------------------------------------------------------------------ 7b. slicer round trip
+    S = Section("slicer", "The slicer round trip (the 3MF sliced, the G-code read back)")
+    _slicer_section(S, N, (checks or {}).get("slice"))
+    sections.append(S)
+
     # ------------------------------------------------------------------ 8. model
     S = Section("model", "The assembled model")
     t = time.perf_counter()
@@ -646,6 +651,45 @@ def _why(mech, pose, curves, naive) -> str:
             parts.append(f"The pose as drawn in the spec gives {nv['objective']:.6f} mm "
                          f"({(nv['objective'] / val - 1) * 100:+.1f} %)" + ("" if nv["feasible"] else ", infeasible") + ".")
     return " ".join(parts)
+
+
+def _slicer_section(S: Section, N: _Numbers, res: dict | None) -> None:
+    """checks.json["slice"]: verdict, per-part heights as printed, print time, filament."""
+    if not res or res.get("status") != "run":
+        N.map["slice.verdict"] = "not run"
+        S.blocks.append("NOT RUN" + (f": {res['reason']}." if res and res.get("reason") else
+                                     ": this build has no slicer round trip.")
+                        + " Nothing here says the G-code matches the design.")
+        return
+    N.map["slice.verdict"] = res["verdict"]
+    S.blocks.append(f"Verdict: {str(res['verdict']).upper()}. {res.get('file', 'the 3MF')} sliced as it is by "
+                    f"{res.get('slicer', '-')} ({res.get('slicer_command', '')}), {res.get('layers', '-')} layers of "
+                    f"{_fmt(res.get('layer_height'), 3)} mm; print time "
+                    f"{_fmt((res.get('print_time_s') or 0) / 60, 1)} min, filament "
+                    f"{_fmt(res.get('filament_mm'), 1)} mm ({_fmt(res.get('filament_cm3'), 2)} cm3).")
+    N.cell("slice.print_time_s", res.get("print_time_s"))
+    N.cell("slice.filament_mm", res.get("filament_mm"))
+    checks = res.get("checks") or {}
+    S.blocks.append(Table(["check", "result"], [[_t(k), _t("not applicable" if v is None else ("pass" if v else "FAIL"))]
+                                                for k, v in checks.items()]))
+    rows = []
+    for name, p in (res.get("parts") or {}).items():
+        air = p.get("air") or {}
+        rows.append([_t(name), _t("{:g} .. {:g}".format(*p["plan_z"])),
+                     _t("{:g} .. {:g}".format(*p["sliced_z"]) if p.get("sliced_z") else "not printed"),
+                     N.cell(f"slice.{name}.min_coverage", p.get("min_coverage"), 3),
+                     N.cell(f"slice.{name}.unsupported_mm2", air.get("unsupported_mm2"), 1),
+                     N.cell(f"slice.{name}.max_distance_to_support", air.get("max_distance_to_support"), 2)])
+    if rows:
+        S.blocks.append(Table(["part", "plan z (mm)", "printed z (mm)", "section traced", "over air (mm2)",
+                               "farthest from support (mm)"], rows))
+    gaps = res.get("radial_gaps") or []
+    if gaps:
+        S.blocks.append(Table(["parts", "closest lines, edge to edge (mm)", "need (mm)", "z (mm)"],
+                              [[_t(f"{g['a']}-{g['b']}"), _t(_fmt(g["min_gap"], 3)), _t(_fmt(g["need"], 3)),
+                                _t(_fmt(g["z"], 3))] for g in gaps[:8]]))
+    if res.get("failures"):
+        S.blocks.append(list(res["failures"][:12]))
 
 
 def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, d: Path, draw: bool, name: str):
