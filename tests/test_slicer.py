@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import multiprocessing
 import shutil
 import subprocess
 import sys
@@ -33,6 +34,11 @@ FDM = sorted(p.stem for p in (ROOT / "models").glob("*.yaml")
 NS = "{http://schemas.microsoft.com/3dmanufacturing/core/2015/02}"
 
 
+def _pool() -> ProcessPoolExecutor:
+    """Two workers, spawned (never forked: OCCT does not survive a fork once loaded)."""
+    return ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+
+
 def _need_slicer() -> None:
     if prusa.find_slicer() is None:
         pytest.fail(f"{prusa.EXECUTABLE} not installed: install the Debian package {prusa.PACKAGE} (make slicer)",
@@ -51,7 +57,7 @@ def gallery(tmp_path_factory):
     """Every FDM model built (its build slices it: checks.json["slice"]), two at a time."""
     _need_slicer()
     base = tmp_path_factory.mktemp("sliced")
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with _pool() as pool:
         list(pool.map(_build, FDM, [str(base)] * len(FDM)))
     return base
 
@@ -146,7 +152,7 @@ def seeded(gallery, tmp_path_factory):
                              clearance_pairs=[c for c in asm.clearance_pairs if c.a in keep and c.b in keep])
     jobs["floating"] = (fl.to_json(), [(n, v + ([0, 0, lift] if n == "coupler" else 0), f)
                                        for n, v, f in vols if n in keep], "assembly")
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with _pool() as pool:
         futs = {k: pool.submit(_seeded, str(base / k), *a) for k, a in jobs.items()}
         out = {k: f.result() for k, f in futs.items()}
     out["dirs"] = {k: base / k for k in jobs}
