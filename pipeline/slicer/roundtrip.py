@@ -16,8 +16,11 @@ volumes of one object, so the slicer does not tell which is which. Then, per par
   (or the bed): a bridge of span L has its middle L/2 from its supports.
 - ``stray``: no line lies farther than one line width from every part.
 
-Segment distances are exact (segment to segment); the candidates come from a k-d tree over points
-sampled along the lines every ``step`` mm, which finds every pair closer than the threshold.
+Segment distances (``stacking``, ``radial``) are exact, segment to segment; the candidates come from a
+k-d tree over points sampled along the lines every ``step`` mm, which finds every pair closer than the
+threshold. ``air`` and ``coverage`` measure from those samples: a distance to support is at most
+``step/2`` too large (so it errs towards a failure), and the unsupported area (samples farther than one
+line width from the layer below, times width and step) is an estimate within the same resolution.
 """
 from __future__ import annotations
 
