@@ -147,6 +147,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 
     mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
     result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
+    result["slice"] = steps.run("slice", _slice, tmp, asm)
     write_checks(tmp, result)
     _handoff_and_report(tmp, steps, mech, pose, asm, fab)
     jsonio.add_timings(tmp, "pose.json", search_times)
@@ -161,6 +162,13 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
+
+
+def _slice(d: Path, asm) -> dict:
+    """The slicer round trip of the finished 3MF (``checks.json["slice"]``; "not run" without a slicer)."""
+    from .slicer.roundtrip import slice_step
+
+    return slice_step(d, asm.process)
 
 
 def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:
@@ -182,6 +190,12 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man
+
+
+def _slice_summary(res) -> str:
+    from .slicer.roundtrip import summary_line
+
+    return summary_line(res)
 
 
 def _summary(mech, pose, checks, out: Path, manifest) -> str:
@@ -206,6 +220,7 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
                                          "certifying the optimum; the pose is the best found, not proved optimal"]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
+        f"  {_slice_summary(checks.get('slice'))}",
         f"  files: {', '.join(top)}",
     ]
     if (out / "report.html").exists():

@@ -1,4 +1,4 @@
-"""Command line: ``pipeline build | optimize | check | report | list | schema``.
+"""Command line: ``pipeline build | optimize | check | slice | report | list | schema``.
 
 Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback), 3 the search was
 not certified and ``--require-certified`` was given, 130 interrupted (Ctrl-C, one line).
@@ -56,6 +56,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("dir", type=Path, metavar="DIR|FILE.step", help="a built output directory, or a STEP file")
     p.add_argument("--clearance", type=float, default=None, metavar="C",
                    help="with FILE.step: the smallest gap (mm) any two solids may have (required there)")
+
+    p = sub.add_parser("slice", help="slice a built output's 3MF with PrusaSlicer and check the G-code against its plan",
+                       epilog=EXIT_CODES)
+    p.add_argument("dir", type=Path)
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds the slicer may take (default 600)")
 
     p = sub.add_parser("report", help="(re)write report.html / report.md of a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
@@ -186,6 +191,32 @@ def _check_step(args) -> int:
     return 0 if res["verdict"] == "pass" else 1
 
 
+def cmd_slice(args) -> int:
+    from .checks import write_checks
+    from .export import manifest
+    from .outputs import read_json
+    from .report import write_report
+    from .slicer.roundtrip import slice_output, summary_line
+
+    d = args.dir
+    if not (d / "plan.json").is_file():
+        raise PipelineError(f"{d}: not a built output (no plan.json)", str(d))
+    res = slice_output(d, timeout=args.timeout)
+    ck = d / "checks.json"
+    old = read_json(ck) if ck.is_file() else {}
+    if not isinstance(old, dict):
+        raise PipelineError(f"{ck}: cannot read as a JSON object", str(ck))
+    write_checks(d, dict(old, slice=res))
+    manifest.refresh(d, ["checks.json"])  # keep manifest.json true for the file rewritten
+    if (d / "report.html").is_file():
+        write_report(d)
+    if not args.quiet:
+        print(summary_line(res))
+        for f in res["failures"][1:]:
+            print(f"  {f}")
+    return 0 if res["verdict"] == "pass" else 1
+
+
 def cmd_report(args) -> int:
     from .report import write_report
 
@@ -243,7 +274,7 @@ def cmd_schema(args) -> int:
     return 0
 
 
-COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "report": cmd_report,
+COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "slice": cmd_slice, "report": cmd_report,
             "list": cmd_list, "schema": cmd_schema}
 
 

@@ -66,6 +66,11 @@ def checks_json(result: Mapping) -> str:
 
 def write_checks(out_dir: str | Path, result: Mapping) -> Path:
     """``checks.json`` without run times (those go to ``timings.json``, see :mod:`pipeline.jsonio`)."""
+    path = Path(out_dir) / "checks.json"
+    if "slice" not in result and path.is_file():  # the slicer round trip is its own step: keep it
+        old = json.loads(path.read_text())
+        if "slice" in old:
+            result = dict(result, slice=old["slice"])
     result = json.loads(checks_json(result))
     jsonio.add_timings(out_dir, "checks.json", jsonio.pop_timings(result))
     return jsonio.write_json(Path(out_dir) / "checks.json", result)
