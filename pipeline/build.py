@@ -68,6 +68,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     from .optimizer import optimize
     from .parts import plan_parts
     from .spec import load_spec
+    from .supports import add_supports
 
     steps = StepTimer(quiet, verbose)
     spec_path = Path(spec_path)
@@ -90,6 +91,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     fabrication.validate(mech, fab, layers)
     pose["layers"] = layers
     asm = steps.run("plan", plan_parts, mech, positions, layers, fab)
+    asm = steps.run("supports", add_supports, asm, fab.process)
 
     from .cad import build_solids, tessellate
     from .export import write_all
@@ -122,7 +124,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    text = _summary(mech, pose, result, final, manifest)
+    text = _summary(mech, pose, result, final, manifest, asm)
     if not (ok or allow_interference):
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
@@ -173,7 +175,7 @@ def _replace(src: Path, dst: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _summary(mech, pose, checks, out: Path, manifest) -> str:
+def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     o = pose["objective"]
     st = (checks.get("static") or {}).get("worst") or {}
     sw = (checks.get("swept") or {}).get("worst") or {}
@@ -188,6 +190,11 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}; verdict {checks['verdict']}",
         f"  files: {', '.join(sorted(f for f in (manifest.get('files') or {}) if '/' not in f))}",
     ]
+    from .supports import support_summary
+
+    line = support_summary(asm) if asm is not None else None
+    if line:
+        lines.insert(3, f"  {line}")
     if (out / "report.html").exists():
         lines.append(f"  report: {out / 'report.html'}")
     return "\n".join(lines)

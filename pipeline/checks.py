@@ -60,6 +60,8 @@ from ._access import get as _get
 from .parts import rigid_fit
 from . import clearance as cl
 from .errors import CheckError, KinematicsError, PipelineError
+from .layergrid import as_sliced_gaps
+from . import supports as sup
 
 __all__ = [
     "Body",
@@ -139,6 +141,12 @@ def bodies_of(asm: Any) -> list[Body]:
     return out
 
 
+def moving_bodies(asm: Any) -> list[Body]:
+    """The bodies that move with the links: every part but the supports (removed after printing)."""
+    support = {p.name for p in asm.parts if sup.is_support(p)}
+    return [b for b in bodies_of(asm) if b.part not in support]
+
+
 @dataclass
 class _Rules:
     """Required gaps: designed pairs, contacts, process clearance (see module docstring)."""
@@ -149,6 +157,7 @@ class _Rules:
     axial: float
     floor_radial: float = 0.0  # the process minimum: no designed gap may be below it
     floor_axial: float = 0.0
+    asm: Any = None  # for the support parts' requirements (pipeline.supports)
 
     @classmethod
     def of(cls, asm: Any, clearance: float | None = None, axial: float | None = None) -> "_Rules":
@@ -170,7 +179,7 @@ class _Rules:
                 fr, fa = float(proc.radial_clearance_min), float(proc.axial_clearance_min)
         except Exception:  # noqa: BLE001 - no process data: designed values only
             pass
-        return cls(designed, contacts, max(clr, fr), max(ax, fa), fr, fa)
+        return cls(designed, contacts, max(clr, fr), max(ax, fa), fr, fa, asm)
 
     def kind(self, a: str, b: str) -> str:
         k = frozenset((a, b))
@@ -181,6 +190,9 @@ class _Rules:
         k = frozenset((a.part, b.part))
         if k in self.contacts:
             return 0.0, "contact"
+        s = sup.support_requirement(self.asm, a.part, b.part, zsep) if self.asm is not None else None
+        if s is not None:  # a support: removed after printing, kept apart by the contact gap
+            return s
         pairs = self.designed.get(k, [])
         if zsep:
             ax = [float(_get(c, "axial")) for c in pairs if _get(c, "axial") is not None]
@@ -284,7 +296,9 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
                     if comp == "radial" and not zsep and in_hole:
                         measured["radial"] = min(measured.get("radial", math.inf), g)
                     m = g - req
-                    if best is None or m < best[0]:
+                    # the smallest margin; on a tie (radial and axial both exactly as designed)
+                    # the smaller gap, so min_gap is the pair's closest approach
+                    if best is None or m < best[0] - tol or (m <= best[0] + tol and g < best[1]):
                         best = (m, g, req, comp, (a.index, b.index))
             m, g, req, comp, idx = best
             inter = g < -tol
@@ -739,7 +753,7 @@ def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
         return SweptResult((0.0, 0.0), False, "no motion (mobility 0)", [], [], [], True, None, 0, 0,
                            (0.0, 0.0), [], time.perf_counter() - t0, 0)
     rules = _Rules.of(asm, clearance, axial)
-    bodies_bed = bodies_of(asm)
+    bodies_bed = moving_bodies(asm)
     kin, rngd, pairs, constant, sw, out = _sweep_bodies(
         mech, linkage, asm.joints, bodies_bed, rules, None, branches, motion, n0, min_step, tol=tol)
     scale = _scale(bodies_bed)
@@ -1028,13 +1042,18 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     except CheckError as e:
         sw, sw_js = None, {"verdict": "fail", "error": str(e)}
     out = {"units": "mm", "angles": "deg", "static": st.to_json(), "circuit": circ_js, "swept": sw_js}
+    out["static"]["as_sliced"] = as_sliced_gaps(asm)  # axial gaps as the slicer's layers give them
+    out["supports"] = sup.support_check(asm)  # nothing over air, with the plan's supports
     ok = st.verdict and circ is not None and circ.ok and sw is not None and sw.verdict
+    ok = ok and all(g["ok"] for g in out["static"]["as_sliced"])
+    ok = ok and (out["supports"] is None or out["supports"]["ok"])
     if meshes is not None:
         rules = _Rules.of(asm)
         req = {"default": min(rules.clearance, rules.axial)}
         for key, cs in rules.designed.items():
             req[key] = min(min(float(_get(c, "radial")), float(_get(c, "axial") or _get(c, "radial")))
                            for c in cs)
+        req.update(sup.support_mesh_requirements(asm))
         ms = mesh_check(meshes, float(asm.chord_error), req, _get(asm, "contacts", []))
         out["mesh"] = ms.to_json()
         ok = ok and ms.verdict
@@ -1217,7 +1236,7 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
     L = Linkage.from_mechanism(mech)
     if L.n_inputs != 1:
         return None
-    bodies_bed = bodies_of(asm)
+    bodies_bed = moving_bodies(asm)
     rules = _Rules.of(asm)
     kin = _Kin(L, asm.joints)
     scale = _scale(bodies_bed)

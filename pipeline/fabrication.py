@@ -26,6 +26,7 @@ import numpy as np
 
 from ._access import get as _get, spec_file as _file, joint_links as _joint_links
 from .errors import FabricationError
+from .layergrid import LayerGrid
 
 __all__ = [
     "Process",
@@ -70,6 +71,18 @@ class Process:
     default_joint: str
     """Joint template used when the spec names none ('pin' or 'insert')."""
     sources: tuple[str, ...]
+    first_layer_height: float = 0.0
+    """The first layer (on the bed); default ``layer_height``."""
+    needs_support: bool = True
+    """A region printed over air needs a support (False: powder processes)."""
+    support_contact_layers: int = 1
+    """Empty layers between a support and the part it holds (a part this close above rests on it)."""
+    max_overhang_deg: float | None = None
+    """Steepest overhang from vertical printed without support (None: no limit)."""
+    max_bridge_mm: float | None = None
+    """Longest horizontal span printed between supported ends (None: no limit)."""
+    support_material: str = ""
+    """What is removed after printing."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +120,16 @@ class Fabrication:
     """Absolute chord error (mm) for every mesh."""
     templates_dirs: tuple[Path, ...]
     file: str = "<spec>"
+    grid: LayerGrid | None = None
+    """The slicer's layer grid (process layer heights, or the spec's ``fabrication.layer_height`` /
+    ``first_layer_height``); every face of the plan lies on it."""
+
+    @property
+    def layer_grid(self) -> LayerGrid:
+        if self.grid is not None:
+            return self.grid
+        p = self.process
+        return LayerGrid(p.layer_height, p.first_layer_height or p.layer_height)
 
     @property
     def clearance(self) -> float:
@@ -190,6 +213,13 @@ def load_processes(templates_dirs: Iterable[Path] | None = None) -> dict[str, Pr
                 joint_defaults=jd,
                 default_joint=str(p.get("default_joint", "pin")),
                 sources=tuple(p.get("source") or ()),
+                first_layer_height=float(p.get("first_layer_height", p["layer_height"])),
+                needs_support=bool(p.get("needs_support", True)),
+                support_contact_layers=int(p.get("support_contact_layers", 1)),
+                max_overhang_deg=(None if p.get("max_overhang_deg") is None
+                                  else float(p["max_overhang_deg"])),
+                max_bridge_mm=None if p.get("max_bridge_mm") is None else float(p["max_bridge_mm"]),
+                support_material=str(p.get("support_material", "")),
             )
             if not out[name].sources:
                 raise KeyError(f"{name}.source")
@@ -427,7 +457,7 @@ def resolve(
         raise FabricationError(file, "fabrication.layers",
                                f"must be 'auto' or a layer number per link (got {lay!r})")
 
-    fab = Fabrication(proc, links, joints, layers, 0.0, dirs, file)
+    fab = Fabrication(proc, links, joints, layers, 0.0, dirs, file, _grid(fs, proc, file))
     rule = proc.chord_fraction * fab.min_clearance
     ce = _get(fs, "chord_error")
     if ce is None:
@@ -444,17 +474,45 @@ def resolve(
     return fab
 
 
+def _grid(fs: Any, proc: Process, file: str) -> LayerGrid:
+    """The layer grid: the spec's ``fabrication.layer_height`` / ``first_layer_height`` over the
+    process data (the first layer defaults to the layer height given, else the process's)."""
+    h = _get(fs, "layer_height")
+    f = _get(fs, "first_layer_height")
+    for k, v in (("layer_height", h), ("first_layer_height", f)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not math.isfinite(v) or v <= 0):
+            raise FabricationError(file, f"fabrication.{k}", f"must be a number > 0 (got {v!r})")
+    hh = float(h) if h is not None else proc.layer_height
+    ff = float(f) if f is not None else (hh if h is not None else proc.first_layer_height or hh)
+    return LayerGrid(hh, ff)
+
+
 # --------------------------------------------------------------------------------------------------
 # validate
 # --------------------------------------------------------------------------------------------------
 def stack_height(n_layers: int, fab: Fabrication, thickness: float | None = None) -> float:
-    """Height of ``n_layers`` stacked layers of ``thickness`` (default: the thickest link) plus
-    the axial gap and the tallest cap above the top."""
+    """Height (as built, on the layer grid) of ``n_layers`` stacked layers of ``thickness``
+    (default: the thickest link) plus the axial gap and the tallest cap above the top."""
     t = thickness if thickness is not None else max(l.params.thickness for l in fab.links.values())
-    caps = [j.feature.cap_thickness for j in fab.joints.values()
-            if getattr(j.feature, "head", True)]
-    top = fab.axial_gap + max(caps) if caps else 0.0
-    return n_layers * t + max(0, n_layers - 1) * fab.axial_gap + top
+    layers = {f"_{k}": k for k in range(n_layers)}
+    return _stack_top(fab, layers, {k: t for k in layers})
+
+
+def _stack_top(fab: Fabrication, layers: Mapping[str, int], thickness: Mapping[str, float]) -> float:
+    """Top (mm, as built) of links stacked in ``layers`` plus the gap and the tallest cap."""
+    from .parts import layer_indices
+
+    g, wall = fab.layer_grid, fab.process.min_wall
+    if not layers:
+        return 0.0
+    top = max(i1 for _, i1 in layer_indices(dict(layers), dict(thickness), fab.axial_gap, g,
+                                             wall).values())
+    caps = [j for j in fab.joints.values() if getattr(j.feature, "head", True)]
+    if caps:
+        top = max(top + g.gap_layers(j.params.axial_clearance, top) for j in caps)
+        top = top + max(g.material_layers(j.feature.cap_thickness, top, wall) for j in caps)
+    return g.z(top)
 
 
 def validate(
@@ -591,14 +649,7 @@ def validate(
     if layers is None and isinstance(fab.layers, dict) and set(fab.layers) >= set(mech.links):
         layers = fab.layers
     if layers is not None:
-        from .parts import layer_heights
-
-        thick = {l: fab.links[l].params.thickness for l in mech.links}
-        lz = layer_heights(dict(layers), thick, fab.axial_gap)
-        top = max(z1 for _, z1 in lz.values())
-        caps = [fab.axial_gap + j.feature.cap_thickness for j in fab.joints.values()
-                if getattr(j.feature, "head", True)]
-        h = top + (max(caps) if caps else 0.0)
+        h = _stack_top(fab, layers, {l: fab.links[l].params.thickness for l in mech.links})
         path = "fabrication.layers"
     else:
         n = max([len(v) for v in jl.values()] + [1])

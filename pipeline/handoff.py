@@ -171,11 +171,26 @@ def build_plan(source: Any, pose_json: Mapping | None = None, assembly: Any = No
             "field": str(getattr(field, "kind", "uniform")),
         },
         "height": float(assembly.height),
+        **({"layer_grid": dict(assembly.layer_grid)} if getattr(assembly, "layer_grid", None) else {}),
         "plan_source": plan_source,
         "joints": rows,
         "links": links,
         "steps": steps,
+        "supports": supports_json(assembly, fab),
     }
+
+
+def supports_json(assembly: Any, fab: Any) -> dict:
+    """What holds the overhangs (:mod:`pipeline.supports`): the designed supports to remove, or the
+    SDM support material per layer."""
+    from .supports import rules_for, sacrificial_layers
+
+    rules = rules_for(assembly, getattr(fab, "process", None))
+    info = getattr(assembly, "supports", None) or {}
+    return {"kind": rules.kind, "material": rules.material,
+            "support_volume": float(info.get("support_volume", 0.0)),
+            "remove_after_printing": list(info.get("remove_after_printing", [])),
+            "layers": sacrificial_layers(assembly) if rules.kind == "sacrificial" else []}
 
 
 def write_build_plan(out_dir: str | Path, plan: Mapping | None = None) -> Path:

@@ -143,7 +143,10 @@ def static_conflicts(mech: Any, positions: Mapping[str, Sequence[float]], fab: A
 def column_constraints(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any) -> list[Column]:
     """Per joint: the links not at the joint that come within clearance of its pin/cap disc."""
     outl = link_outlines(mech, positions, fab)
-    tmin = min(l.params.thickness for l in fab.links.values())
+    g, wall = fab.layer_grid, fab.process.min_wall
+    # as built (whole layers): the thinnest link above the bed, the gap between slots
+    tmin = min(g.span(1, g.material_layers(l.params.thickness, 1, wall)) for l in fab.links.values())
+    slot_gap = g.span(1, g.gap_layers(fab.axial_gap))
     cols = []
     for j, ls in _joint_links(mech).items():
         if len(ls) < 2:
@@ -158,9 +161,10 @@ def column_constraints(mech: Any, positions: Mapping[str, Sequence[float]], fab:
         )
         # layers above the topmost link whose z range the cap can reach: layer T+m starts at
         # least m gaps and m-1 thinnest links above the top of the joint's links
-        reach = ac + f.cap_thickness if getattr(f, "head", True) else 0.0
+        reach = (g.span(1, g.gap_layers(ac)) + g.span(1, g.material_layers(f.cap_thickness, 1, wall))
+                 if getattr(f, "head", True) else 0.0)
         above, m = 0, 1
-        while m * fab.axial_gap + (m - 1) * tmin < reach - 1e-12 and m < 64:
+        while m * slot_gap + (m - 1) * tmin < reach - 1e-12 and m < 64:
             above, m = m, m + 1
         cols.append(Column(j, frozenset(ls), blockers, above))
     return cols

@@ -3,6 +3,11 @@
 Geometry conventions (millimetres, bed frame):
 
 - z = 0 is the bed; joint axes are along +Z at the pose's joint positions.
+- Layer-true: every face lies on the slicer's layer grid (:class:`pipeline.layergrid.LayerGrid`,
+  ``fab.layer_grid``): heights are computed as integer layer indices. A thickness of material
+  (link, cap, bushing) is the nearest whole number of layers (at least the process min_wall), an
+  axial clearance is rounded up to whole layers (at least one); ``Assembly.as_built`` records the
+  designed and as-built values.
 - Links are stacked in layers (``layers``: link -> int, 0 at the bottom). Layer k spans
   ``[z0_k, z0_k + t_k]`` with ``t_k`` the thickest link of the layer; consecutive layers are
   separated by ``gap`` = the largest axial clearance of the joints. A link sits on the bottom of its
@@ -33,6 +38,7 @@ import numpy as np
 
 from ._access import spec_file as _file
 from .errors import FabricationError
+from .layergrid import LayerGrid
 
 __all__ = [
     "Disc",
@@ -47,6 +53,7 @@ __all__ = [
     "link_frames",
     "link_outlines",
     "layer_heights",
+    "layer_indices",
     "profile_distance",
     "point_profile_distance",
     "PALETTE",
@@ -365,7 +372,7 @@ class Part:
     """One physical solid: a link (with its pins and caps) or an insert."""
 
     name: str
-    kind: Literal["link", "insert"]
+    kind: Literal["link", "insert", "support"]
     link: str | None
     prisms: tuple[Prism, ...]
     color: tuple[float, float, float, float]
@@ -406,6 +413,8 @@ class ClearancePair:
     bore_r: float
     radial: float
     axial: float | None
+    axial_designed: float | None = None
+    """The axial clearance as designed (``axial`` is as built: whole layers, rounded up)."""
 
     def to_json(self) -> dict:
         return dict(self.__dict__, center=list(self.center))
@@ -446,6 +455,17 @@ class Assembly:
     """Path of the spec the plan was made from (as given to the loader)."""
     insert_sequence: list[dict] = field(default_factory=list)
     """SDM: joints to insert, in order, with machine coordinates and z of the insertion routine."""
+    layer_grid: dict | None = None
+    """``{"layer_height", "first_layer_height"}`` of the grid every face lies on (None: an old plan)."""
+    as_built: dict = field(default_factory=dict)
+    """Designed vs as-built heights: ``{"links": {l: {...}}, "joints": {j: {...}}, "layer_gap": {...}}``."""
+    supports: dict = field(default_factory=dict)
+    """What prints over air and the supports that hold it (:func:`pipeline.supports.analyse`)."""
+
+    @property
+    def grid(self) -> LayerGrid | None:
+        g = self.layer_grid
+        return None if not g else LayerGrid(g["layer_height"], g["first_layer_height"])
 
     def part(self, name: str) -> Part:
         for p in self.parts:
@@ -475,6 +495,9 @@ class Assembly:
             "clearance_pairs": [c.to_json() for c in self.clearance_pairs],
             "contacts": [c.to_json() for c in self.contacts],
             "insert_sequence": self.insert_sequence,
+            "layer_grid": self.layer_grid,
+            "as_built": self.as_built,
+            "supports": self.supports,
         }
 
     @classmethod
@@ -514,6 +537,9 @@ class Assembly:
             spec_hash=obj.get("spec_hash"),
             source=obj.get("source"),
             insert_sequence=obj.get("insert_sequence", []),
+            layer_grid=obj.get("layer_grid"),
+            as_built=obj.get("as_built", {}),
+            supports=obj.get("supports", {}),
         )
 
 
@@ -563,22 +589,36 @@ def link_outlines(mech: Any, positions: dict, fab: Any) -> dict[str, HullOfDiscs
     }
 
 
-def layer_heights(
-    layers: dict[str, int], thickness: dict[str, float], gap: float
-) -> dict[str, tuple[float, float]]:
-    """z range of each link. Layer numbers are z slots from the bed: slot k is as thick as its
-    thickest link, an empty slot as the thickest link overall (room for the caps below it), and
-    consecutive slots are ``gap`` apart."""
+def layer_indices(
+    layers: dict[str, int], thickness: dict[str, float], gap: float, grid: LayerGrid,
+    floor: float = 0.0,
+) -> dict[str, tuple[int, int]]:
+    """Layer-grid indices ``(i0, i1)`` of each link. Layer numbers are z slots from the bed: slot k
+    is as thick as its thickest link, an empty slot as the thickest link overall (room for the caps
+    below it), consecutive slots ``grid.gap_layers(gap)`` apart; thicknesses are whole layers
+    (nearest, at least ``floor`` mm)."""
     if not layers:
         return {}
-    tmax = max(thickness[l] for l in layers)
-    z = 0.0
-    base = {}
+    g = grid.gap_layers(gap)
+    base: dict[int, int] = {}
+    i = 0
     for k in range(max(layers.values()) + 1):
-        base[k] = z
-        here = [thickness[l] for l in layers if layers[l] == k]
-        z += (max(here) if here else tmax) + gap
-    return {l: (base[layers[l]], base[layers[l]] + thickness[l]) for l in layers}
+        if k:
+            i += g
+        base[k] = i
+        here = [l for l in layers if layers[l] == k] or list(layers)
+        i += max(grid.material_layers(thickness[l], i, floor) for l in here)
+    return {l: (base[layers[l]], base[layers[l]] + grid.material_layers(thickness[l], base[layers[l]], floor))
+            for l in layers}
+
+
+def layer_heights(
+    layers: dict[str, int], thickness: dict[str, float], gap: float, grid: LayerGrid,
+    floor: float = 0.0,
+) -> dict[str, tuple[float, float]]:
+    """z range (mm, on the grid) of each link: :func:`layer_indices` converted by ``grid.z``."""
+    return {l: (grid.z(a), grid.z(b)) for l, (a, b) in
+            layer_indices(layers, thickness, gap, grid, floor).items()}
 
 
 def plan_parts(
@@ -598,7 +638,18 @@ def plan_parts(
     pos = {j: (float(positions[j][0]), float(positions[j][1])) for j in mech.joint_names}
     thickness = {l: fab.links[l].params.thickness for l in links}
     gap = fab.axial_gap
-    layer_z = layer_heights({l: layers[l] for l in links}, thickness, gap)
+    grid: LayerGrid = fab.layer_grid
+    wall = fab.process.min_wall
+    zi = layer_indices({l: layers[l] for l in links}, thickness, gap, grid, wall)
+    Z = grid.z
+    layer_z = {l: (Z(a), Z(b)) for l, (a, b) in zi.items()}
+    as_built: dict = {
+        "links": {l: {"thickness_designed": thickness[l], "thickness": grid.dz(*zi[l]),
+                      "layers": zi[l][1] - zi[l][0]} for l in links},
+        "joints": {},
+        "layer_gap": {"designed": gap, "as_built": grid.span(1, grid.gap_layers(gap)),
+                      "layers": grid.gap_layers(gap)},
+    }
 
     outlines = {l: fab.links[l].instance.outline.transformed(*frames[l]) for l in links}
     # link -> list of (z0, z1, holes) pieces; start with the full thickness, no holes
@@ -617,27 +668,33 @@ def plan_parts(
         feat = jf.feature
         at.sort(key=lambda l: (layer_z[l][0], links.index(l)))
         owner, others = at[0], at[1:]
-        if layer_z[others[0]][0] < layer_z[owner][1] + jf.params.axial_clearance - 1e-9:
+        ac = jf.params.axial_clearance
+        gl = grid.gap_layers(ac, zi[owner][1])
+        if zi[others[0]][0] < zi[owner][1] + gl:
             raise FabricationError(
                 file,
                 "fabrication.layers",
                 f"links {owner} and {others[0]} share joint {j} and must be on different layers",
             )
         c = pos[j]
-        ztop = max(layer_z[l][1] for l in at)
-        ac = jf.params.axial_clearance
-        cap_z0 = ztop + ac
-        cap_z1 = cap_z0 + feat.cap_thickness
+        itop = max(zi[l][1] for l in at)
+        icap0 = itop + grid.gap_layers(ac, itop)
+        icap1 = icap0 + grid.material_layers(feat.cap_thickness, icap0, wall)
+        cap_z0, cap_z1 = Z(icap0), Z(icap1)
+        ztop = Z(itop)
+        as_built["joints"][j] = {"axial_designed": ac, "axial": grid.dz(itop, icap0),
+                                 "axial_layers": icap0 - itop,
+                                 "cap_thickness_designed": feat.cap_thickness,
+                                 "cap_thickness": grid.dz(icap0, icap1), "cap_layers": icap1 - icap0}
         if jf.kind == "pin":
             extra[owner].append(Prism(layer_z[owner][1], cap_z0, Disc(c, feat.pin_r)))
             extra[owner].append(Prism(cap_z0, cap_z1, Disc(c, feat.cap_r)))
             for l in others:
                 cuts[l].append((layer_z[l][0], layer_z[l][1], Disc(c, feat.bore_r)))
-                z0, z1 = layer_z[l]
-                axial = min(z0 - layer_z[owner][1], cap_z0 - z1)
+                axial = min(grid.dz(zi[owner][1], zi[l][0]), grid.dz(zi[l][1], icap0))
                 pairs.append(
                     ClearancePair(owner, l, j, "pin", c, feat.pin_r, feat.bore_r,
-                                  feat.bore_r - feat.pin_r, axial)
+                                  feat.bore_r - feat.pin_r, axial, ac)
                 )
         else:  # insert (SDM)
             shaft = f"{j}_shaft"
@@ -649,9 +706,13 @@ def plan_parts(
             contacts.append(Contact(shaft, owner, j, "shaft-pocket"))
             for l in others:
                 z0, z1 = layer_z[l]
-                blen = feat.bushing_len if feat.bushing_len is not None else z1 - z0
-                zb0 = z0 + 0.5 * (z1 - z0 - blen)
-                zb1 = zb0 + blen
+                n_l = zi[l][1] - zi[l][0]
+                nb = n_l if feat.bushing_len is None else min(
+                    n_l, grid.material_layers(feat.bushing_len, zi[l][0]))
+                ib0 = zi[l][0] + (n_l - nb) // 2
+                zb0, zb1 = Z(ib0), Z(ib0 + nb)
+                as_built["joints"][j].setdefault("bushing_len", {})[l] = {
+                    "designed": feat.bushing_len, "as_built": grid.dz(ib0, ib0 + nb), "layers": nb}
                 if zb0 > z0 + 1e-9:
                     cuts[l].append((z0, zb0, Disc(c, feat.bore_r)))
                 cuts[l].append((zb0, zb1, Disc(c, feat.bushing_r)))
@@ -664,11 +725,12 @@ def plan_parts(
                          INSERT_COLOR)
                 )
                 contacts.append(Contact(bname, l, j, "bushing-pocket"))
-                axial = cap_z0 - z1 if feat.head and l == at[-1] else None
+                axial = grid.dz(zi[l][1], icap0) if feat.head and l == at[-1] else None
                 pairs.append(ClearancePair(shaft, bname, j, "shaft", c, feat.shaft_r,
                                            feat.bore_r, feat.bore_r - feat.shaft_r, None))
                 pairs.append(ClearancePair(shaft, l, j, "shaft", c, feat.shaft_r,
-                                           feat.bore_r, feat.bore_r - feat.shaft_r, axial))
+                                           feat.bore_r, feat.bore_r - feat.shaft_r, axial,
+                                           ac if axial is not None else None))
             # SDM routine: each bushing is seated when its link's layer reaches the bushing's
             # bottom and is then encapsulated; the (headed) shaft goes in last, from the top of
             # the joint's stack through the bushings into the owner's pocket
@@ -713,10 +775,12 @@ def plan_parts(
         chord_error=fab.chord_error,
         process=fab.process.name,
         clearance=fab.clearance,
-        axial_gap=gap,
+        axial_gap=grid.span(1, grid.gap_layers(gap)),
         spec_hash=getattr(mech, "spec_hash", None),
         source=None if getattr(mech, "source", None) is None else str(mech.source),
         insert_sequence=sequence,
+        layer_grid=grid.to_json(),
+        as_built=as_built,
     )
     _check_plan(mech, asm, fab, file)
     return asm

@@ -402,6 +402,10 @@ class FabricationSpec(_Strict):
     layers: Annotated[Union[Literal["auto"], dict[str, Annotated[int, Field(ge=0)]]],
                       BeforeValidator(_layers)] = Field(
         "auto", description="'auto' or a layer number per link, stacked bottom first")
+    layer_height: Optional[PosNum] = Field(
+        None, description="slicer layer height, mm (default: the process's); every face is a whole layer")
+    first_layer_height: Optional[PosNum] = Field(
+        None, description="first layer, mm (default: layer_height if given, else the process's)")
 
 
 class JointEntry(_Strict):

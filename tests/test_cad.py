@@ -97,14 +97,15 @@ def test_pin_bore_gap_is_the_radial_clearance_on_the_brep(built):
         assert cp.radial == pytest.approx(want, abs=1e-12)
         # axial 0.5 > radial 0.3: the closest approach of pin owner and bored link is the radial gap
         assert brep_distance(solids[cp.a], solids[cp.b]) == pytest.approx(want, abs=1e-9)
-        assert cp.axial == pytest.approx(0.5, abs=1e-12)
+        assert cp.axial == 0.6 and cp.axial_designed == 0.5  # up to three 0.2 mm layers
 
 
 def test_axial_gap_is_exact_when_it_governs():
-    spec = {"joint": {"radial_clearance": 0.4, "axial_clearance": 0.25}}
+    spec = {"joint": {"radial_clearance": 0.5, "axial_clearance": 0.25}}
     _, _, asm, solids, _ = _build(spec)
-    for cp in asm.clearance_pairs:
-        assert brep_distance(solids[cp.a], solids[cp.b]) == pytest.approx(0.25, abs=1e-9)
+    for cp in asm.clearance_pairs:  # 0.25 mm designed, two 0.2 mm layers as built
+        assert cp.axial == 0.4 and cp.axial_designed == 0.25
+        assert brep_distance(solids[cp.a], solids[cp.b]) == pytest.approx(0.4, abs=1e-9)
 
 
 def test_mesh_gap_within_chord_error(built):

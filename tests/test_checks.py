@@ -97,9 +97,9 @@ def test_static_passes_with_designed_clearances(good):
     assert len(st.pairs) == 6
     designed = [p for p in st.pairs if p.kind == "designed"]
     assert len(designed) == 4
-    for p in designed:  # the pin/bore gaps are exactly the requested ones, nothing closer
+    for p in designed:  # the pin/bore gaps are exactly the designed ones, nothing closer
         assert p.measured["radial"] == pytest.approx(0.3, abs=1e-9)
-        assert p.measured["axial"] == pytest.approx(0.3, abs=1e-9)
+        assert p.measured["axial"] == pytest.approx(0.4, abs=1e-9)  # 0.3 up to two 0.2 mm layers
         assert p.min_gap == pytest.approx(0.3, abs=1e-9)
         assert not p.intersects
 

@@ -256,7 +256,8 @@ def test_static_conflicts_sees_overlap_in_pose():
 def test_fourbar_plan_conventions():
     mech, pos = fourbar()
     fab, lay, asm = build_plan(mech, pos)
-    t, gap = 4.0, fab.axial_gap
+    t, gap = 4.0, 0.4  # the designed 0.3 mm axial clearance rounded up to two 0.2 mm layers
+    assert fab.axial_gap == 0.3 and asm.axial_gap == gap
     assert asm.layer_z["ground"] == (0.0, t) and asm.layer_z["coupler"] == (0.0, t)
     assert asm.layer_z["crank"] == pytest.approx((t + gap, 2 * t + gap))
     j = fab.joints["A"].feature
@@ -278,7 +279,8 @@ def test_fourbar_plan_conventions():
     assert [h.r for h in crank.prisms[0].holes] == [j.bore_r, j.bore_r]
     for cp in asm.clearance_pairs:
         assert cp.radial == pytest.approx(fab.joints[cp.joint].params.radial_clearance)
-        assert cp.axial == pytest.approx(fab.joints[cp.joint].params.axial_clearance)
+        assert cp.axial_designed == fab.joints[cp.joint].params.axial_clearance
+        assert cp.axial == pytest.approx(gap)
     assert asm.height == pytest.approx(top + gap + j.cap_thickness)
     assert asm.chord_error <= 0.1 * fab.min_clearance + 1e-15
 

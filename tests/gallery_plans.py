@@ -1,0 +1,35 @@
+"""The 2.5D plan of every gallery model in its certified pose (numpy only, no CAD), computed once
+per test session and shared by the layer and support tests."""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = sorted(p.stem for p in (ROOT / "models").glob("*.yaml"))
+
+
+@lru_cache(maxsize=None)
+def pose(name: str):
+    """(mech, fab, positions, layers) of ``models/<name>.yaml`` as ``pipeline build`` makes them."""
+    from pipeline import fabrication
+    from pipeline.checks import motion_aware_layers
+    from pipeline.optimizer import optimize
+    from pipeline.spec import load_spec
+
+    mech = load_spec(ROOT / "models" / f"{name}.yaml")
+    fab = fabrication.resolve(mech)
+    margin = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
+    res = optimize(mech, 1e-6, margin=margin)
+    layers = motion_aware_layers(mech, res.positions, fab, linkage=res.problem.lk,
+                                 branches=list(res.branches))
+    return mech, fab, res.positions, layers, res.problem.lk
+
+
+@lru_cache(maxsize=None)
+def plan(name: str):
+    """(mech, fab, Assembly) of the gallery model ``name``."""
+    from pipeline.parts import plan_parts
+
+    mech, fab, positions, layers, _ = pose(name)
+    return mech, fab, plan_parts(mech, positions, layers, fab)
