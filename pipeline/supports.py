@@ -70,6 +70,9 @@ ROW = 1.0
 left over air beside a support is within one row of the free space's boundary."""
 MIN_PIECE = 0.6
 """Rectangles shorter or narrower than this (mm) are dropped (a slicer cannot print them)."""
+MERGE = 1.0
+"""Rows are merged into one rectangle while their ends move by at most this (mm): fewer, larger
+supports; what is left over air beside a support is within ROW + MERGE of the free space's edge."""
 REACH_STEP = 0.05
 """Resolution (mm) of the reported reach (the acceptance itself is one exact test at the limit)."""
 
@@ -209,36 +212,42 @@ def _intervals(strip, outside, x0: float, x1: float) -> list[tuple[float, float]
     return [(a, b) for a, b in out if b - a >= MIN_PIECE]
 
 
-def _rectangles(region, pitch: float = ROW) -> tuple[list[list[float]], np.ndarray]:
+def _rectangles(region, pitch: float | None = None) -> tuple[list[list[float]], np.ndarray]:
     """Rectangles inside ``region``: ``[xa, xb, ya, yb]`` in a frame rotated by ``R`` (bed = R @
-    local), rows along the region's principal axis, touching rows of equal extent merged. Every
-    point of the region not covered lies within one row pitch of the region's boundary."""
+    local), rows along the region's principal axis, merged while their ends move by at most MERGE.
+    Every point of the region not covered lies within ROW + MERGE of the region's boundary."""
     C = _cs()
+    pitch = ROW if pitch is None else pitch
     ang = _axis(region)
     ca, sa = math.cos(ang), math.sin(ang)
     R = np.array([[ca, -sa], [sa, ca]])
     loc = region.transform(np.hstack([R.T, np.zeros((2, 1))]))  # rotate by -ang
     x0, y0, x1, y1 = loc.bounds()
     rects: list[list[float]] = []
-    open_: dict[tuple[float, float], list[float]] = {}
+    open_: list[list[float]] = []
     y = y0
     while y < y1 - 1e-9:
         yt = min(y + pitch, y1)
-        nxt = {}
+        nxt = []
         if yt - y >= MIN_PIECE:
             strip = C.square((x1 - x0 + 2.0, yt - y)).translate((x0 - 1.0, y))
             for a, b in _intervals(strip, strip - loc, x0, x1):
-                key = (round(a, 9), round(b, 9))
-                r = open_.get(key)
-                if r is not None and abs(r[3] - y) < 1e-12:
-                    r[3] = yt
+                # continue the rectangle of the row below while its rows' ends stay within MERGE
+                # of each other (it narrows to their common extent), else start a new one
+                r = next((r for r in open_
+                          if max(r[5], a) - min(r[4], a) <= MERGE and max(r[7], b) - min(r[6], b) <= MERGE
+                          and min(r[1], b) - max(r[0], a) >= MIN_PIECE), None)
+                if r is not None:
+                    open_.remove(r)
+                    r[0], r[1], r[3] = max(r[0], a), min(r[1], b), yt
+                    r[4:] = [min(r[4], a), max(r[5], a), min(r[6], b), max(r[7], b)]
                 else:
-                    r = [a, b, y, yt]
+                    r = [a, b, y, yt, a, a, b, b]  # + the range of its rows' ends
                     rects.append(r)
-                nxt[key] = r
+                nxt.append(r)
         open_ = nxt
         y = yt
-    return rects, R
+    return [r[:4] for r in rects], R
 
 
 def _corners(r: Sequence[float], R: np.ndarray, inset: float = 0.0) -> np.ndarray:
@@ -334,13 +343,17 @@ class Analysis:
             "rests_across_clearance_area": round(sum(f.across_clearance for f in self.faces), 6),
             "clearance_layers": self.rules.clearance_layers,
             "residual_area": round(sum(f.residual for f in self.faces), 6),
-            "max_reach": max([f.reach for f in self.faces if f.residual > 0] + [0.0]),
+            "max_reach": _finite(max([f.reach for f in self.faces if f.residual > 0] + [0.0])),
             "ok": all(f.ok for f in self.faces),
             "remove_after_printing": [
                 {"part": p.name, "holds": self.holds[p.name], "volume": round(p.volume(), 6),
                  "z": list(p.z_span)} for p in self.supports],
             "faces": [f.to_json() for f in self.faces],
         }
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def _reach(residual, anchors, limit: float, eps: float) -> float:
@@ -402,7 +415,7 @@ def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = Tru
     faces: list[Face] = []
     supports: list = []
     holds: dict = {}
-    if rules.kind == "none":
+    if rules.kind != "designed":  # powder carries the parts; SDM deposits its support everywhere
         return Analysis(rules, faces, supports, holds, eps)
     k_c = rules.contact_layers
     grown: dict = {}
@@ -582,7 +595,8 @@ def support_summary(asm: Any) -> str | None:
     s = (f"supports: {len(rm)} breakaway bodies, {info.get('support_volume', 0):.0f} mm^3, under "
          f"{', '.join(held)}; remove after printing" if rm else "supports: none needed")
     if info.get("residual_area", 0) > 0:
-        s += (f"; {info['residual_area']:.1f} mm^2 bridged (reach {info['max_reach']:.2f} mm"
+        reach = "unbounded" if info.get("max_reach") is None else f"{info['max_reach']:.2f} mm"
+        s += (f"; {info['residual_area']:.1f} mm^2 bridged (reach {reach}"
               f"{'' if info.get('ok') else ', beyond the bridge limit'})")
     return s
 
