@@ -148,8 +148,10 @@ def _pose_and_plan(name):
     fab = fabrication.resolve(mech)
     r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = optimize(mech, margin=r)
+    from .supports import add_supports
+
     layers = motion_aware_layers(mech, res.positions, fab, linkage=res.problem.lk, branches=list(res.branches))
-    return mech, res, plan_parts(mech, res.positions, layers, fab)
+    return mech, res, add_supports(plan_parts(mech, res.positions, layers, fab), fab.process)
 
 
 def fabrication_benchmarks():
@@ -204,6 +206,23 @@ def fabrication_benchmarks():
         print(f"{name:>14}: static exact {t_static * 1e3:.1f} ms vs mesh check {t_mesh * 1e3:.0f} ms "
               f"(ratio {t_mesh / t_static:.0f}x); certified sweep {t_sw * 1e3:.1f} ms ({sw.n_samples} samples) vs "
               f"0.01 deg sampling {t_dense * 1e3:.0f} ms (ratio {t_dense / t_sw:.0f}x)")
+
+    print("\n== support analysis (nothing over air): design + verification vs the static check of the bare plan ==")
+    import dataclasses
+
+    from .supports import add_supports, analyse, is_support
+
+    for name, (mech, res, asm) in plans.items():
+        bare = dataclasses.replace(asm, parts=[p for p in asm.parts if not is_support(p)])
+        bare.supports = {}
+        t_static, _ = _time(lambda: static_check(bare), repeat=3)
+        t_an, _ = _time(lambda: analyse(bare), repeat=3)
+        t_add, sup = _time(lambda: add_supports(bare), repeat=3)
+        info = sup.supports
+        print(f"{name:>14}: analysis {t_an * 1e3:.0f} ms, with supports designed and verified {t_add * 1e3:.0f} ms "
+              f"(target < 200 ms) vs static check {t_static * 1e3:.0f} ms (ratio {t_add / t_static:.1f}x); "
+              f"{len(info['remove_after_printing'])} supports, {info['support_volume']:.0f} mm^3, "
+              f"{info['residual_area']:.0f} mm^2 bridged (reach {info['max_reach']:.2f} mm)")
 
 
 if __name__ == "__main__":

@@ -278,9 +278,12 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
     for b in bodies:
         by_part.setdefault(b.part, []).append(b)
     names = list(by_part)
+    support = {p.name for p in asm.parts if sup.is_support(p)}
     out = []
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
+            if names[i] in support and names[j] in support:
+                continue  # supports may touch each other: all of them are removed
             best = None
             measured: dict = {}
             for a in by_part[names[i]]:
@@ -914,7 +917,8 @@ def motion_aware_layers(mech: Any, positions: Mapping[str, Sequence[float]], fab
         links.insert(0, g)
     fixed = fab.layers if isinstance(getattr(fab, "layers", None), dict) else None
     file = str(getattr(mech, "source", None) or getattr(mech, "name", "<spec>"))
-    return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file)
+    return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file,
+                         score=sup.support_score(mech, positions, fab))  # least support on ties
 
 
 # ===================================================================================== mesh check
@@ -1054,7 +1058,8 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
             req[key] = min(min(float(_get(c, "radial")), float(_get(c, "axial") or _get(c, "radial")))
                            for c in cs)
         req.update(sup.support_mesh_requirements(asm))
-        ms = mesh_check(meshes, float(asm.chord_error), req, _get(asm, "contacts", []))
+        ms = mesh_check(meshes, float(asm.chord_error), req,
+                        list(_get(asm, "contacts", []) or []) + sup.support_contacts(asm))
         out["mesh"] = ms.to_json()
         ok = ok and ms.verdict
     out["verdict"] = "pass" if ok else "fail"

@@ -12,11 +12,14 @@ A link that comes within clearance of the column in plan must not lie in that la
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ._access import spec_file as _file, joint_links as _joint_links
 from .errors import FabricationError
 from .parts import Disc, link_outlines, profile_distance
+
+MAX_CANDIDATES = 12
+"""Minimal colourings scored when a score is given (the search stops after this many)."""
 
 __all__ = [
     "Column",
@@ -45,12 +48,17 @@ def assign_layers(
     max_layers: int | None = None,
     columns: Iterable[Column] = (),
     file: str = "<spec>",
+    score: Callable[[dict[str, int]], float] | None = None,
+    candidates: int = MAX_CANDIDATES,
 ) -> dict[str, int]:
     """Minimum colouring of the conflict graph (layers 0..k-1, k minimal), exact by backtracking.
 
     ``fixed`` layers are honoured (raises FabricationError when two fixed links conflict or no
     colouring extends them); ``max_layers`` bounds k (FabricationError when it cannot be met).
-    Ties keep the order of ``links`` (pass the ground link first to put it on the bed).
+    Ties keep the order of ``links`` (pass the ground link first to put it on the bed); with
+    ``score`` (e.g. the support area of the colouring, :func:`pipeline.supports.support_area`), the
+    lowest-scoring of the first ``candidates`` minimal colourings in search order is taken (ties:
+    the first), so the choice costs nothing in the number of layers.
     """
     links = list(links)
     fixed = dict(fixed or {})
@@ -97,12 +105,17 @@ def assign_layers(
     for k in range(k_lo, max(k_lo, k_hi) + 1):
         lay = dict(fixed)
 
+        found: list[dict[str, int]] = []
+        want = max(1, candidates) if score is not None else 1
+
         def rec(i: int, top: int) -> bool:
             if i == len(free):
-                return True
+                found.append({l: lay[l] for l in links})
+                return len(found) >= want
             l = free[i]
             taken = {lay[m] for m in adj[l] if m in lay}
-            for c in range(k if cols else min(k, top + 2)):
+            # colours are interchangeable only without columns and score (stack order matters)
+            for c in range(k if cols or score is not None else min(k, top + 2)):
                 if c in taken:
                     continue
                 lay[l] = c
@@ -111,8 +124,12 @@ def assign_layers(
                 del lay[l]
             return False
 
-        if rec(0, max(fixed.values(), default=-1)):
-            return {l: lay[l] for l in links}
+        rec(0, max(fixed.values(), default=-1))
+        if found:
+            if score is None or len(found) == 1:
+                return found[0]
+            vals = [score(f) for f in found]
+            return found[min(range(len(found)), key=lambda n: (vals[n], n))]
         if max_layers is not None and k >= max_layers:
             break
     what = "the fixed layers" if fixed else "the conflicts"
@@ -187,7 +204,10 @@ def plan_layers(
     extra_conflicts: Iterable[frozenset] = (),
 ) -> dict[str, int]:
     """Layers for this pose: static conflicts (plus ``extra_conflicts``, e.g. motion-aware ones),
-    pin/cap columns, fixed layers from ``fab.layers``, height limit of the process."""
+    pin/cap columns, fixed layers from ``fab.layers``, height limit of the process; among the
+    minimal colourings the one with the least unsupported area."""
+    from .supports import support_score
+
     conflicts = static_conflicts(mech, positions, fab) | set(extra_conflicts)
     fixed = fab.layers if isinstance(fab.layers, dict) else None
     links = list(mech.links)
@@ -198,4 +218,5 @@ def plan_layers(
     return assign_layers(
         links, conflicts, fixed, max_layers_for_height(fab),
         columns=column_constraints(mech, positions, fab), file=_file(mech),
+        score=support_score(mech, positions, fab),
     )

@@ -55,7 +55,9 @@ __all__ = [
     "analyse",
     "add_supports",
     "support_check",
+    "support_score",
     "support_mesh_requirements",
+    "support_contacts",
     "is_support",
     "support_requirement",
     "sacrificial_layers",
@@ -388,7 +390,8 @@ def _round():
     return m3.JoinType.Round
 
 
-def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = True) -> Analysis:
+def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = True,
+            reach: bool = True) -> Analysis:
     """Every bottom face of every part of ``asm`` (supports excluded) against what is under it. With
     ``design``: the supports that resolve it (any supports already in ``asm`` are ignored); without:
     the supports of ``asm`` are floors like any part, and the analysis verifies them."""
@@ -513,10 +516,11 @@ def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = Tru
         if math.isfinite(rules.ledge) and not _empty(anchors, 0.0):
             residual = residual - anchors.offset(rules.ledge, _round())
         res_area = 0.0 if _empty(residual, tiny) else residual.area()
-        reach = _reach(residual, anchors, rules.reach_limit, REACH_STEP) if res_area > 0 else 0.0
-        ok = res_area == 0.0 or reach <= rules.reach_limit
+        far = (_reach(residual, anchors, rules.reach_limit, REACH_STEP) if res_area > 0 and reach
+               else 0.0 if res_area == 0 else math.inf)
+        ok = res_area == 0.0 or far <= rules.reach_limit
         faces.append(Face(p.name, i, q.z0, area, supported.area(), across, unsup_area, by_sup,
-                          res_area, reach, ok, floors))
+                          res_area, far, ok, floors))
     return Analysis(rules, faces, supports, holds, eps)
 
 
@@ -535,6 +539,26 @@ def add_supports(asm: Any, process: Any = None, eps: float = 0.01) -> Any:
     ver["unsupported_area_before_supports"] = an.to_json()["unsupported_area"]
     out.supports = ver
     return out
+
+
+def support_score(mech: Any, positions: Any, fab: Any):
+    """For the layer assignment's tie-break (``layers.assign_layers(score=...)``): layers -> the area
+    (mm^2) of bottom faces with nothing under them, or None when the process needs no designed
+    supports."""
+    from .errors import FabricationError
+    from .parts import plan_parts
+
+    if not fab.process.needs_support or fab.process.support_contact_layers == 0:
+        return None
+
+    def score(layers: dict) -> float:
+        try:
+            asm = plan_parts(mech, positions, layers, fab)
+        except FabricationError:
+            return math.inf
+        return sum(f.unsupported for f in analyse(asm, fab.process, design=False, reach=False).faces)
+
+    return score
 
 
 def support_check(asm: Any, process: Any = None) -> dict | None:
@@ -565,6 +589,12 @@ def support_requirement(asm: Any, a: str, b: str, zsep: bool) -> tuple[float, st
     if zsep:
         return float(info.get("contact_gap") or 0.0), "support"
     return float(_get(asm, "clearance", 0.0)), "support"
+
+
+def support_contacts(asm: Any) -> list[tuple[str, str]]:
+    """Pairs of supports: they may touch (for the mesh check, like designed contacts)."""
+    sup = [p.name for p in asm.parts if is_support(p)]
+    return [(a, b) for k, a in enumerate(sup) for b in sup[k + 1:]]
 
 
 def support_mesh_requirements(asm: Any) -> dict:

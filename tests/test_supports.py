@@ -17,7 +17,8 @@ from pipeline.supports import (add_supports, analyse, is_support, rules_for, sac
 
 from gallery_plans import MODELS, ROOT, plan, pose
 
-PRINTED = [m for m in MODELS if plan(m)[1].process.name in ("fdm", "sla")]
+PRINTED = [m for m in MODELS
+           if load_spec(ROOT / "models" / f"{m}.yaml").fabrication.process in ("fdm", "sla")]
 
 
 @pytest.fixture(scope="module")
@@ -175,3 +176,32 @@ def test_sdm_lists_its_support_material_per_layer(supported):
     assert bp["supports"]["layers"] == layers and bp["supports"]["kind"] == "sacrificial"
     schema = json.loads((ROOT / "docs" / "build_plan.schema.json").read_text())
     assert schema_errors(bp, schema) == []
+
+
+def test_layer_tie_break_takes_the_least_support_without_more_layers():
+    from pipeline.layers import assign_layers
+
+    links, conf = ["a", "b", "c"], [frozenset(("a", "b")), frozenset(("b", "c"))]
+    first = assign_layers(links, conf)
+    assert first == {"a": 1, "b": 0, "c": 1}  # the most constrained link first, at the bottom
+    # a score that prefers b on top: same number of layers, the lowest score wins
+    best = assign_layers(links, conf, score=lambda lay: lay["a"] + lay["c"] - lay["b"])
+    assert best == {"a": 0, "b": 1, "c": 0}
+    assert max(best.values()) == max(first.values())
+
+
+def test_fourbar_layers_have_the_least_support_among_the_candidates():
+    from pipeline.checks import swept_columns, swept_conflicts
+    from pipeline.layers import assign_layers, max_layers_for_height, static_conflicts
+    from pipeline.supports import support_score
+
+    mech, fab, positions, layers, lk = pose("fourbar")
+    score = support_score(mech, positions, fab)
+    conf = static_conflicts(mech, positions, fab) | swept_conflicts(mech, positions, fab, linkage=lk)
+    cols = swept_columns(mech, positions, fab, linkage=lk)
+    links = ["ground", "crank", "coupler", "rocker"]
+    seen = []
+    assign_layers(links, conf, None, max_layers_for_height(fab), columns=cols,
+                  score=lambda lay: seen.append(dict(lay)) or 0.0)
+    assert len(seen) > 1 and layers in seen
+    assert score(layers) == min(score(c) for c in seen)
