@@ -132,6 +132,23 @@ def is_support(part: Any) -> bool:
     return _get(part, "kind") == "support"
 
 
+def support_volume(part: Any) -> float:
+    """Volume (mm^3) of a part; for the support rectangles (hulls of four equal discs at the corners
+    of a rectangle) in closed form, ``(w h - (4 - pi) r^2) * height``."""
+    total = 0.0
+    for q in part.prisms:
+        c = getattr(q.profile, "centers", None)
+        r = getattr(q.profile, "radii", None)
+        if c is None or len(c) != 4 or q.holes or np.ptp(r) > 0:
+            return part.volume()
+        w = float(np.hypot(*(c[1] - c[0]))) + 2 * r[0]
+        h = float(np.hypot(*(c[3] - c[0]))) + 2 * r[0]
+        if abs(float((c[1] - c[0]) @ (c[3] - c[0]))) > 1e-9 * max(w, h) ** 2:
+            return part.volume()
+        total += (w * h - (4 - math.pi) * float(r[0]) ** 2) * (q.z1 - q.z0)
+    return total
+
+
 # ---------------------------------------------------------------------------------------- polygons
 def _cs():
     import manifold3d as m3
@@ -333,7 +350,7 @@ class Analysis:
     eps: float
 
     def to_json(self) -> dict:
-        vol = sum(p.volume() for p in self.supports)
+        vol = sum(support_volume(p) for p in self.supports)
         return {
             "process": self.rules.process, "kind": self.rules.kind,
             "contact_layers": self.rules.contact_layers, "contact_gap": self.rules.contact_gap,
@@ -348,7 +365,7 @@ class Analysis:
             "max_reach": _finite(max([f.reach for f in self.faces if f.residual > 0] + [0.0])),
             "ok": all(f.ok for f in self.faces),
             "remove_after_printing": [
-                {"part": p.name, "holds": self.holds[p.name], "volume": round(p.volume(), 6),
+                {"part": p.name, "holds": self.holds[p.name], "volume": round(support_volume(p), 6),
                  "z": list(p.z_span)} for p in self.supports],
             "faces": [f.to_json() for f in self.faces],
         }
@@ -534,9 +551,10 @@ def add_supports(asm: Any, process: Any = None, eps: float = 0.01) -> Any:
     out = dataclasses.replace(asm, parts=parts)
     out.supports = {"contact_gap": an.rules.contact_gap}  # read by the verification below
     ver = analyse(out, process, eps, design=False).to_json()
-    ver["remove_after_printing"] = an.to_json()["remove_after_printing"]
-    ver["support_volume"] = round(sum(p.volume() for p in an.supports), 6)
-    ver["unsupported_area_before_supports"] = an.to_json()["unsupported_area"]
+    first = an.to_json()
+    ver["remove_after_printing"] = first["remove_after_printing"]
+    ver["support_volume"] = first["support_volume"]
+    ver["unsupported_area_before_supports"] = first["unsupported_area"]
     out.supports = ver
     return out
 
@@ -569,7 +587,7 @@ def support_check(asm: Any, process: Any = None) -> dict | None:
         return None
     ver = analyse(asm, process, float(info.get("eps", 0.01)), design=False).to_json()
     ver["remove_after_printing"] = info.get("remove_after_printing", [])
-    ver["support_volume"] = round(sum(p.volume() for p in asm.parts if is_support(p)), 6)
+    ver["support_volume"] = round(sum(support_volume(p) for p in asm.parts if is_support(p)), 6)
     ver["unsupported_area_before_supports"] = info.get("unsupported_area_before_supports")
     return ver
 

@@ -92,10 +92,10 @@ def test_supports_keep_their_clearance(supported, name):
 
 def test_static_check_catches_a_support_touching_a_joint():
     asm = add_supports(plan("fourbar")[2])
-    s = next(p for p in asm.parts if is_support(p))
+    s = next(p for p in asm.parts if is_support(p) and p.z_span[0] == 0.0)  # from the bed
     q = s.prisms[0]
-    # grow one support rectangle into everything around it
-    fat = dataclasses.replace(q, profile=type(q.profile)(q.profile.centers, q.profile.radii + 6.0))
+    # grow one support rectangle into everything around it (the parts on the bed, their joints)
+    fat = dataclasses.replace(q, profile=type(q.profile)(q.profile.centers, q.profile.radii + 40.0))
     bad = dataclasses.replace(asm, parts=[dataclasses.replace(p, prisms=(fat,) + p.prisms[1:])
                                           if p is s else p for p in asm.parts])
     st = static_check(bad)
