@@ -56,7 +56,7 @@ def assign_layers(
     ``fixed`` layers are honoured (raises FabricationError when two fixed links conflict or no
     colouring extends them); ``max_layers`` bounds k (FabricationError when it cannot be met).
     Ties keep the order of ``links`` (pass the ground link first to put it on the bed); with
-    ``score`` (e.g. the support area of the colouring, :func:`pipeline.supports.support_area`), the
+    ``score`` (e.g. the support the colouring needs, :func:`pipeline.supports.support_score`), the
     lowest-scoring of the first ``candidates`` minimal colourings in search order is taken (ties:
     the first), so the choice costs nothing in the number of layers.
     """
@@ -205,7 +205,7 @@ def plan_layers(
 ) -> dict[str, int]:
     """Layers for this pose: static conflicts (plus ``extra_conflicts``, e.g. motion-aware ones),
     pin/cap columns, fixed layers from ``fab.layers``, height limit of the process; among the
-    minimal colourings the one with the least unsupported area."""
+    minimal colourings the one needing the least support (:func:`pipeline.supports.support_score`)."""
     from .supports import support_score
 
     conflicts = static_conflicts(mech, positions, fab) | set(extra_conflicts)

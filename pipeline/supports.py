@@ -560,9 +560,10 @@ def add_supports(asm: Any, process: Any = None, eps: float = 0.01) -> Any:
 
 
 def support_score(mech: Any, positions: Any, fab: Any):
-    """For the layer assignment's tie-break (``layers.assign_layers(score=...)``): layers -> the area
-    (mm^2) of bottom faces with nothing under them, or None when the process needs no designed
-    supports."""
+    """For the layer assignment's tie-break (``layers.assign_layers(score=...)``): layers -> the
+    support the plan needs, as the volume (mm^3) between every bottom face with nothing under it and
+    what lies below (its area times the drop; a support fills about that), or None when the process
+    needs no designed supports."""
     from .errors import FabricationError
     from .parts import plan_parts
 
@@ -574,7 +575,10 @@ def support_score(mech: Any, positions: Any, fab: Any):
             asm = plan_parts(mech, positions, layers, fab)
         except FabricationError:
             return math.inf
-        return sum(f.unsupported for f in analyse(asm, fab.process, design=False, reach=False).faces)
+        an = analyse(asm, fab.process, design=False, reach=False)
+        lim = an.rules.clearance_layers
+        return sum(fl["area"] * (f.z - fl["z"]) for f in an.faces for fl in f.floors
+                   if fl["empty_layers"] > lim)
 
     return score
 

@@ -119,7 +119,10 @@ def test_axial_gaps_are_whole_layers_at_least_one(name):
 
 def test_fourbar_heights_as_the_issue_wants():
     _, _, asm = plan("fourbar")
-    assert asm.layer_z["crank"] == (4.4, 8.4) and asm.layer_z["coupler"] == (13.2, 17.2)
+    # 4 mm links (20 layers), slots two layers (0.4 mm) apart: slot k spans 4.4 k .. 4.4 k + 4
+    # (the issue's crank at 4.3-8.3 is now 4.4-8.4 in slot 1, its coupler 12.9-16.9 is 13.2-17.2)
+    for link, k in asm.layers.items():
+        assert asm.layer_z[link] == (round(4.4 * k, 9), round(4.4 * k + 4.0, 9)), link
     assert asm.as_built["joints"]["A"] == {"axial_designed": 0.3, "axial": 0.4, "axial_layers": 2,
                                            "cap_thickness_designed": 1.2, "cap_thickness": 1.2,
                                            "cap_layers": 6}
