@@ -40,6 +40,11 @@ What is certified, and how (millimetres, radians internally, degrees in JSON):
 * Several inputs (a five-bar): the spec's ``motion.input`` is swept, the other inputs are held at
   the build pose (the certificate covers that path, not the whole 2D workspace).  Mobility 0:
   nothing moves, the static check is the whole proof.
+* **Layers and supports**: ``static.as_sliced`` gives each designed axial gap as a slicer's layers
+  produce it (:func:`pipeline.layergrid.as_sliced_gaps`); ``supports`` verifies that no bottom face
+  is left over air beyond the process's limits with the plan's supports in place
+  (:func:`pipeline.supports.support_check`). Supports (parts of kind ``support``) move with no link:
+  they are not swept; in the pose they keep the contact gap axially and the clearance in plan.
 * **Mesh check** (:func:`mesh_check`): independent confirmation with manifold3d volumes: the
   intersection volume of every pair (boolean ``^``) is zero within ``chord_error * area`` (designed
   contacts) or 1e-6 mm^3 (others), and ``min_gap >= required - 2 chord_error`` for every
@@ -1066,6 +1071,8 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     fails = [f"{p['a']}-{p['b']}" for p in out["static"]["failures"]]
     if sw is not None:
         fails += [f"{p['a']}-{p['b']} (swept)" for p in sw.failures]
+    fails += [f"{g['a']}-{g['b']} (as sliced)" for g in out["static"]["as_sliced"] if not g["ok"]]
+    fails += [f"{f['part']} (over air)" for f in (out["supports"] or {}).get("faces", []) if not f["ok"]]
     out["offending_pairs"] = sorted(set(fails))
     return out
 
