@@ -112,6 +112,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     from .layers import same_layer_pairs
     from .optimizer import optimize
     from .parts import plan_parts
+    from .supports import add_supports
 
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
@@ -133,6 +134,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     fabrication.validate(mech, fab, layers)
     pose["layers"] = layers
     asm = steps.run("plan", plan_parts, mech, positions, layers, fab)
+    asm = steps.run("supports", add_supports, asm, fab.process)
 
     from .cad import build_solids, tessellate
     from .export import write_all
@@ -157,7 +159,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     slot.commit(rejected=not (ok or allow_interference))
     out = Path(slot.shown)
     final = out if ok or allow_interference else out.with_name(out.name + ".rejected")
-    text = _summary(mech, pose, result, final, manifest)
+    text = _summary(mech, pose, result, final, manifest, asm)
     if not (ok or allow_interference):
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
@@ -198,7 +200,7 @@ def _slice_summary(res) -> str:
     return summary_line(res)
 
 
-def _summary(mech, pose, checks, out: Path, manifest) -> str:
+def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     o = pose["objective"]
     st = (checks.get("static") or {}).get("worst") or {}
     sw = (checks.get("swept") or {}).get("worst") or {}
@@ -223,6 +225,11 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         f"  {_slice_summary(checks.get('slice'))}",
         f"  files: {', '.join(top)}",
     ]
+    from .supports import support_summary
+
+    line = support_summary(asm) if asm is not None else None
+    if line:
+        lines.insert(3, f"  {line}")
     if (out / "report.html").exists():
         lines.append(f"  report: {out / 'report.html'}")
     return "\n".join(lines)

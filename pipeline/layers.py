@@ -12,11 +12,14 @@ A link that comes within clearance of the column in plan must not lie in that la
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ._access import spec_file as _file, joint_links as _joint_links
 from .errors import FabricationError
 from .parts import Disc, link_outlines, profile_distance
+
+MAX_CANDIDATES = 12
+"""Minimal colourings scored when a score is given (the search stops after this many)."""
 
 __all__ = [
     "Column",
@@ -46,12 +49,17 @@ def assign_layers(
     max_layers: int | None = None,
     columns: Iterable[Column] = (),
     file: str = "<spec>",
+    score: Callable[[dict[str, int]], float] | None = None,
+    candidates: int = MAX_CANDIDATES,
 ) -> dict[str, int]:
     """Minimum colouring of the conflict graph (layers 0..k-1, k minimal), exact by backtracking.
 
     ``fixed`` layers are honoured (raises FabricationError when two fixed links conflict or no
     colouring extends them); ``max_layers`` bounds k (FabricationError when it cannot be met).
-    Ties keep the order of ``links`` (pass the ground link first to put it on the bed).
+    Ties keep the order of ``links`` (pass the ground link first to put it on the bed); with
+    ``score`` (e.g. the support the colouring needs, :func:`pipeline.supports.support_score`), the
+    lowest-scoring of the first ``candidates`` minimal colourings in search order is taken (ties:
+    the first), so the choice costs nothing in the number of layers.
     """
     links = list(links)
     fixed = dict(fixed or {})
@@ -98,12 +106,17 @@ def assign_layers(
     for k in range(k_lo, max(k_lo, k_hi) + 1):
         lay = dict(fixed)
 
+        found: list[dict[str, int]] = []
+        want = max(1, candidates) if score is not None else 1
+
         def rec(i: int, top: int) -> bool:
             if i == len(free):
-                return True
+                found.append({l: lay[l] for l in links})
+                return len(found) >= want
             l = free[i]
             taken = {lay[m] for m in adj[l] if m in lay}
-            for c in range(k if cols else min(k, top + 2)):
+            # colours are interchangeable only without columns and score (stack order matters)
+            for c in range(k if cols or score is not None else min(k, top + 2)):
                 if c in taken:
                     continue
                 lay[l] = c
@@ -112,8 +125,12 @@ def assign_layers(
                 del lay[l]
             return False
 
-        if rec(0, max(fixed.values(), default=-1)):
-            return {l: lay[l] for l in links}
+        rec(0, max(fixed.values(), default=-1))
+        if found:
+            if score is None or len(found) == 1:
+                return found[0]
+            vals = [score(f) for f in found]
+            return found[min(range(len(found)), key=lambda n: (vals[n], n))]
         if max_layers is not None and k >= max_layers:
             break
     what = "the fixed layers" if fixed else "the conflicts"
@@ -144,7 +161,10 @@ def static_conflicts(mech: Any, positions: Mapping[str, Sequence[float]], fab: A
 def column_constraints(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any) -> list[Column]:
     """Per joint: the links not at the joint that come within clearance of its pin/cap disc."""
     outl = link_outlines(mech, positions, fab)
-    tmin = min(l.params.thickness for l in fab.links.values())
+    g, wall = fab.layer_grid, fab.process.min_wall
+    # as built (whole layers): the thinnest link above the bed, the gap between slots
+    tmin = min(g.span(1, g.material_layers(l.params.thickness, 1, wall)) for l in fab.links.values())
+    slot_gap = g.span(1, g.gap_layers(fab.axial_gap))
     cols = []
     for j, ls in _joint_links(mech).items():
         if len(ls) < 2:
@@ -159,9 +179,10 @@ def column_constraints(mech: Any, positions: Mapping[str, Sequence[float]], fab:
         )
         # layers above the topmost link whose z range the cap can reach: layer T+m starts at
         # least m gaps and m-1 thinnest links above the top of the joint's links
-        reach = ac + f.cap_thickness if getattr(f, "head", True) else 0.0
+        reach = (g.span(1, g.gap_layers(ac)) + g.span(1, g.material_layers(f.cap_thickness, 1, wall))
+                 if getattr(f, "head", True) else 0.0)
         above, m = 0, 1
-        while m * fab.axial_gap + (m - 1) * tmin < reach - 1e-12 and m < 64:
+        while m * slot_gap + (m - 1) * tmin < reach - 1e-12 and m < 64:
             above, m = m, m + 1
         cols.append(Column(j, frozenset(ls), blockers, above))
     return cols
@@ -184,7 +205,10 @@ def plan_layers(
     extra_conflicts: Iterable[frozenset] = (),
 ) -> dict[str, int]:
     """Layers for this pose: static conflicts (plus ``extra_conflicts``, e.g. motion-aware ones),
-    pin/cap columns, fixed layers from ``fab.layers``, height limit of the process."""
+    pin/cap columns, fixed layers from ``fab.layers``, height limit of the process; among the
+    minimal colourings the one needing the least support (:func:`pipeline.supports.support_score`)."""
+    from .supports import support_score
+
     conflicts = static_conflicts(mech, positions, fab) | set(extra_conflicts)
     fixed = fab.layers if isinstance(fab.layers, dict) else None
     links = list(mech.links)
@@ -195,6 +219,7 @@ def plan_layers(
     return assign_layers(
         links, conflicts, fixed, max_layers_for_height(fab),
         columns=column_constraints(mech, positions, fab), file=_file(mech),
+        score=support_score(mech, positions, fab),
     )
 
 

@@ -15,6 +15,11 @@ of each check, in the order a build runs them:
   :func:`motion_aware_layers`): the layer conflicts of the whole motion, before the plan exists.
 * :mod:`.mesh` (:func:`mesh_check`, :func:`plan_meshes`): independent confirmation on meshes with
   manifold3d volumes and gaps.
+* **Layers and supports**: ``static.as_sliced`` gives each designed axial gap as a slicer's layers
+  produce it (:func:`pipeline.layergrid.as_sliced_gaps`); ``supports`` verifies that no bottom face
+  is left over air beyond the process's limits with the plan's supports in place
+  (:func:`pipeline.supports.support_check`). Supports (parts of kind ``support``) move with no link:
+  they are not swept; in the pose they keep the contact gap axially and the clearance in plan.
 * :mod:`.run` (:func:`check_assembly`, :func:`write_checks`): all of them into ``checks.json``, from a
   plan. Re-checking a built output directory (and verifying its deliverables) is
   :func:`pipeline.verify.run_checks`.

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import clearance as cl
+from .. import supports as sup
 
 __all__ = ["TOL", "Body", "bodies_of"]
 
@@ -71,6 +72,12 @@ def bodies_of(asm: Any) -> list[Body]:
     return out
 
 
+def moving_bodies(asm: Any) -> list[Body]:
+    """The bodies that move with the links: every part but the supports (removed after printing)."""
+    support = {p.name for p in asm.parts if sup.is_support(p)}
+    return [b for b in bodies_of(asm) if b.part not in support]
+
+
 @dataclass
 class _Rules:
     """Required gaps: designed pairs, contacts, process clearance (see module docstring)."""
@@ -81,6 +88,7 @@ class _Rules:
     axial: float
     floor_radial: float = 0.0  # the process minimum: no designed gap may be below it
     floor_axial: float = 0.0
+    asm: Any = None  # for the support parts' requirements (pipeline.supports)
 
     @classmethod
     def of(cls, asm: Any, clearance: float | None = None, axial: float | None = None) -> "_Rules":
@@ -100,7 +108,7 @@ class _Rules:
                 fr, fa = float(proc.radial_clearance_min), float(proc.axial_clearance_min)
         except Exception:  # noqa: BLE001 - no process data: designed values only
             pass
-        return cls(designed, contacts, max(clr, fr), max(ax, fa), fr, fa)
+        return cls(designed, contacts, max(clr, fr), max(ax, fa), fr, fa, asm)
 
     def kind(self, a: str, b: str) -> str:
         k = frozenset((a, b))
@@ -111,6 +119,9 @@ class _Rules:
         k = frozenset((a.part, b.part))
         if k in self.contacts:
             return 0.0, "contact"
+        s = sup.support_requirement(self.asm, a.part, b.part, zsep) if self.asm is not None else None
+        if s is not None:  # a support: removed after printing, kept apart by the contact gap
+            return s
         pairs = self.designed.get(k, [])
         if zsep:
             ax = [float(c.axial) for c in pairs if c.axial is not None]

@@ -117,5 +117,8 @@ def motion_aware_layers(mech: Any, positions: Mapping[str, Sequence[float]], fab
         links.insert(0, g)
     fixed = fab.layers if isinstance(fab.layers, dict) else None
     file = str(mech.source)
-    return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file)
+    from .. import supports as sup
+
+    return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file,
+                         score=sup.support_score(mech, positions, fab))  # least support on ties
 

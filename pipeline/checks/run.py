@@ -13,6 +13,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .. import jsonio
+from .. import supports as sup
+from ..layergrid import as_sliced_gaps
 from ..errors import CheckError, PipelineError
 from .bodies import _Rules
 from .circuits import CircuitResult, circuit_check
@@ -42,20 +44,27 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     except CheckError as e:
         sw, sw_js = None, {"verdict": "fail", "error": str(e)}
     out = {"units": "mm", "angles": "deg", "static": st.to_json(), "circuit": circ_js, "swept": sw_js}
+    out["static"]["as_sliced"] = as_sliced_gaps(asm)  # axial gaps as the slicer's layers give them
+    out["supports"] = sup.support_check(asm)  # nothing over air, with the plan's supports
     ok = st.verdict and circ is not None and circ.ok and sw is not None and sw.verdict
+    ok = ok and all(g["ok"] for g in out["static"]["as_sliced"])
+    ok = ok and (out["supports"] is None or out["supports"]["ok"])
     if meshes is not None:
         rules = _Rules.of(asm)
         req = {"default": min(rules.clearance, rules.axial)}
         for key, cs in rules.designed.items():
             req[key] = min(min(float(c.radial), float(c.axial or c.radial))
                            for c in cs)
-        ms = mesh_check(meshes, float(asm.chord_error), req, asm.contacts)
+        req.update(sup.support_mesh_requirements(asm))
+        ms = mesh_check(meshes, float(asm.chord_error), req, list(asm.contacts) + sup.support_contacts(asm))
         out["mesh"] = ms.to_json()
         ok = ok and ms.verdict
     out["verdict"] = "pass" if ok else "fail"
     fails = [f"{p['a']}-{p['b']}" for p in out["static"]["failures"]]
     if sw is not None:
         fails += [f"{p['a']}-{p['b']} (swept)" for p in sw.failures]
+    fails += [f"{g['a']}-{g['b']} (as sliced)" for g in out["static"]["as_sliced"] if not g["ok"]]
+    fails += [f"{f['part']} (over air)" for f in (out["supports"] or {}).get("faces", []) if not f["ok"]]
     out["offending_pairs"] = sorted(set(fails))
     return out
 

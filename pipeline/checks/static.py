@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .. import clearance as cl
+from .. import supports as sup
 from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, worst_gap
 
 __all__ = ["PairCheck", "StaticResult", "static_check"]
@@ -77,9 +78,12 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
     for b in bodies:
         by_part.setdefault(b.part, []).append(b)
     names = list(by_part)
+    support = {p.name for p in asm.parts if sup.is_support(p)}
     out = []
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
+            if names[i] in support and names[j] in support:
+                continue  # supports may touch each other: all of them are removed
             best = None
             measured: dict = {}
             for a in by_part[names[i]]:
@@ -95,7 +99,9 @@ def static_check(asm: Any, *, clearance: float | None = None, axial: float | Non
                     if comp == "radial" and not zsep and in_hole:
                         measured["radial"] = min(measured.get("radial", math.inf), g)
                     m = g - req
-                    if best is None or m < best[0]:
+                    # the smallest margin; on a tie (radial and axial both exactly as designed)
+                    # the smaller gap, so min_gap is the pair's closest approach
+                    if best is None or m < best[0] - tol or (m <= best[0] + tol and g < best[1]):
                         best = (m, g, req, comp, (a.index, b.index))
             m, g, req, comp, idx = best
             inter = g < -tol

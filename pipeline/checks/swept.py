@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import clearance as cl
 from ..errors import CheckError
-from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, worst_gap
+from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, moving_bodies, worst_gap
 from .circuits import motion_range
 from .kinematic import _Kin, _Mover, _movers, _place
 
@@ -278,7 +278,7 @@ def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
         return SweptResult((0.0, 0.0), False, "no motion (mobility 0)", [], [], [], True, None, 0, 0,
                            (0.0, 0.0), [], time.perf_counter() - t0, 0)
     rules = _Rules.of(asm, clearance, axial)
-    bodies_bed = bodies_of(asm)
+    bodies_bed = moving_bodies(asm)
     kin, rngd, pairs, constant, sw, out = _sweep_bodies(
         mech, linkage, asm.joints, bodies_bed, rules, None, branches, motion, n0, min_step, tol=tol)
     scale = _scale(bodies_bed)
@@ -346,7 +346,7 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
     L = Linkage.from_mechanism(mech)
     if L.n_inputs != 1:
         return None
-    bodies_bed = bodies_of(asm)
+    bodies_bed = moving_bodies(asm)
     rules = _Rules.of(asm)
     kin = _Kin(L, asm.joints)
     scale = _scale(bodies_bed)

@@ -94,8 +94,12 @@ def slice_settings(asm: Any, templates_dirs: Iterable[Path] = ()) -> SliceSettin
             raise FabricationError(file, f"processes.{asm.process}.{key}", f"must be a number > 0 (got {v!r})")
         return float(v)
 
-    layer = float(asm.layer_height) if getattr(asm, "layer_height", None) else num("layer_height")
-    first = num("first_layer_height", layer)
+    grid = getattr(asm, "grid", None)  # the layer grid every face of the plan lies on
+    if grid is not None:
+        layer, first = grid.layer_height, grid.first_layer_height
+    else:
+        layer = float(asm.layer_height) if getattr(asm, "layer_height", None) else num("layer_height")
+        first = num("first_layer_height", layer)
     width = num("extrusion_width")
     perimeters = max(1, math.ceil(num("min_wall") / width - 1e-9)) if width else 1
     gaps = [c.radial for c in asm.clearance_pairs if c.radial > 0] + ([asm.clearance] if asm.clearance > 0 else [])
