@@ -130,18 +130,21 @@ def test_fourbar_heights_as_the_issue_wants():
 
 def test_as_sliced_gaps_catch_an_off_grid_plan():
     _, _, asm = plan("fourbar")
+    # a link stacked two layers (0.4 mm) above the pin owner, moved down by 0.1 mm (the old 4.3-8.3
+    # heights): the slicer fuses one layer of its gap
+    pair = next(s for s in as_sliced_gaps(asm)
+                if any(f["lower"] == s["a"] and f["as_built"] == 0.4 for f in s["faces"]))
     js = asm.to_json()
-    # move the crank down by 0.1 mm (the old 4.3-8.3 heights): the slicer fuses one layer of its gap
     for p in js["parts"]:
-        if p["name"] == "crank":
+        if p["name"] == pair["b"]:
             for q in p["prisms"]:
                 q["z0"] = round(q["z0"] - 0.1, 9)
                 q["z1"] = round(q["z1"] - 0.1, 9)
     bad = Assembly.from_json(js)
     got = {(s["a"], s["b"]): s for s in as_sliced_gaps(bad)}
-    s = got[("ground", "crank")]
+    s = got[(pair["a"], pair["b"])]
     assert not s["ok"]
-    under = next(f for f in s["faces"] if f["lower"] == "ground")
+    under = next(f for f in s["faces"] if f["lower"] == pair["a"])
     assert under["as_built"] == pytest.approx(0.3) and under["gap"] == pytest.approx(0.2)
 
 

@@ -106,21 +106,22 @@ def test_static_check_catches_a_support_touching_a_joint():
 def test_a_link_forced_to_float_is_detected_and_supported():
     _, fab, asm = plan("fourbar")
     g = fab.layer_grid
-    # the whole stack lifted by 10 layers: the ground floats too
+    bottom = next(l for l, k in asm.layers.items() if k == 0)  # the link on the bed
+    # the whole stack lifted by 10 layers: the link on the bed floats too
     js = asm.to_json()
     for p in js["parts"]:
         for q in p["prisms"]:
             q["z0"], q["z1"] = g.z(g.index(q["z0"]) + 10), g.z(g.index(q["z1"]) + 10)
     floating = Assembly.from_json(js)
     an = analyse(floating, fab.process, design=False)
-    ground = next(f for f in an.faces if f.part == "ground" and f.prism == 0)
-    assert ground.supported == 0 and ground.unsupported == pytest.approx(ground.area)
+    face = next(f for f in an.faces if f.part == bottom and f.prism == 0)
+    assert face.supported == 0 and face.unsupported == pytest.approx(face.area)
     assert not an.to_json()["ok"]
     fixed = add_supports(floating, fab.process)
     held = {r["holds"] for r in fixed.supports["remove_after_printing"]}
-    assert "ground" in held and fixed.supports["ok"]
-    gs = [p for p in fixed.parts if is_support(p) and p.name.startswith("support_ground_")]
-    # from the bed up to one empty layer (the contact gap) below the ground's bottom at z(10)
+    assert bottom in held and fixed.supports["ok"]
+    gs = [p for p in fixed.parts if is_support(p) and p.name.startswith(f"support_{bottom}_")]
+    # from the bed up to one empty layer (the contact gap) below the link's bottom at z(10)
     assert gs and all(p.z_span == (0.0, g.z(9)) for p in gs)
     # the same plan with its supports removed (but its record kept) fails the checks
     stripped = dataclasses.replace(fixed, parts=[p for p in fixed.parts if not is_support(p)])
