@@ -560,7 +560,7 @@ def test_build_writes_every_output(fourbar_build):
               "checks.json", "report.html", "report.md", "build_plan.json"):
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     links = set(yaml.safe_load(FOURBAR_TEXT)["links"])
-    assert {p.stem for p in (out / "parts").glob("*.stl")} == links
+    assert {p.stem for p in (out / "parts").glob("*.stl")} == links | _supports(out)
 
 
 def test_pose_json_is_the_optimize_contract(fourbar_build):
@@ -687,8 +687,14 @@ def test_step_reimports_with_the_link_names(fourbar_build):
                        timeout=120)
     assert p.returncode == 0, p.stderr
     got = json.loads(p.stdout)
-    assert sorted(n for n, _ in got) == sorted(yaml.safe_load(FOURBAR_TEXT)["links"])
+    assert sorted(n for n, _ in got) == sorted(list(yaml.safe_load(FOURBAR_TEXT)["links"]) + list(_supports(out)))
     assert all(k == 1 for _, k in got)
+
+
+def _supports(out: Path) -> set:
+    """The designed supports of a build (parts of kind support, in every export)."""
+    plan = json.loads((out / "plan.json").read_text())
+    return {p["name"] for p in plan["parts"] if p["kind"] == "support"}
 
 
 def _read_3mf(path: Path) -> dict:
@@ -721,7 +727,7 @@ def test_3mf_objects_named_and_on_the_plate(fourbar_build):
     bed) inside the bed."""
     out, _ = fourbar_build
     objs = _read_3mf(out / "fourbar.3mf")
-    assert set(objs) == set(yaml.safe_load(FOURBAR_TEXT)["links"])
+    assert set(objs) == set(yaml.safe_load(FOURBAR_TEXT)["links"]) | _supports(out)
     allv = np.concatenate([v for v, _ in objs.values()])
     assert allv[:, 2].min() == pytest.approx(0.0, abs=1e-6)
     assert allv[:, :2].min() >= 0 and allv[:, 0].max() <= 200 and allv[:, 1].max() <= 200
@@ -733,7 +739,7 @@ def test_3mf_objects_named_and_on_the_plate(fourbar_build):
         assert len(fwd) == len(e), name
         assert all((b_, a_) in fwd for a_, b_ in fwd), name
         # the part sits where the pose puts its joints: each of its joints lies inside its xy extent
-        for j in pose["links"][name]["joints"]:
+        for j in (pose["links"][name]["joints"] if name in pose["links"] else ()):
             x, y = pose["joints"][j]
             assert v[:, 0].min() < x < v[:, 0].max() and v[:, 1].min() < y < v[:, 1].max(), (name, j)
 
@@ -743,8 +749,8 @@ def test_checks_json_records_pairs_range_resolution_and_verdict(fourbar_build):
     resolution, and the verdict."""
     out, _ = fourbar_build
     ck = json.loads((out / "checks.json").read_text())
-    n = len(yaml.safe_load(FOURBAR_TEXT)["links"])
-    assert ck["static"]["pairs_checked"] == n * (n - 1) // 2
+    n, s = len(yaml.safe_load(FOURBAR_TEXT)["links"]), len(_supports(out))
+    assert ck["static"]["pairs_checked"] == n * (n - 1) // 2 + n * s  # supports touch each other
     assert all("min_gap" in q for q in ck["static"]["pairs"])
     assert ck["swept"]["range_deg"] == [0.0, 360.0]  # the spec's motion range
     assert ck["swept"]["resolution_deg"]

@@ -177,7 +177,8 @@ def test_spec_overrides_the_layer_heights(tmp_path):
     asm = plan_parts(mech, positions, layers, fab)
     for part, z in _faces(asm):
         assert fab.layer_grid.index(z, tol=0.0) is not None, (part, z)
-    assert asm.layer_z["ground"] == (0.0, 4.1)  # 0.2 + 13 x 0.3 is the nearest to 4 mm
+    bottom = next(l for l, k in layers.items() if k == 0)
+    assert asm.layer_z[bottom] == (0.0, 4.1)  # 0.2 + 13 x 0.3 is the nearest to 4 mm
     assert all(c.axial == pytest.approx(0.3) for c in asm.clearance_pairs)  # 0.3 is one layer
     # the first layer defaults to the layer height given
     mech = load_spec(_spec(tmp_path, "  layer_height: 0.1\n"))
