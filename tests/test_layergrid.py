@@ -130,18 +130,21 @@ def test_fourbar_heights_as_the_issue_wants():
 
 def test_as_sliced_gaps_catch_an_off_grid_plan():
     _, _, asm = plan("fourbar")
+    # a link stacked two layers (0.4 mm) above the pin owner, moved down by 0.1 mm (the old 4.3-8.3
+    # heights): the slicer fuses one layer of its gap
+    pair = next(s for s in as_sliced_gaps(asm)
+                if any(f["lower"] == s["a"] and f["as_built"] == 0.4 for f in s["faces"]))
     js = asm.to_json()
-    # move the crank down by 0.1 mm (the old 4.3-8.3 heights): the slicer fuses one layer of its gap
     for p in js["parts"]:
-        if p["name"] == "crank":
+        if p["name"] == pair["b"]:
             for q in p["prisms"]:
                 q["z0"] = round(q["z0"] - 0.1, 9)
                 q["z1"] = round(q["z1"] - 0.1, 9)
     bad = Assembly.from_json(js)
     got = {(s["a"], s["b"]): s for s in as_sliced_gaps(bad)}
-    s = got[("ground", "crank")]
+    s = got[(pair["a"], pair["b"])]
     assert not s["ok"]
-    under = next(f for f in s["faces"] if f["lower"] == "ground")
+    under = next(f for f in s["faces"] if f["lower"] == pair["a"])
     assert under["as_built"] == pytest.approx(0.3) and under["gap"] == pytest.approx(0.2)
 
 
@@ -174,7 +177,8 @@ def test_spec_overrides_the_layer_heights(tmp_path):
     asm = plan_parts(mech, positions, layers, fab)
     for part, z in _faces(asm):
         assert fab.layer_grid.index(z, tol=0.0) is not None, (part, z)
-    assert asm.layer_z["ground"] == (0.0, 4.1)  # 0.2 + 13 x 0.3 is the nearest to 4 mm
+    bottom = next(l for l, k in layers.items() if k == 0)
+    assert asm.layer_z[bottom] == (0.0, 4.1)  # 0.2 + 13 x 0.3 is the nearest to 4 mm
     assert all(c.axial == pytest.approx(0.3) for c in asm.clearance_pairs)  # 0.3 is one layer
     # the first layer defaults to the layer height given
     mech = load_spec(_spec(tmp_path, "  layer_height: 0.1\n"))
