@@ -156,14 +156,16 @@ def as_sliced_gap(grid: LayerGrid, lower: tuple[float, float], upper: tuple[floa
 
 
 def plan_grid(asm: Any) -> LayerGrid:
-    """The grid a plan was made on (``asm.layer_grid``), else its process's (an old plan)."""
+    """The grid a plan was made on (``asm.layer_grid``; a plan without one is refused, not guessed)."""
     g = _get(asm, "layer_grid")
     if g:
         return LayerGrid(g["layer_height"], g["first_layer_height"])
-    from .fabrication import load_processes
+    h = _get(asm, "layer_height")
+    if h:  # a plan that records its layer height only
+        return LayerGrid(h, h)
+    from .errors import PipelineError
 
-    p = load_processes()[_get(asm, "process", "fdm")]
-    return LayerGrid(p.layer_height, p.first_layer_height or p.layer_height)
+    raise PipelineError("the plan records no layer grid (made by an older version of the pipeline): rebuild it", asm)
 
 
 def as_sliced_gaps(asm: Any, grid: LayerGrid | None = None, tol: float = 1e-9) -> list[dict]:
