@@ -1,4 +1,4 @@
-"""Command line: ``pipeline build | optimize | check | report | list | schema``.
+"""Command line: ``pipeline build | optimize | check | report | list | schema | sweep``.
 
 Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback).
 """
@@ -52,6 +52,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--models", type=Path, default=Path("models"))
 
     sub.add_parser("schema", help="print the spec's JSON Schema", epilog=EXIT_CODES)
+
+    p = sub.add_parser("sweep", help="every variant of a sweep file: results.parquet/.csv and sweep.html",
+                       epilog=EXIT_CODES)
+    p.add_argument("sweep", type=Path, help="sweep file (models/sweeps/NAME.yaml)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default out/sweeps/<name>/)")
+    p.add_argument("--resume", action="store_true", help="continue a stopped sweep: run only the variants not recorded")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default every core; 1 runs in this process)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (tcp://host:8786)")
+    where.add_argument("--cluster", choices=["local"], help="start a Dask LocalCluster (of --workers processes)")
+    p.add_argument("--build", type=int, default=0, metavar="K", help="fully build the best K variants into DIR/builds/")
+    p.add_argument("--by", default=None, metavar="COLUMN", help="the column that ranks the best (default the sweep file's, objective)")
     return ap
 
 
@@ -147,8 +159,25 @@ def cmd_schema(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import load_sweep, make_backend, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    if args.build < 0:
+        raise PipelineError(f"--build: must be >= 0 (got {args.build})")
+    backend = make_backend(args.workers, args.scheduler, args.cluster)
+    try:
+        summary = run_sweep(sweep, args.out, backend=backend, resume=args.resume, build_best=args.build,
+                            by=args.by, quiet=args.quiet)
+    finally:
+        backend.close()
+    if not args.quiet:
+        print(summary.text)
+    return 0
+
+
 COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "report": cmd_report,
-            "list": cmd_list, "schema": cmd_schema}
+            "list": cmd_list, "schema": cmd_schema, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import json
 import math
 import re
 from pathlib import Path
@@ -68,6 +69,7 @@ from pipeline.regions import make_region
 
 __all__ = [
     "load_spec",
+    "load_spec_data",
     "mechanism_json_schema",
     "Mechanism",
     "LinkSpec",
@@ -984,7 +986,21 @@ def load_spec(path: str | Path) -> Mechanism:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise SpecError(file, "", f"not UTF-8 text (byte {e.start})") from e
-    raw = _parse(file, text)
+    return load_spec_data(_parse(file, text), source, file=file, digest=digest)
+
+
+def load_spec_data(raw: Any, source: str | Path, *, file: str | None = None,
+                   digest: str | None = None) -> Mechanism:
+    """Validate and build a mechanism from spec data already read (a sweep's variants).
+
+    ``source`` is the path the data stands for (its stem names a mechanism without ``name``), ``file``
+    what error messages start with (default ``source``), ``digest`` the spec hash (default: sha256 of the
+    data's canonical JSON). Raises :class:`pipeline.errors.SpecError` exactly as :func:`load_spec`.
+    """
+    file = str(source) if file is None else file
+    if digest is None:
+        canon = json.dumps(raw, sort_keys=True, separators=(",", ":"), default=str)
+        digest = hashlib.sha256(canon.encode()).hexdigest()
     if raw is None:
         raise SpecError(file, "", "empty spec (expected a mapping with units, process, joints, links)")
     if not isinstance(raw, dict):
@@ -994,7 +1010,7 @@ def load_spec(path: str | Path) -> Mechanism:
     except ValidationError as e:
         where, message = _pydantic_message(e.errors()[0])
         raise SpecError(file, where, message) from e
-    return _Builder(file, source, digest, raw, spec).build()
+    return _Builder(file, Path(source), digest, raw, spec).build()
 
 
 def mechanism_json_schema() -> dict[str, Any]:

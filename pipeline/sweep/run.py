@@ -1,0 +1,314 @@
+"""Running a sweep: the variants stream through a backend into the result store.
+
+Backends, one interface (``map(tasks) -> iterator of (task, row)``, in completion order):
+
+- :class:`Sequential`: this process, one variant after another.
+- :class:`Pool`: a ``concurrent.futures.ProcessPoolExecutor`` on local cores (processes, not threads:
+  OCCT and numpy hold the GIL). A worker that dies breaks the pool; the pool is started again and the
+  variants in flight are sent again, up to ``attempts`` times each.
+- :class:`Dask`: Dask distributed futures on a cluster (``--scheduler ADDRESS``) or on a ``LocalCluster``
+  it starts (``--cluster local``). Dask reschedules the tasks of a worker that dies (up to the
+  scheduler's ``allowed-failures``) and retries failed tasks (``retries``).
+
+At most ``in_flight`` variants are submitted at once and variants are generated lazily, so memory stays
+flat however large the sweep. Each finished variant becomes exactly one row: the driver records the
+first result of each variant only.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+from ..errors import PipelineError
+from .evaluate import Task, evaluate
+from .results import ResultStore
+from .spec import Sweep, load_sweep
+from .variants import variants
+
+__all__ = ["Sequential", "Pool", "Dask", "run_sweep", "SweepSummary", "make_backend"]
+
+
+def _failed_row(task: Task, what: str) -> dict:
+    return {"objective": None, "lower_bound": None, "certified": None, "gap": None, "boxes": None,
+            "error": f"{task.label}: {what}", "seconds": None}
+
+
+def _exc_text(exc: BaseException) -> str:
+    return f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+class Sequential:
+    name = "sequential"
+    workers = 1
+
+    def map(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict]]:
+        for t in tasks:
+            try:
+                yield t, evaluate(t)
+            except Exception as exc:  # noqa: BLE001 - a bug in one variant must not lose the others
+                yield t, _failed_row(t, _exc_text(exc))
+
+    def close(self) -> None:
+        pass
+
+
+class Pool:
+    """Local process pool (spawned processes: no fork of a threaded parent, no OCCT state shared)."""
+
+    name = "pool"
+
+    def __init__(self, workers: int | None = None, in_flight: int | None = None, attempts: int = 3):
+        self.workers = workers or os.cpu_count() or 1
+        self.in_flight = in_flight or 4 * self.workers
+        self.attempts = attempts
+        self._ex: ProcessPoolExecutor | None = None
+
+    def _executor(self) -> ProcessPoolExecutor:
+        import multiprocessing as mp
+
+        if self._ex is None:
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        return self._ex
+
+    def worker_pids(self) -> list[int]:
+        return list(getattr(self._ex, "_processes", {}) or {})
+
+    def map(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict]]:
+        from concurrent.futures.process import BrokenProcessPool
+
+        it = iter(tasks)
+        pending: dict[Any, Task] = {}
+        tries: dict[int, int] = {}
+        retry: list[Task] = []
+        exhausted = False
+        while True:
+            while len(pending) < self.in_flight and (retry or not exhausted):
+                if retry:
+                    t = retry.pop()
+                else:
+                    t = next(it, None)
+                    if t is None:
+                        exhausted = True
+                        break
+                pending[self._executor().submit(evaluate, t)] = t
+            if not pending:
+                return
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in finished:
+                t = pending.pop(fut)
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    tries[t.index] = tries.get(t.index, 0) + 1
+                    if tries[t.index] < self.attempts:
+                        retry.append(t)
+                        continue
+                    row = _failed_row(t, f"a worker died {tries[t.index]} times evaluating this variant")
+                except Exception as exc:  # noqa: BLE001
+                    row = _failed_row(t, _exc_text(exc))
+                yield t, row
+            if broken:  # every future of a broken pool fails: send those still pending again
+                for fut, t in pending.items():
+                    retry.append(t)
+                pending.clear()
+                self._ex.shutdown(wait=False, cancel_futures=True)
+                self._ex = None
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+
+class Dask:
+    """Dask distributed futures; ``scheduler`` an address, or ``"local"`` for a LocalCluster of ``workers``."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, *, cluster: str | None = None, workers: int | None = None,
+                 in_flight: int | None = None, retries: int = 2, client=None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as e:  # pragma: no cover - a declared dependency
+            raise PipelineError(f"--scheduler/--cluster need Dask distributed: {e}") from e
+        self._cluster = None
+        if client is not None:
+            self.client = client
+        elif cluster == "local":
+            self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                         processes=True, dashboard_address=None)
+            self.client = Client(self._cluster)
+        elif cluster is not None:
+            raise PipelineError(f"--cluster: '{cluster}' is not a valid option, must be local")
+        else:
+            try:
+                self.client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as e:
+                raise PipelineError(f"--scheduler {scheduler}: cannot connect: {' '.join(str(e).split())}") from e
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in self.client.scheduler_info()["workers"].values()))
+        self.in_flight = in_flight or 4 * self.workers
+        self.retries = retries
+
+    def map(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, dict]]:
+        from distributed import as_completed
+
+        it = iter(tasks)
+        pending: dict[str, Task] = {}
+        tag = f"sweep-{os.getpid()}-{time.monotonic_ns()}"
+
+        def submit():
+            t = next(it, None)
+            if t is None:
+                return None
+            fut = self.client.submit(evaluate, t, key=f"{tag}-{t.index}", pure=False, retries=self.retries)
+            pending[fut.key] = t
+            return fut
+
+        first = [f for f in (submit() for _ in range(self.in_flight)) if f is not None]
+        if not first:
+            return
+        ac = as_completed(first)
+        for fut in ac:
+            t = pending.pop(fut.key)
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, or a bug after every retry
+                name = type(exc).__name__
+                row = _failed_row(t, f"a worker died evaluating this variant ({name})" if name == "KilledWorker"
+                                  else _exc_text(exc))
+            fut.release()
+            yield t, row
+            nxt = submit()
+            if nxt is not None:
+                ac.add(nxt)
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_backend(workers: int | None = None, scheduler: str | None = None, cluster: str | None = None):
+    """The backend the CLI options name: Dask with a scheduler or cluster, sequential for one worker, else the pool."""
+    if scheduler is not None or cluster is not None:
+        if scheduler is not None and cluster is not None:
+            raise PipelineError("--scheduler and --cluster: give one of them")
+        return Dask(scheduler, cluster=cluster, workers=workers)
+    if workers is not None and workers < 1:
+        raise PipelineError(f"--workers: must be >= 1 (got {workers})")
+    if workers == 1:
+        return Sequential()
+    return Pool(workers)
+
+
+@dataclass
+class SweepSummary:
+    out: Path
+    total: int
+    ran: int
+    errors: int
+    seconds: float
+    backend: str
+    table: Any = None
+    report: Path | None = None
+    builds: dict = field(default_factory=dict)
+
+    @property
+    def text(self) -> str:
+        rate = self.ran / self.seconds if self.seconds > 0 else float("inf")
+        return (f"swept {self.total} variants ({self.ran} run now, {self.total - self.ran} already done; "
+                f"{self.errors} with errors) on {self.backend} in {self.seconds:.1f} s ({rate:.2f} variants/s) -> "
+                f"{self.out}/results.parquet, results.csv" + (", sweep.html" if self.report else ""))
+
+
+class Progress:
+    """One updating line on stderr (count, rate, ETA) when stderr is a terminal."""
+
+    def __init__(self, total: int, quiet: bool):
+        self.total, self.tty = total, sys.stderr.isatty() and not quiet
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+
+    def __call__(self, done: int, ran: int, errors: int) -> None:
+        now = time.perf_counter()
+        if not self.tty or (now - self.last < 0.2 and done < self.total):
+            return
+        self.last = now
+        el = now - self.t0
+        rate = ran / el if el > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else float("inf")
+        width = 30
+        fill = int(width * done / max(self.total, 1))
+        eta_s = f"{int(eta // 60)}m{int(eta % 60):02d}s" if eta != float("inf") else "?"
+        print(f"  sweep [{'#' * fill}{'.' * (width - fill)}] {done}/{self.total}, {errors} errors, "
+              f"{rate:.2f}/s, ETA {eta_s}   ", end="\r" if done < self.total else "\n", file=sys.stderr, flush=True)
+
+
+def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backend=None, resume: bool = False,
+              report: bool = True, build_best: int = 0, by: str | None = None, quiet: bool = True,
+              on_row: Callable[[int, dict], None] | None = None, flush_rows: int = 512,
+              flush_s: float = 2.0) -> SweepSummary:
+    """Run every variant of ``sweep`` into ``out`` (default ``out/sweeps/<name>/``).
+
+    ``on_row(done, row)`` is called in this process after each recorded row (tests use it to kill a
+    worker or the sweep midway). ``build_best``: fully build the best that many variants by ``by``.
+    """
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    out = Path(out) if out is not None else Path("out") / "sweeps" / sweep.name
+    backend = backend or Pool()
+    types = sweep.column_types()
+    total = sweep.size
+    meta = {"sweep": str(sweep.source), "name": sweep.name, "base": str(sweep.base), "digest": sweep.digest,
+            "variants": total, "paths": list(sweep.paths), "gap": sweep.gap, "evaluators": list(sweep.evaluators),
+            "pareto": [list(p) for p in sweep.pareto], "best": {"k": sweep.best_k, "by": sweep.best_by}}
+    store = ResultStore(out, meta, resume=resume, types=types, flush_rows=flush_rows, flush_s=flush_s)
+    t0 = time.perf_counter()
+    try:
+        done = store.done(total)
+        already = sum(done)
+        source = str(sweep.base)
+        label = f"{sweep.file}: variant "
+        in_flight_cols: dict[int, dict] = {}
+
+        def tasks():
+            for v in variants(sweep, skip=lambda i: done[i]):
+                in_flight_cols[v.index] = v.columns(types)
+                yield Task(v.index, v.data(sweep.base_data), source, f"{label}{v.index}", sweep.gap, sweep.evaluators)
+
+        progress = Progress(total, quiet)
+        ran = errors = 0
+        for task, row in backend.map(tasks()):
+            if done[task.index]:  # never two rows for one variant
+                continue
+            done[task.index] = 1
+            full = {"variant": task.index, **in_flight_cols.pop(task.index), **row}
+            store.add(full)
+            ran += 1
+            errors += bool(row.get("error"))
+            progress(already + ran, ran, errors)
+            if on_row is not None:
+                on_row(already + ran, full)
+        seconds = time.perf_counter() - t0
+        table = store.finish(sweep.paths, {"backend": backend.name, "workers": backend.workers,
+                                           "seconds": seconds, "ran": ran})
+    finally:
+        store.close()
+    n_err = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
+    summary = SweepSummary(out, total, ran, n_err, seconds, f"{backend.name} ({backend.workers} workers)", table)
+    if build_best:
+        from .report import build_best as _build
+
+        summary.builds = _build(sweep, table, out, build_best, by or sweep.best_by, quiet=quiet)
+    if report:
+        from .report import write_sweep_report
+
+        summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)
+    return summary
