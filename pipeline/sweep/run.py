@@ -143,7 +143,7 @@ class Dask:
             self.client = client
         elif cluster == "local":
             self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                         processes=True, dashboard_address=None)
+                                         processes=True, dashboard_address=":0")
             self.client = Client(self._cluster)
         elif cluster is not None:
             raise PipelineError(f"--cluster: '{cluster}' is not a valid option, must be local")

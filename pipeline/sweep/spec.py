@@ -224,7 +224,34 @@ class _Check:
         why = check_path(base, keys)
         if why is not None:
             self.fail(where, f"not a field of the base spec: {why}")
+        if not _exists(base, keys):  # a new last key: the spec must know it (a typo fails here, not per variant)
+            self.new_key(where, base, keys)
         return keys
+
+    def new_key(self, where: str, base: dict, keys: tuple) -> None:
+        import copy
+
+        from ..spec import load_spec_data
+
+        trial = copy.deepcopy(base)
+        set_path(trial, keys, None)
+        try:
+            load_spec_data(trial, "trial")
+        except SpecError as e:
+            if e.detail.startswith("unknown key") and e.path == _fmt(keys[:-1]):
+                self.fail(where, f"not a field of a spec: {_fmt(keys[:-1])}: {e.detail}")
+
+
+def _exists(data: Any, keys: tuple) -> bool:
+    node = data
+    for k in keys:
+        if isinstance(k, int):
+            if not isinstance(node, list) or k >= len(node):
+                return False
+        elif not isinstance(node, dict) or k not in node:
+            return False
+        node = node[k]
+    return True
 
 
 def _short(v: Any) -> str:
