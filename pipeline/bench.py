@@ -102,7 +102,78 @@ def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
         n *= 2
 
 
-def main() -> int:
+def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int = 2) -> None:
+    """Variants/s of a four-bar sweep (sequential vs pool vs Dask LocalCluster, each including its start-up)
+    and the peak memory of a large single-link sweep run by the CLI (driver and workers, sampled)."""
+    import subprocess
+
+    import psutil
+    import yaml
+
+    from .sweep import Dask, Pool, Sequential, run_sweep
+
+    print(f"\n== sweeps: {n_variants}-variant four-bar (LHS over crank and coupler), {workers} workers ==")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        sw = tmp / "fourbar_lhs.yaml"
+        sw.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "fourbar.yaml"), "samples": {
+            "n": n_variants, "seed": 1, "method": "lhs",
+            "ranges": {"links.crank.length": [16.0, 24.0], "links.coupler.length": [50.0, 60.0]}}}))
+        backends = [("sequential", Sequential), ("pool", lambda: Pool(workers)),
+                    ("dask LocalCluster", lambda: Dask(cluster="local", workers=workers))]
+        rates, tables = {}, {}
+        for label, make in backends:
+            t = time.perf_counter()
+            b = make()
+            try:
+                s = run_sweep(sw, tmp / label.split()[0], backend=b, report=False)
+            finally:
+                b.close()
+            el = time.perf_counter() - t
+            rates[label] = n_variants / el
+            tables[label] = s.table.drop_columns(["seconds"])
+            print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
+                  f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors)")
+        same = all(t.equals(tables["sequential"]) for t in tables.values())
+        print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
+              f"(target >= 0.85); rows identical across backends: {same}")
+
+        print(f"\n== sweeps: peak memory of a {n_big}-variant single-link sweep (pipeline sweep, {workers} workers) ==")
+        big = tmp / "link_big.yaml"
+        big.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "link.yaml"), "samples": {
+            "n": n_big, "seed": 1, "method": "lhs", "ranges": {"links.bar.length": [30.0, 80.0]}}}))
+        t = time.perf_counter()
+        proc = psutil.Popen([sys.executable, "-m", "pipeline", "sweep", str(big), "--out", str(tmp / "big"),
+                             "--workers", str(workers), "--quiet"], cwd=ROOT)
+        peak_total = peak_driver = 0
+        while proc.poll() is None:
+            try:
+                procs = [proc, *proc.children(recursive=True)]
+                rss = [p.memory_info().rss for p in procs]
+            except psutil.Error:
+                continue
+            peak_driver, peak_total = max(peak_driver, rss[0]), max(peak_total, sum(rss))
+            time.sleep(0.2)
+        el = time.perf_counter() - t
+        import pyarrow.parquet as pq
+
+        rows = pq.read_metadata(tmp / "big" / "results.parquet").num_rows
+        print(f"{'single link':>18}: {rows} rows in {el:.1f} s ({n_big / el:.1f} variants/s); peak RSS driver "
+              f"{peak_driver / 2**20:.0f} MiB, driver + workers {peak_total / 2**20:.0f} MiB (target < 1 GiB); "
+              f"exit status {proc.returncode}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m pipeline.bench")
+    ap.add_argument("--only", choices=["sweep"], default=None, help="run only this section")
+    ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200)")
+    ap.add_argument("--sweep-big", type=int, default=100_000, help="variants of the memory sweep (100000)")
+    args = ap.parse_args(argv)
+    if args.only == "sweep":
+        sweep_benchmarks(args.sweep_variants, args.sweep_big)
+        return 0
     rows = []
     print("== single link: certified optimum vs dense 0.01 deg scan ==")
     with tempfile.TemporaryDirectory() as d:
@@ -134,6 +205,7 @@ def main() -> int:
                 f"grid up to {n}^{res.problem.D} did NOT reach it in {t_grid:.2f} s (best {gbest:.9f}); ratio > {t_grid / t_opt:.1f}x")
         print(f"{label:>14}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}, {res.boxes} boxes) in {t_opt:.3f} s; {tail}")
     fabrication_benchmarks()
+    sweep_benchmarks(args.sweep_variants, args.sweep_big)
     return 0
 
 

@@ -173,7 +173,7 @@ def cmd_sweep(args) -> int:
         backend.close()
     if not args.quiet:
         print(summary.text)
-    return 0
+    return summary.exit_code
 
 
 COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "report": cmd_report,

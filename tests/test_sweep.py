@@ -325,3 +325,14 @@ def test_sweep_html_is_self_contained_with_every_section(tmp_path):
     assert "http://" not in html and "https://" not in html
     best = min(s.table.to_pylist(), key=lambda r: r["objective"])
     assert json.loads(html.split('id="numbers">')[1].split("</script>")[0])["best_variant"] == best["variant"]
+
+
+def test_build_best_builds_the_best_variant_and_the_report_links_it(tmp_path):
+    path = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": [40, 60]}, "best": {"k": 1}})
+    s = run_sweep(path, tmp_path / "o", backend=Sequential(), build_best=1)
+    best = min(s.table.to_pylist(), key=lambda r: r["objective"])["variant"]
+    assert list(s.builds) == [best] and s.builds[best]["exit_code"] == 0 and s.exit_code == 0
+    pose = json.loads((tmp_path / "o" / "builds" / f"v{best}" / "pose.json").read_text())
+    assert pose["mechanism"] == f"s-v{best}"
+    assert pose["links"]["bar"]["nominal"] == s.table.to_pylist()[best]["links.bar.length"]
+    assert f'href="builds/v{best}/report.html"' in s.report.read_text()

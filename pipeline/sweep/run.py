@@ -225,7 +225,15 @@ class SweepSummary:
         rate = self.ran / self.seconds if self.seconds > 0 else float("inf")
         return (f"swept {self.total} variants ({self.ran} run now, {self.total - self.ran} already done; "
                 f"{self.errors} with errors) on {self.backend} in {self.seconds:.1f} s ({rate:.2f} variants/s) -> "
-                f"{self.out}/results.parquet, results.csv" + (", sweep.html" if self.report else ""))
+                f"{self.out}/results.parquet, results.csv" + (", sweep.html" if self.report else "")
+                + "".join(f"\n  built variant {v} -> {b.get('out') or b.get('error')}"
+                          + ("" if b["exit_code"] == 0 else f" (exit status {b['exit_code']})")
+                          for v, b in self.builds.items()))
+
+    @property
+    def exit_code(self) -> int:
+        """0, or 1 when a build of the best variants failed its checks or could not be made."""
+        return 1 if any(b["exit_code"] for b in self.builds.values()) else 0
 
 
 class Progress:
