@@ -70,6 +70,17 @@ def test_a_variant_is_the_spec_it_stands_for(tmp_path):
     assert load_spec_data(v.data(sw.base_data), spec).links == load_spec(spec).links
 
 
+def test_paths_under_an_empty_entry_are_made_and_typos_refused(tmp_path):
+    """`B:` (an empty joint) takes `joints.B.tolerance.circle`; a misspelt new key fails at load, not per variant."""
+    (tmp_path / "b.yaml").write_text("units: mm\nprocess: {bed: [200, 200], tolerance: {box: [0.1, 0.025]}}\n"
+                                     "joints:\n  A:\n  B:\nlinks:\n  bar: {joints: [A, B], length: 50}\n")
+    sw = load_sweep(sweep_file(tmp_path, {"base": "b.yaml", "grid": {"joints.B.tolerance.circle": [0.01]}}))
+    assert next(variants(sw)).data(sw.base_data)["joints"] == {"A": None, "B": {"tolerance": {"circle": 0.01}}}
+    with pytest.raises(SpecError, match=r"grid\.joints\.B\.tolerence\.circle: not a field of a spec: joints\.B: "
+                                        r"unknown key 'tolerence'.*did you mean 'tolerance'"):
+        load_sweep(sweep_file(tmp_path, {"base": "b.yaml", "grid": {"joints.B.tolerence.circle": [0.01]}}, "t"))
+
+
 def test_lhs_samples_are_seeded_and_stratified(tmp_path):
     sw = load_sweep(sweep_file(tmp_path, {"base": str(LINK), "samples": {
         "n": 50, "seed": 7, "method": "lhs", "ranges": {"links.bar.length": [40, 60], "process.bed[0]": [150, 250]}}}))
@@ -206,6 +217,17 @@ def test_pool_dask_and_sequential_give_identical_rows(tmp_path, cluster):
     on_disk = pq.read_table(tmp_path / "dask" / "results.parquet")
     assert rows(on_disk) == rows(seq.table)
     assert not (tmp_path / "dask" / ".parts").exists()
+
+
+def test_cli_runs_on_a_scheduler_address_and_on_a_local_cluster(tmp_path, cluster):
+    path = link_sweep(tmp_path)
+    ref = run_sweep(path, tmp_path / "ref", backend=Sequential(), report=False)
+    for name, opts in (("addr", ["--scheduler", cluster.scheduler.address]), ("local", ["--cluster", "local", "--workers", "2"])):
+        p = subprocess.run([sys.executable, "-m", "pipeline", "sweep", str(path), "--out", str(tmp_path / name), *opts],
+                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+        assert p.returncode == 0, p.stderr
+        assert "on dask (2 workers)" in p.stdout
+        assert rows(pq.read_table(tmp_path / name / "results.parquet")) == rows(ref.table)
 
 
 def _killer(pids, after=1):

@@ -136,10 +136,11 @@ def check_path(data: Any, keys: tuple) -> str | None:
 
 
 def set_path(data: dict, keys: tuple, value: Any) -> None:
-    """Set ``keys`` in ``data`` in place (parents checked by :func:`check_path`; a None parent becomes {})."""
+    """Set ``keys`` in ``data`` in place (parents checked by :func:`check_path`; under a None parent, as
+    ``A:`` for ``A: {}``, the mappings are made)."""
     node = data
-    for depth, k in enumerate(keys[:-1]):
-        nxt = node[k]
+    for k in keys[:-1]:
+        nxt = node.get(k) if isinstance(node, dict) else node[k]
         if nxt is None:
             nxt = node[k] = {}
         node = nxt
@@ -238,8 +239,8 @@ class _Check:
         try:
             load_spec_data(trial, "trial")
         except SpecError as e:
-            if e.detail.startswith("unknown key") and e.path == _fmt(keys[:-1]):
-                self.fail(where, f"not a field of a spec: {_fmt(keys[:-1])}: {e.detail}")
+            if e.detail.startswith("unknown key"):  # the base is valid: the key is the one added
+                self.fail(where, f"not a field of a spec: {e.path}: {e.detail}")
 
 
 def _exists(data: Any, keys: tuple) -> bool:
