@@ -8,9 +8,10 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 MECH ?= fourbar
+SWEEP ?= fourbar_crank_tolerance
 ARGS ?=
 
-.PHONY: help venv optimize build check report test bench clean
+.PHONY: help venv optimize build check report sweep test bench clean
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -34,6 +35,9 @@ check: venv ## re-run the clearance checks on out/$(MECH)/
 
 report: venv ## re-write the report of out/$(MECH)/
 	$(PY) -m pipeline report out/$(MECH) $(ARGS)
+
+sweep: venv ## every variant of models/sweeps/$(SWEEP).yaml into out/sweeps/<name>/ (results, sweep.html)
+	$(PY) -m pipeline sweep models/sweeps/$(SWEEP).yaml $(ARGS)
 
 test: venv ## run the test suite
 	$(PY) -m pytest tests -q

@@ -358,3 +358,13 @@ def test_build_best_builds_the_best_variant_and_the_report_links_it(tmp_path):
     assert pose["mechanism"] == f"s-v{best}"
     assert pose["links"]["bar"]["nominal"] == s.table.to_pylist()[best]["links.bar.length"]
     assert f'href="builds/v{best}/report.html"' in s.report.read_text()
+
+
+def test_gallery_sweeps_load_and_every_variant_is_a_valid_spec():
+    sizes = {}
+    for path in sorted((ROOT / "models" / "sweeps").glob("*.yaml")):
+        sw = load_sweep(path)
+        for v in variants(sw):
+            load_spec_data(v.data(sw.base_data), sw.base, file=f"{path}: variant {v.index}")
+        sizes[path.stem] = sw.size
+    assert sizes == {"fourbar_crank_tolerance": 15, "processes": 9}

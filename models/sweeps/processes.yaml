@@ -7,5 +7,5 @@ base: ../fourbar.yaml
 csv: processes.csv
 grid:
   links.crank.length: [18, 20, 22]
-pareto: {objective: min, links.crank.length: max}
+pareto: {objective: min, constraint.min_link_angle: max}
 best: {k: 3, by: objective}
