@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import sys
 import tempfile
 import time
@@ -131,9 +132,11 @@ def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int =
                 b.close()
             el = time.perf_counter() - t
             rates[label] = n_variants / el
+            busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
             tables[label] = s.table.drop_columns(["seconds"])
             print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
-                  f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors)")
+                  f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors; "
+                  f"variants' own seconds / wall {busy / el:.2f}; load average {os.getloadavg()[0]:.1f})")
         same = all(t.equals(tables["sequential"]) for t in tables.values())
         print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
               f"(target >= 0.85); rows identical across backends: {same}")
