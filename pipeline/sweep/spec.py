@@ -27,7 +27,7 @@ import importlib
 import json
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -72,7 +72,6 @@ class Sweep:
     best_k: int = 3
     best_by: str = "objective"
     digest: str = ""            # sha256 over the sweep file, the base spec and any CSV file
-    extra: dict = field(default_factory=dict)
 
     @property
     def paths(self) -> tuple[str, ...]:
