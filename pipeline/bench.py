@@ -106,9 +106,6 @@ def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
 def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int = 2) -> None:
     """Variants/s of a four-bar sweep (sequential vs pool vs Dask LocalCluster, each including its start-up)
     and the peak memory of a large single-link sweep run by the CLI (driver and workers, sampled)."""
-    import subprocess
-
-    import psutil
     import yaml
 
     from .sweep import Dask, Pool, Sequential, run_sweep
@@ -141,29 +138,41 @@ def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int =
         print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
               f"(target >= 0.85); rows identical across backends: {same}")
 
-        print(f"\n== sweeps: peak memory of a {n_big}-variant single-link sweep (pipeline sweep, {workers} workers) ==")
-        big = tmp / "link_big.yaml"
-        big.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "link.yaml"), "samples": {
-            "n": n_big, "seed": 1, "method": "lhs", "ranges": {"links.bar.length": [30.0, 80.0]}}}))
-        t = time.perf_counter()
-        proc = psutil.Popen([sys.executable, "-m", "pipeline", "sweep", str(big), "--out", str(tmp / "big"),
-                             "--workers", str(workers), "--quiet"], cwd=ROOT)
-        peak_total = peak_driver = 0
-        while proc.poll() is None:
-            try:
-                procs = [proc, *proc.children(recursive=True)]
-                rss = [p.memory_info().rss for p in procs]
-            except psutil.Error:
-                continue
-            peak_driver, peak_total = max(peak_driver, rss[0]), max(peak_total, sum(rss))
-            time.sleep(0.2)
-        el = time.perf_counter() - t
-        import pyarrow.parquet as pq
+        print(f"\n== sweeps: peak memory of single-link sweeps (pipeline sweep, {workers} workers): "
+              f"{n_big // 10} variants as the baseline, then {n_big} ==")
+        peaks = {}
+        for n in (n_big // 10, n_big):
+            peaks[n] = _sweep_memory(tmp, n, workers)
+        small, large = peaks[n_big // 10], peaks[n_big]
+        print(f"{'':>18}  growth x{n_big / max(n_big // 10, 1):.0f} variants: driver {large[0] / small[0]:.2f}x, "
+              f"driver + workers {large[1] / small[1]:.2f}x (flat is 1.0x; target under 1 GiB at 100000)")
 
-        rows = pq.read_metadata(tmp / "big" / "results.parquet").num_rows
-        print(f"{'single link':>18}: {rows} rows in {el:.1f} s ({n_big / el:.1f} variants/s); peak RSS driver "
-              f"{peak_driver / 2**20:.0f} MiB, driver + workers {peak_total / 2**20:.0f} MiB (target < 1 GiB); "
-              f"exit status {proc.returncode}")
+
+def _sweep_memory(tmp: Path, n: int, workers: int) -> tuple[int, int]:
+    """Run an n-variant single-link sweep through the CLI, sampling the RSS of the driver and its workers."""
+    import psutil
+    import pyarrow.parquet as pq
+    import yaml
+
+    big = tmp / f"link_{n}.yaml"
+    big.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "link.yaml"), "samples": {
+        "n": n, "seed": 1, "method": "lhs", "ranges": {"links.bar.length": [30.0, 80.0]}}}))
+    t = time.perf_counter()
+    proc = psutil.Popen([sys.executable, "-m", "pipeline", "sweep", str(big), "--out", str(tmp / f"big{n}"),
+                         "--workers", str(workers), "--quiet"], cwd=ROOT)
+    peak_total = peak_driver = 0
+    while proc.poll() is None:
+        try:
+            rss = [p.memory_info().rss for p in (proc, *proc.children(recursive=True))]
+        except psutil.Error:
+            continue
+        peak_driver, peak_total = max(peak_driver, rss[0]), max(peak_total, sum(rss))
+        time.sleep(0.2)
+    el = time.perf_counter() - t
+    rows = pq.read_metadata(tmp / f"big{n}" / "results.parquet").num_rows if proc.returncode == 0 else 0
+    print(f"{'single link':>18}: {n} variants, {rows} rows in {el:.1f} s ({n / el:.1f} variants/s); peak RSS driver "
+          f"{peak_driver / 2**20:.0f} MiB, driver + workers {peak_total / 2**20:.0f} MiB; exit status {proc.returncode}")
+    return peak_driver, peak_total
 
 
 def main(argv: list[str] | None = None) -> int:
