@@ -30,10 +30,11 @@ class Task:
 
 
 def optimize_variant(mech, gap: float):
-    """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G``."""
-    from ..optimizer import optimize
+    """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G`` (the links
+    the spec puts in one layer are passed in as data, as that command does)."""
+    from ..optimizer import optimize, same_layer_pairs
 
-    return optimize(mech, gap=gap)
+    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech))
 
 
 def _one_line(err: BaseException) -> str:
