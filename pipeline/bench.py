@@ -105,47 +105,57 @@ def grid_to_reach(P: Problem, target: float, gap: float, budget: float = 20.0):
 
 def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int = 2) -> None:
     """Variants/s of a four-bar sweep (sequential vs pool vs Dask LocalCluster, each including its start-up)
-    and the peak memory of a large single-link sweep run by the CLI (driver and workers, sampled)."""
+    and the peak memory of a large single-link sweep run by the CLI (driver and workers, sampled); a count
+    of 0 leaves that part out."""
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if n_variants > 0:
+            _sweep_throughput(tmp, n_variants, workers)
+        if n_big > 0:
+            _sweep_memory_growth(tmp, n_big, workers)
+
+
+def _sweep_throughput(tmp: Path, n_variants: int, workers: int) -> None:
     import yaml
 
     from .sweep import Dask, Pool, Sequential, run_sweep
 
     print(f"\n== sweeps: {n_variants}-variant four-bar (LHS over crank and coupler), {workers} workers ==")
-    with tempfile.TemporaryDirectory() as d:
-        tmp = Path(d)
-        sw = tmp / "fourbar_lhs.yaml"
-        sw.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "fourbar.yaml"), "samples": {
-            "n": n_variants, "seed": 1, "method": "lhs",
-            "ranges": {"links.crank.length": [16.0, 24.0], "links.coupler.length": [50.0, 60.0]}}}))
-        backends = [("sequential", Sequential), ("pool", lambda: Pool(workers)),
-                    ("dask LocalCluster", lambda: Dask(cluster="local", workers=workers))]
-        rates, tables = {}, {}
-        for label, make in backends:
-            t = time.perf_counter()
-            b = make()
-            try:
-                s = run_sweep(sw, tmp / label.split()[0], backend=b, report=False)
-            finally:
-                b.close()
-            el = time.perf_counter() - t
-            rates[label] = n_variants / el
-            busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
-            tables[label] = s.table.drop_columns(["seconds"])
-            print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
-                  f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors; "
-                  f"variants' own seconds / wall {busy / el:.2f}; load average {os.getloadavg()[0]:.1f})")
-        same = all(t.equals(tables["sequential"]) for t in tables.values())
-        print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
-              f"(target >= 0.85); rows identical across backends: {same}")
+    sw = tmp / "fourbar_lhs.yaml"
+    sw.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "fourbar.yaml"), "samples": {
+        "n": n_variants, "seed": 1, "method": "lhs",
+        "ranges": {"links.crank.length": [16.0, 24.0], "links.coupler.length": [50.0, 60.0]}}}))
+    backends = [("sequential", Sequential), ("pool", lambda: Pool(workers)),
+                ("dask LocalCluster", lambda: Dask(cluster="local", workers=workers))]
+    rates, tables = {}, {}
+    for label, make in backends:
+        t = time.perf_counter()
+        b = make()
+        try:
+            s = run_sweep(sw, tmp / label.split()[0], backend=b, report=False)
+        finally:
+            b.close()
+        el = time.perf_counter() - t
+        rates[label] = n_variants / el
+        busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
+        tables[label] = s.table.drop_columns(["seconds"])
+        print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
+              f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors; "
+              f"variants' own seconds / wall {busy / el:.2f}; load average {os.getloadavg()[0]:.1f})")
+    same = all(t.equals(tables["sequential"]) for t in tables.values())
+    print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
+          f"(target >= 0.85); rows identical across backends: {same}")
 
-        print(f"\n== sweeps: peak memory of single-link sweeps (pipeline sweep, {workers} workers): "
-              f"{n_big // 10} variants as the baseline, then {n_big} ==")
-        peaks = {}
-        for n in (n_big // 10, n_big):
-            peaks[n] = _sweep_memory(tmp, n, workers)
-        small, large = peaks[n_big // 10], peaks[n_big]
-        print(f"{'':>18}  growth x{n_big / max(n_big // 10, 1):.0f} variants: driver {large[0] / small[0]:.2f}x, "
-              f"driver + workers {large[1] / small[1]:.2f}x (flat is 1.0x; target under 1 GiB at 100000)")
+
+def _sweep_memory_growth(tmp: Path, n_big: int, workers: int) -> None:
+    print(f"\n== sweeps: peak memory of single-link sweeps (pipeline sweep, {workers} workers): "
+          f"{n_big // 10} variants as the baseline, then {n_big} ==")
+    peaks = {}
+    for n in (n_big // 10, n_big):
+        peaks[n] = _sweep_memory(tmp, n, workers)
+    small, large = peaks[n_big // 10], peaks[n_big]
+    print(f"{'':>18}  growth x{n_big / max(n_big // 10, 1):.0f} variants: driver {large[0] / small[0]:.2f}x, "
+          f"driver + workers {large[1] / small[1]:.2f}x (flat is 1.0x; target under 1 GiB at 100000)")
 
 
 def _sweep_memory(tmp: Path, n: int, workers: int) -> tuple[int, int]:
@@ -180,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m pipeline.bench")
     ap.add_argument("--only", choices=["sweep"], default=None, help="run only this section")
-    ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200)")
-    ap.add_argument("--sweep-big", type=int, default=100_000, help="variants of the memory sweep (100000)")
+    ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200; 0 leaves it out)")
+    ap.add_argument("--sweep-big", type=int, default=100_000, help="variants of the memory sweep (100000, after a tenth as baseline; 0 leaves it out)")
     args = ap.parse_args(argv)
     if args.only == "sweep":
         sweep_benchmarks(args.sweep_variants, args.sweep_big)
