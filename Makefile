@@ -43,7 +43,7 @@ test: venv ## run the test suite
 	$(PY) -m pytest tests -q
 
 bench: venv ## benchmarks (ratios against baselines from the same run)
-	$(PY) -m pipeline.bench
+	$(PY) -m pipeline.bench $(ARGS)
 
 clean: ## remove generated output
 	rm -rf out/*/ .pytest_cache
