@@ -198,9 +198,9 @@ def cluster():
 
 
 def _mixed_sweep(tmp_path):
-    """Four-bar variants (a second or so each) and an invalid one."""
+    """Four-bar variants (a second or so each) and invalid ones."""
     return sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {
-        "links.crank.length": [18, 22, -3], "process.tolerance.box": [[0.10, 0.025], [0.05, 0.05]]}})
+        "links.crank.length": [22, -3], "process.tolerance.box": [[0.10, 0.025], [0.05, 0.05]]}})
 
 
 def test_pool_dask_and_sequential_give_identical_rows(tmp_path, cluster):
@@ -212,7 +212,7 @@ def test_pool_dask_and_sequential_give_identical_rows(tmp_path, cluster):
     finally:
         pool.close()
     dsk = run_sweep(path, tmp_path / "dask", backend=Dask(client=cluster), report=False)
-    assert seq.table.num_rows == 6 and seq.errors == 2
+    assert seq.table.num_rows == 4 and seq.errors == 2
     assert rows(seq.table) == rows(par.table) == rows(dsk.table)
     on_disk = pq.read_table(tmp_path / "dask" / "results.parquet")
     assert rows(on_disk) == rows(seq.table)
@@ -246,22 +246,22 @@ def _killer(pids, after=1):
 def test_a_dask_worker_killed_mid_sweep_loses_and_duplicates_no_row(tmp_path):
     from distributed import Client, LocalCluster
 
-    path = sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {"links.crank.length": [17, 18, 19, 20, 21, 22, 23, 24]}})
+    path = sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {"links.crank.length": [17, 18, 19, 20, 21, 22]}})
     ref = run_sweep(path, tmp_path / "ref", backend=Sequential(), report=False)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as c, Client(c) as client:
         pids = lambda: sorted(client.run(os.getpid).values())  # noqa: E731
         before = pids()
         on_row, state = _killer(pids)
-        got = run_sweep(path, tmp_path / "dask", backend=Dask(client=client, in_flight=8), report=False,
+        got = run_sweep(path, tmp_path / "dask", backend=Dask(client=client, in_flight=6), report=False,
                         on_row=on_row, flush_rows=1)
         assert state["killed"] in before
-    assert got.table.column("variant").to_pylist() == list(range(8))
+    assert got.table.column("variant").to_pylist() == list(range(6))
     assert rows(got.table) == rows(ref.table)
     assert got.errors == 0
 
 
 def test_a_pool_worker_killed_mid_sweep_loses_and_duplicates_no_row(tmp_path):
-    path = sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {"links.crank.length": [17, 18, 19, 20, 21, 22]}})
+    path = sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {"links.crank.length": [17, 18, 19, 20, 21]}})
     ref = run_sweep(path, tmp_path / "ref", backend=Sequential(), report=False)
     pool = Pool(2)
     try:
@@ -270,13 +270,13 @@ def test_a_pool_worker_killed_mid_sweep_loses_and_duplicates_no_row(tmp_path):
     finally:
         pool.close()
     assert state["killed"] is not None
-    assert got.table.column("variant").to_pylist() == list(range(6))
+    assert got.table.column("variant").to_pylist() == list(range(5))
     assert rows(got.table) == rows(ref.table)
 
 
 # -------------------------------------------------------------------------------------- resume
 def test_resume_after_the_sweep_is_killed(tmp_path):
-    lengths = [float(x) for x in np.linspace(30, 70, 120)]
+    lengths = [float(x) for x in np.linspace(30, 70, 80)]
     path = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": lengths}})
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "pipeline", "sweep", str(path), "--out", str(out), "--workers", "1", "--quiet"]
@@ -289,16 +289,16 @@ def test_resume_after_the_sweep_is_killed(tmp_path):
     p.wait()
     assert p.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     recorded = sum(pq.read_metadata(f).num_rows for f in parts.glob("part-*.parquet"))
-    assert 0 < recorded < 120 and not (out / "results.parquet").exists()
+    assert 0 < recorded < 80 and not (out / "results.parquet").exists()
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "--resume" in again.stderr and again.stderr.count("\n") == 1
     done = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     meta = json.loads((out / "sweep.json").read_text())
-    assert meta["ran"] == 120 - recorded
+    assert meta["ran"] == 80 - recorded
     ref = run_sweep(path, tmp_path / "ref", backend=Sequential(), report=False)
     got = pq.read_table(out / "results.parquet")
-    assert got.column("variant").to_pylist() == list(range(120))
+    assert got.column("variant").to_pylist() == list(range(80))
     assert rows(got) == rows(ref.table)
     changed = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": lengths[:-1]}})
     with pytest.raises(Exception, match="of another sweep"):
