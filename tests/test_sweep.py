@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from pipeline.errors import SpecError
+from pipeline.errors import PipelineError, SpecError
 from pipeline.optimizer import optimize
 from pipeline.spec import load_spec, load_spec_data
 from pipeline.sweep import Dask, Pool, Sequential, load_sweep, run_sweep
@@ -358,6 +358,9 @@ def test_build_best_builds_the_best_variant_and_the_report_links_it(tmp_path):
     assert pose["mechanism"] == f"s-v{best}"
     assert pose["links"]["bar"]["nominal"] == s.table.to_pylist()[best]["links.bar.length"]
     assert f'href="builds/v{best}/report.html"' in s.report.read_text()
+    with pytest.raises(PipelineError, match=r"--by: 'nosuch' is not a numeric result column \(the results are written"):
+        run_sweep(path, tmp_path / "p", backend=Sequential(), build_best=1, by="nosuch")
+    assert (tmp_path / "p" / "results.parquet").exists() and not (tmp_path / "p" / "builds").exists()
 
 
 def test_gallery_sweeps_load_and_every_variant_is_a_valid_spec():

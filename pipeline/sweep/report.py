@@ -17,7 +17,7 @@ import numpy as np
 from .results import META, read_results
 from .spec import Sweep
 
-__all__ = ["write_sweep_report", "pareto_front", "best_rows", "build_best", "SECTIONS"]
+__all__ = ["write_sweep_report", "pareto_front", "best_rows", "build_best", "numeric_column", "SECTIONS"]
 
 SECTIONS = ("summary", "axes", "pareto", "best", "errors")
 MAX_AXES_PLOTTED = 8
@@ -39,7 +39,7 @@ def pareto_front(values: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
-def _column(table, name: str) -> np.ndarray | None:
+def numeric_column(table, name: str) -> np.ndarray | None:
     """A numeric column as float (None -> NaN), or None when absent or not numeric."""
     import pyarrow as pa
 
@@ -53,7 +53,7 @@ def _column(table, name: str) -> np.ndarray | None:
 
 def best_rows(table, by: str, k: int) -> list[int]:
     """Row indices of the ``k`` rows without error with the smallest ``by`` (variant order breaks ties)."""
-    vals = _column(table, by)
+    vals = numeric_column(table, by)
     if vals is None:
         return []
     err = table.column("error").to_pylist() if "error" in table.column_names else [""] * len(vals)
@@ -112,7 +112,7 @@ def _axes_figure(table, paths: list[str], path: Path) -> bool:
 
     from ..plots import _plt, _save
 
-    y = _column(table, "objective")
+    y = numeric_column(table, "objective")
     if y is None or not np.isfinite(y).any() or not paths:
         return False
     plt = _plt()
@@ -121,7 +121,7 @@ def _axes_figure(table, paths: list[str], path: Path) -> bool:
     rows = (len(shown) + cols - 1) // cols
     fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
     for ax, p in zip(axs.flat, shown):
-        x = _column(table, p)
+        x = numeric_column(table, p)
         if x is not None and not pa.types.is_boolean(table.column(p).type):
             ax.scatter(x, y, s=8, alpha=0.6)
         else:
@@ -175,7 +175,7 @@ def write_sweep_report(out: str | Path, *, sweep: Sweep | None = None, table=Non
     errors = table.column("error").to_pylist() if "error" in table.column_names else [""] * n
     n_err = sum(1 for e in errors if e)
     cert = table.column("certified").to_pylist() if "certified" in table.column_names else []
-    obj = _column(table, "objective")
+    obj = numeric_column(table, "objective")
     numbers: dict[str, Any] = {"variants": n, "errors": n_err, "certified": sum(1 for c in cert if c)}
 
     with tempfile.TemporaryDirectory() as d:
@@ -204,7 +204,7 @@ def write_sweep_report(out: str | Path, *, sweep: Sweep | None = None, table=Non
         if not pareto:
             P.blocks.append("The sweep names no Pareto columns (pareto: [column, column, ...] in the sweep file).")
         else:
-            cols = [(c, s, _column(table, c)) for c, s in pareto]
+            cols = [(c, s, numeric_column(table, c)) for c, s in pareto]
             missing = [c for c, _, v in cols if v is None]
             if missing:
                 P.blocks.append(f"Not numeric result columns (so no front): {', '.join(missing)}. "

@@ -311,12 +311,18 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backe
         store.close()
     n_err = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
     summary = SweepSummary(out, total, ran, n_err, seconds, f"{backend.name} ({backend.workers} workers)", table)
-    if build_best:
-        from .report import build_best as _build
-
-        summary.builds = _build(sweep, table, out, build_best, by or sweep.best_by, quiet=quiet)
     if report:
         from .report import write_sweep_report
 
         summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)
+    if build_best:
+        from .report import build_best as _build, numeric_column
+
+        col = by or sweep.best_by
+        if numeric_column(table, col) is None:
+            raise PipelineError(f"--by: '{col}' is not a numeric result column (the results are written; columns: "
+                                f"{', '.join(table.column_names)})")
+        summary.builds = _build(sweep, table, out, build_best, col, quiet=quiet)
+        if report:
+            summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)  # now with the builds' links
     return summary
