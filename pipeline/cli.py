@@ -1,19 +1,25 @@
 """Command line: ``pipeline build | optimize | check | report | list | schema | sweep``.
 
-Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback).
+Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback), 3 the search was
+not certified and ``--require-certified`` was given, 130 interrupted (Ctrl-C, one line).
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import sys
 from pathlib import Path
 
+from . import jsonio
 from .errors import PipelineError
 
 __all__ = ["main"]
 
-EXIT_CODES = "exit status: 0 ok, 1 a check failed, 2 bad input"
+EXIT_CODES = ("exit status: 0 ok, 1 a check failed, 2 bad input, 3 not certified (with --require-certified), "
+              "130 interrupted")
+#: The search stopped (time or box limit) before certifying the gap, and --require-certified was given.
+EXIT_NOT_CERTIFIED = 3
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,17 +39,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("spec", type=Path, help="mechanism spec (models/NAME.yaml)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--gap", type=float, default=1e-6, help="relative optimality gap to certify (default 1e-6)")
+    _search_options(p)
 
     p = sub.add_parser("build", help="optimize, build CAD, export, check and report", epilog=EXIT_CODES)
     p.add_argument("spec", type=Path)
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/<name>/)")
     p.add_argument("--gap", type=float, default=1e-6)
+    _search_options(p)
     p.add_argument("--templates", type=Path, action="append", default=[], help="extra templates directory")
     p.add_argument("--allow-interference", action="store_true",
                    help="write the output even if checks fail (still reported, and the exit status is still 1)")
 
-    p = sub.add_parser("check", help="re-run the clearance checks on a built output directory", epilog=EXIT_CODES)
-    p.add_argument("dir", type=Path)
+    p = sub.add_parser("check", help="verify a built output directory (hashes, STEP, meshes, pose, clearance), "
+                       "or any STEP assembly's pairwise clearance", epilog=EXIT_CODES)
+    p.add_argument("dir", type=Path, metavar="DIR|FILE.step", help="a built output directory, or a STEP file")
+    p.add_argument("--clearance", type=float, default=None, metavar="C",
+                   help="with FILE.step: the smallest gap (mm) any two solids may have (required there)")
 
     p = sub.add_parser("report", help="(re)write report.html / report.md of a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
@@ -67,6 +78,24 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _search_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--time-limit", type=float, default=120.0, metavar="SECONDS",
+                   help="stop the search after this long (default 120); the result then says NOT certified")
+    p.add_argument("--require-certified", action="store_true",
+                   help=f"exit {EXIT_NOT_CERTIFIED} (and write no output) unless the optimum is certified")
+
+
+def _time_limit(v: float) -> float:
+    if not (0 < v <= 86400):
+        raise PipelineError(f"--time-limit: must be in (0, 86400] seconds (got {v})")
+    return v
+
+
+def _not_certified(o: dict) -> str:
+    return (f"NOT certified: the search stopped at gap {o['gap']:.2e} before certifying the optimum; "
+            "the pose is the best found, not proved optimal")
+
+
 def _gap(v: float) -> float:
     if not (0 < v < 1):
         raise PipelineError(f"--gap: must be in (0, 1) (got {v})")
@@ -74,6 +103,7 @@ def _gap(v: float) -> float:
 
 
 def cmd_optimize(args) -> int:
+    from .layers import same_layer_pairs
     from .optimizer import optimize
     from .spec import load_spec
 
@@ -81,14 +111,19 @@ def cmd_optimize(args) -> int:
 
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
-    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), progress=steps.progress("optimize"))
+    res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), same_layer=same_layer_pairs(mech),
+                    time_limit=_time_limit(args.time_limit),
+                    progress=steps.progress("optimize"))
     js = res.to_json()
+    code = EXIT_NOT_CERTIFIED if args.require_certified and not js["objective"]["certified"] else 0
     if args.json:
-        print(json.dumps(js))
-        return 0
+        print(jsonio.dumps(js, indent=None))
+        return code
     if not args.quiet:
         print(summary_text(js))
-    return 0
+    if not js["objective"]["certified"]:
+        print(_not_certified(js["objective"]), file=sys.stderr if args.quiet else sys.stdout)
+    return code
 
 
 def summary_text(js: dict) -> str:
@@ -115,20 +150,41 @@ def cmd_build(args) -> int:
     from .build import build
 
     summary = build(args.spec, out=args.out, gap=_gap(args.gap), templates=args.templates,
-                    allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose)
+                    allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose,
+                    time_limit=_time_limit(args.time_limit), require_certified=args.require_certified)
     if not args.quiet:
         print(summary.text)
     return summary.exit_code
 
 
 def cmd_check(args) -> int:
-    from .checks import run_checks
+    if args.dir.suffix.lower() in (".step", ".stp") and not args.dir.is_dir():
+        return _check_step(args)
+    if args.clearance is not None:
+        raise PipelineError(f"--clearance: only with a STEP file ({args.dir} is not one)")
+    from .verify import run_checks
 
     result = run_checks(args.dir)
     if not args.quiet:
-        print(result.text if hasattr(result, "text") else json.dumps(result, indent=1))
+        print(result.text if hasattr(result, "text") else jsonio.dumps(result, indent=1, default=str))
     verdict = result.verdict if hasattr(result, "verdict") else result.get("verdict")
     return 0 if verdict in (True, "pass", "ok") else 1
+
+
+def _check_step(args) -> int:
+    from .cad.step_check import check_step_file
+
+    if args.clearance is None:
+        raise PipelineError(f"--clearance: required with a STEP file ({args.dir})")
+    res = check_step_file(args.dir, args.clearance)
+    if not args.quiet:
+        print(f"{args.dir}: {len(res['solids'])} solids, {len(res['pairs'])} pairs, clearance {args.clearance:g} mm: "
+              f"{res['verdict']}")
+        for p in res["pairs"]:
+            why = ("OVERLAP" if p["overlap"] else "gap below clearance") if not p["ok"] else "ok"
+            print(f"  {p['a']}-{p['b']}: common volume {p['common_volume']:.6g} mm^3, min distance "
+                  f"{p['min_distance']:.6g} mm: {why}")
+    return 0 if res["verdict"] == "pass" else 1
 
 
 def cmd_report(args) -> int:
@@ -140,16 +196,45 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_list(args) -> int:
+def model_summary(text: str) -> str:
+    """The first sentence of a model's leading comment (which may span several lines)."""
+    import re
 
-    for path in sorted(Path(args.models).glob("*.yaml")):
-        first = ""
-        for line in path.read_text().splitlines():
-            if line.startswith("#"):
-                first = line.lstrip("# ").strip()
+    words = []
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            if words:
                 break
-        print(f"{path.stem:<16} {first}")
-    return 0
+            continue
+        words.append(line.lstrip("#").strip())
+    text = " ".join(w for w in words if w)
+    return re.split(r"(?<=[.!?])\s+(?=[A-Z(])", text, maxsplit=1)[0] if text else ""
+
+
+def cmd_list(args) -> int:
+    """One entry per model; a file that cannot be read gets one line on stderr (exit 2), the others
+    are still listed."""
+    import shutil
+    import textwrap
+
+    d = Path(args.models)
+    if not d.is_dir():
+        raise PipelineError(f"--models: {d}: not a directory", str(d))
+    width = max(60, min(shutil.get_terminal_size((100, 20)).columns, 120))
+    code = 0
+    for path in sorted(d.glob("*.yaml")):
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(64 * 1024).decode("utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            why = f"not UTF-8 text (byte {e.start})" if isinstance(e, UnicodeDecodeError) else (e.strerror or str(e))
+            print(f"error: {path}: {why}", file=sys.stderr)
+            code = 2
+            continue
+        summary = model_summary(head)
+        print(textwrap.fill(summary, width, initial_indent=f"{path.stem:<16} ",
+                            subsequent_indent=" " * 17) if summary else path.stem)
+    return code
 
 
 def cmd_schema(args) -> int:
@@ -180,21 +265,71 @@ COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "r
             "list": cmd_list, "schema": cmd_schema, "sweep": cmd_sweep}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+def _one_line(err: BaseException) -> str:
+    text = str(err).replace("\n", " ")
+    return text if len(text) <= 2000 else text[:1997] + "..."
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush cannot fail again."""
+    import os
+
     try:
-        return COMMANDS[args.cmd](args)
-    except PipelineError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return err.exit_code
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; every failure is one line on stderr (see the exit statuses above)."""
+    interrupted = []
+    try:
+        import signal
+
+        default = signal.getsignal(signal.SIGINT)
+
+        def on_sigint(signum, frame):
+            interrupted.append(signum)
+            raise KeyboardInterrupt
+
+        if default is signal.default_int_handler:
+            signal.signal(signal.SIGINT, on_sigint)
+    except ValueError:  # not the main thread: leave signals alone
+        default = None
+    try:
+        args = _parser().parse_args(argv)
+        code = COMMANDS[args.cmd](args)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (| head): not an error of ours
-        import os
+    except BaseException as err:
+        if interrupted:  # Ctrl-C inside an import shows up as ImportError (or anything else)
+            print("interrupted", file=sys.stderr)
+            return 130
+        if isinstance(err, PipelineError):
+            print(f"error: {_one_line(err)}", file=sys.stderr)
+            return err.exit_code
+        if isinstance(err, BrokenPipeError):  # the reader went away (| head): not an error of ours
+            _silence_stdout()
+            return 0
+        if isinstance(err, OSError) and err.errno in _ENV_ERRORS:  # full or read-only disk, stdout on /dev/full
+            where = err.filename or ("stdout" if err.errno == errno.ENOSPC else "")
+            _silence_stdout()
+            print(f"error: {where + ': ' if where else ''}{err.strerror or err}", file=sys.stderr)
+            return 2
+        raise
+    finally:
+        if default is not None:
+            import signal
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+            signal.signal(signal.SIGINT, default)
+
+
+#: Failures of the environment (disk full, read-only, no permission): one line, exit 2.
+_ENV_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
+               errno.EFBIG, errno.ENAMETOOLONG}
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -42,7 +42,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import jsonio
 from .errors import PipelineError
+from .outputs import load_output_plan as _load_plan, load_output_spec as _load_spec, read_json as _read_json
 
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
 
@@ -123,7 +125,7 @@ class _Numbers:
         if isinstance(v, (np.floating, np.integer)):
             v = v.item()
         if v is not None and not isinstance(v, (bool, str)):
-            v = float(v) if not isinstance(v, int) else v
+            v = jsonio.clean(float(v)) if not isinstance(v, int) else v  # as every JSON file states it
         self.map[key] = v
         return Cell(_fmt(value, nd) + unit, key, v)
 
@@ -133,44 +135,6 @@ def _t(s: Any) -> Cell:
 
 
 # ====================================================================================== inputs
-def _read_json(p: Path) -> dict | None:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _load_spec(d: Path, pose: dict, manifest: dict | None):
-    from .spec import load_spec
-
-    cands = [d / "spec.yaml"]
-    for obj in (manifest or {}, pose):
-        sp = obj.get("spec") or obj.get("spec_path")
-        if isinstance(sp, Mapping):
-            sp = sp.get("path")
-        if sp:
-            cands += [Path(sp), d / sp]
-    name = pose.get("mechanism") or d.name
-    cands += [Path("models") / f"{name}.yaml", d.resolve().parent.parent / "models" / f"{name}.yaml"]
-    for c in cands:
-        if c.is_file():
-            return load_spec(c), c
-    raise PipelineError(f"{d}: cannot find the spec (tried {', '.join(map(str, cands))})")
-
-
-def _load_plan(d: Path):
-    from .parts import Assembly
-
-    for f in ("plan.json", "assembly.json"):
-        js = _read_json(d / f)
-        if js:
-            try:
-                return Assembly.from_json(js), f
-            except (KeyError, TypeError, ValueError):
-                continue
-    return None, None
-
-
 def build_margin(mech, pose: Mapping | None = None) -> float:
     """The bed margin the build optimized with: ``pose.json``'s ``bed_margin_mm`` when recorded, else
     what ``pipeline.build`` passes (the largest link outline radius, so every outline fits on the
@@ -333,20 +297,27 @@ def _margin(c: Mapping) -> float | None:
 
 
 def _file_rows(d: Path, manifest: dict | None, N: _Numbers, extra: Sequence[str]) -> list[list[Cell]]:
+    """One row per file of the finished output. The report is written before the final manifest,
+    so "listed in" follows the rule that manifest applies (:func:`pipeline.export.manifest.listed`):
+    every file but manifest.json, hashed except the UNHASHED ones (run times). Sizes and hashes of
+    the report's own pages are not shown (they would have to contain themselves)."""
+    from .export.manifest import UNHASHED, listed
+
     files = (manifest or {}).get("files") or {}
-    names = sorted({p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file() and not p.name.endswith(".tmp")}
-                   | set(extra))
+    hashed = {p.relative_to(d).as_posix() for p in listed(d)} | set(extra)
+    names = sorted(hashed | {k for k in UNHASHED if (d / k).is_file()} | {"manifest.json"})
     rows = []
     for rel in names:
         p = d / rel
         ent = files.get(rel) if isinstance(files, Mapping) else None
-        size = p.stat().st_size if p.exists() else None
-        sha = (ent or {}).get("sha256") if isinstance(ent, Mapping) else None
-        if sha is None and p.exists() and size is not None and size < 50_000_000 and rel not in extra:
+        own = rel in extra or rel == "manifest.json" or rel in UNHASHED
+        size = p.stat().st_size if p.exists() and not own else None
+        sha = (ent or {}).get("sha256") if isinstance(ent, Mapping) and not own else None
+        if sha is None and not own and p.exists() and size is not None and size < 50_000_000:
             sha = hashlib.sha256(p.read_bytes()).hexdigest()
+        where = ("manifest" if rel in hashed else "manifest, not hashed" if rel in UNHASHED else "-")
         rows.append([Cell(rel, href=rel), _t(_describe(rel)), _t("-" if size is None else f"{size:,} B"),
-                     _t((sha or "-")[:16] + ("..." if sha else "")),
-                     _t("manifest" if ent else ("this report" if rel in extra else "-"))])
+                     _t((sha or "-")[:16] + ("..." if sha else "")), _t(where)])
     return rows
 
 
@@ -357,7 +328,8 @@ def _describe(rel: str) -> str:
              "checks.json": "clearance and interference checks", "plan.json": "2.5D plan of the parts",
              "assembly.json": "2.5D plan of the parts", "spec.yaml": "the spec it was built from",
              "build_plan.json": "SDM planner hand-off (insertion order, machine coordinates)",
-             "report.html": "this report", "report.md": "this report (Markdown)"}
+             "report.html": "this report", "report.md": "this report (Markdown)",
+             "timings.json": "run times of the build steps and checks (differ from run to run)"}
     if n in known:
         return known[n]
     if rel.startswith("parts/") and ext == "stl":
@@ -429,8 +401,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     ]
     srch = pose.get("search") or {}
     if srch:
-        rows.append([_t("search"), _t(f"{srch.get('boxes', '-')} boxes, {float(srch.get('seconds', 0)):.3f} s, "
-                                      f"{srch.get('branch_sets', '-')} branch combination(s)")])
+        rows.append([_t("search"), _t(f"{srch.get('boxes', '-')} boxes, "
+                                      f"{srch.get('branch_sets', '-')} branch combination(s) (run times: timings.json)")])
     rows.insert(5, [_t("rotation psi (deg)"), N.cell("pose.psi_deg", ps.get("psi_deg"), 6)])
     for k, (inp, v) in enumerate((ps.get("inputs_deg") or {}).items()):
         rows.insert(6 + k, [_t(f"input {inp} (deg)"), N.cell(f"pose.inputs_deg.{inp}", v, 6)])
@@ -443,7 +415,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
         rows.append([_t("checks verdict"), _t(str(checks.get("verdict", "-")).upper())])
     if manifest and manifest.get("spec_hash") and manifest["spec_hash"] != mech.spec_hash:
         rows.append([_t("warning"), _t("the spec changed since the build (hash differs from the manifest)")])
-    S.blocks.append(Table(["", ""], rows))
+    S.blocks.append(Table(["item", "value"], rows))
     S.blocks.append(_why(mech, pose, curves, naive))
     sections.append(S)
 
@@ -535,7 +507,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
                      N.cell(f"constraints.{cn}.limit", c.get("limit"), 6), N.cell(f"constraints.{cn}.margin", m, 6),
                      _t("met" if c.get("satisfied") else "VIOLATED")
                      ])
-    S.blocks.append(Table(["constraint", "value", "", "limit", "margin", "status"], rows,
+    S.blocks.append(Table(["constraint", "value", "sense", "limit", "margin", "status"], rows,
                           "Margin: how far inside its limit the pose is (value - limit for >=, limit - value for <=); "
                           "a margin near 0 is an active constraint that shapes the pose. bed_margin is reported as "
                           "the slack beyond the required margin."))
@@ -597,8 +569,9 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     S = Section("files", "Files")
     S.blocks.append(Table(["file", "what", "size", "sha256", "listed in"],
                           _file_rows(d, manifest, N, ["report.html", "report.md"]),
-                          "Every file in the directory; sizes and hashes from manifest.json where listed "
-                          "(the report's own files change when it is rewritten and carry none)."))
+                          "Every file in the directory; sizes and hashes as manifest.json lists them (the report's "
+                          "own pages, manifest.json and timings.json carry none: they cannot hash themselves, "
+                          "or differ from run to run)."))
     sections.append(S)
     tm["document"] = time.perf_counter() - t0
     return Document(f"{name}: build report", sections, N.map)
@@ -666,6 +639,13 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
                  N.cell("clearance.static.min_gap", w.get("min_gap"), 4), N.cell("clearance.static.required", w.get("required"), 4),
                  N.cell("clearance.static.margin", w.get("margin"), 4), _t("exact (2.5D)")]]
         N.map["clearance.static.verdict"] = st.get("verdict")
+        cs = st.get("contacts") or {}
+        if cs.get("pairs"):  # inserts seated in their pockets: a contact by design, not a gap
+            rows.append([_t("designed contacts"), _t("seated" if cs.get("seated") else "NOT seated"),
+                         _t(str(cs["pairs"])), _t(", ".join(cs.get("names") or [])), _t("contact"), _t("contact"),
+                         _t("-"), _t("insert in its pocket: must touch, must not intersect")])
+            N.map["clearance.contacts.pairs"] = cs["pairs"]
+            N.map["clearance.contacts.seated"] = bool(cs.get("seated"))
     else:
         rows = []
     sw = checks.get("swept") or {}
@@ -684,7 +664,7 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
         gaps = [p.get("min_gap") for p in ms.get("pairs", []) if p.get("min_gap") is not None]
         rows.append([_t("mesh (manifold3d)"), _t(str(ms.get("verdict", "-"))), _t(str(len(ms.get("pairs", [])))), _t("-"),
                      N.cell("clearance.mesh.min_gap", min(gaps) if gaps else None, 4), _t("-"), _t("-"),
-                     _t(f"chord error {ms.get('chord_error', '-')} mm allowed")])
+                     _t(f"chord error {_fmt(ms.get('chord_error'), 4)} mm allowed")])
     if rows:
         S.blocks.append(Table(["check", "verdict", "pairs", "closest pair", "min gap (mm)", "required (mm)",
                                "margin (mm)", "how"], rows))
@@ -778,7 +758,7 @@ def to_html(doc: Document, img_dir: Path) -> str:
             elif isinstance(b, list):
                 out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in b) + "</ul>")
         out.append("</section>")
-    nums = json.dumps(doc.numbers, indent=1, allow_nan=False, default=str).replace("</", "<\\/")
+    nums = jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str).replace("</", "<\\/")
     out.append(f'<script type="application/json" id="numbers">{nums}</script>')
     out.append("</body></html>")
     return "\n".join(out) + "\n"
@@ -813,7 +793,7 @@ def to_markdown(doc: Document) -> str:
             elif isinstance(b, list):
                 out += [f"- {x}" for x in b] + [""]
     out += ["## Numbers (machine-readable)", "", "```json",
-            json.dumps(doc.numbers, indent=1, allow_nan=False, default=str), "```", ""]
+            jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str), "```", ""]
     return "\n".join(out)
 
 
@@ -833,6 +813,11 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     d = Path(out_dir)
     if not (d / "pose.json").exists():
         raise PipelineError(f"{d}: no pose.json (build the mechanism first)")
+    from .export import manifest
+
+    manifest.read(d)  # a manifest the report cannot keep true is refused before anything is written
+    ours = ["report.md", "report.html", "build_plan.json", *IMAGES.values()]
+    before = {f: _stat(d / f) for f in ours}
     if build_plan and not (d / "build_plan.json").exists():
         try:
             from .handoff import write_build_plan
@@ -847,7 +832,16 @@ def write_report(out_dir: str | Path, *, timings: dict | None = None, build_plan
     page = to_html(doc, d)
     path = d / "report.html"
     _atomic_write(path, page)
+    manifest.refresh(d, [f for f in ours if _stat(d / f) != before[f]])  # what this call wrote
     return path
+
+
+def _stat(p: Path):
+    try:
+        st = p.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -9,9 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pipeline import verify
+
 from pipeline import checks
+from pipeline.checks import kinematic, motion_layers, swept  # internals tested below
 from pipeline import clearance as cl
-from pipeline.errors import CheckError
+from pipeline.errors import CheckError, PipelineError
 from pipeline.fabrication import resolve
 from pipeline.kinematics import Linkage
 from pipeline.parts import Assembly, Disc, Prism, plan_parts
@@ -176,6 +179,17 @@ def test_swept_passes(fourbar, good):
     assert pin and all(p["certified_min_gap"] == pytest.approx(0.3, abs=1e-9) for p in pin)
 
 
+def test_gap_curve_without_a_swept_result_uses_the_working_range(fourbar, good):
+    """Without a swept result, swept_gap_curve takes the working range from the spec's motion
+    (motion_range) and gives the same curve as with the swept check's range."""
+    m, L, fab, P = fourbar
+    sw = checks.swept_check(m, L, good).to_json()
+    own = checks.swept_gap_curve(m, good)
+    given = checks.swept_gap_curve(m, good, sw)
+    assert own["angle_deg"][[0, -1]] == pytest.approx(sw["range_deg"])
+    assert np.array_equal(own["min_gap"], given["min_gap"]) and np.all(np.isfinite(own["min_gap"]))
+
+
 def test_seeded_two_links_one_layer_collide_in_sweep(fourbar):
     """Ground and coupler share layer 0: clear in the build pose, they collide half way round."""
     m, L, fab, P = fourbar
@@ -195,7 +209,7 @@ def test_seeded_two_links_one_layer_collide_in_sweep(fourbar):
 def test_first_violation_is_the_onset(fourbar):
     m, L, fab, P = fourbar
     asm = plan_parts(m, P, {"ground": 0, "coupler": 0, "crank": 1, "rocker": 1}, fab)
-    kin = checks._Kin(L, asm.joints)
+    kin = kinematic._Kin(L, asm.joints)
     sw = checks.swept_check(m, L, asm, motion={"lo": kin.theta_b, "hi": kin.theta_b + 2 * math.pi,
                                                "full": True, "source": "test", "events": []})
     f = next(p for p in sw.failures if {p["a"], p["b"]} == {"ground", "coupler"})
@@ -208,14 +222,14 @@ def test_first_violation_is_the_onset(fourbar):
     sol = L.solve(ths[:, None], kin.signs_b)
     ang_b = L.solve([[kin.theta_b]], kin.signs_b).ang[0]
     gb, cb = kin.to_ground([a, b])
-    mg, mc = checks._movers(kin, [gb, cb])
-    ca, ha = checks._place(kin, mg, sol.pos, sol.ang - ang_b)
-    cc, hc = checks._place(kin, mc, sol.pos, sol.ang - ang_b)
+    mg, mc = kinematic._movers(kin, [gb, cb])
+    ca, ha = kinematic._place(kin, mg, sol.pos, sol.ang - ang_b)
+    cc, hc = kinematic._place(kin, mc, sol.pos, sol.ang - ang_b)
     g, _ = cl.body_sd(gb.shape, ca, ha, cb.shape, cc, hc)
     assert g.min() >= 0.3 - 1e-9
     sol2 = L.solve([[onset + 1e-6]], kin.signs_b)
-    ca, ha = checks._place(kin, mg, sol2.pos, sol2.ang - ang_b)
-    cc, hc = checks._place(kin, mc, sol2.pos, sol2.ang - ang_b)
+    ca, ha = kinematic._place(kin, mg, sol2.pos, sol2.ang - ang_b)
+    cc, hc = kinematic._place(kin, mc, sol2.pos, sol2.ang - ang_b)
     assert cl.body_sd(gb.shape, ca, ha, cb.shape, cc, hc)[0][0] < 0.3
 
 
@@ -224,14 +238,14 @@ def test_sweep_certificate_holds_under_dense_sampling(mechanism, fourbar, watt):
     """Link outlines on one plane, requirement just below the true minimum of each pair: the
     certified per-interval lower bounds must hold at 16 dense samples inside every interval."""
     m, L, fab, P = fourbar if mechanism == "fourbar" else watt
-    bodies = checks._outline_bodies(m, P, fab)
+    bodies = motion_layers._outline_bodies(m, P, fab)
     # first a coarse run to learn the minima, then a tight requirement to force refinement
-    kin, rngd, pairs, _, sw, res = checks._sweep_bodies(m, L, P, bodies, None, 0.0, same_z=True)
+    kin, rngd, pairs, _, sw, res = swept._sweep_bodies(m, L, P, bodies, None, 0.0, same_z=True)
     LO, HI, M, G, LB, SM, SG = res
     apart = [p for p in range(len(pairs)) if SG[p].min() > 1.0]
     assert apart
     req = float(min(SG[p].min() for p in apart)) - 0.2
-    kin, rngd, pairs, _, sw, res = checks._sweep_bodies(m, L, P, bodies, None, req, same_z=True)
+    kin, rngd, pairs, _, sw, res = swept._sweep_bodies(m, L, P, bodies, None, req, same_z=True)
     LO, HI, M, G, LB, SM, SG = res
     assert (HI - LO).min() < (HI - LO).max()  # refinement happened
     t = (np.arange(16) + 0.5) / 16
@@ -290,7 +304,7 @@ def test_non_grashof_single_circuit_and_reachable_range(tmp_path):
     P = _pose(L, 1.2, [1])
     res = checks.circuit_check(L, P, "crossed")
     assert res.ok and sorted(map(tuple, res.circuit)) == [(-1,), (1,)]
-    kin = checks._Kin(L, P)
+    kin = kinematic._Kin(L, P)
     rng = checks.motion_range(m, kin, kin.signs_b)
     assert not rng["full"] and len(rng["events"]) == 2
     assert rng["lo"] < kin.theta_b < rng["hi"]
@@ -310,7 +324,7 @@ def test_build_pose_must_be_a_configuration(fourbar, good):
     wrong = dict(P)
     wrong["C"] = (wrong["C"][0] + 1.0, wrong["C"][1])
     with pytest.raises(CheckError, match="not a configuration"):
-        checks._Kin(L, wrong).check_pose(100.0)
+        kinematic._Kin(L, wrong).check_pose(100.0)
 
 
 # ----------------------------------------------------------------------------------------- mesh
@@ -384,34 +398,19 @@ def test_brep_distances_agree_with_exact(good):
 
 
 # --------------------------------------------------------------------------------- checks.json
-def test_run_checks_on_an_output_directory(tmp_path, fourbar, good):
-    import trimesh
-
-    m, L, fab, P = fourbar
+def test_run_checks_refuses_a_directory_it_cannot_verify(tmp_path, good):
+    """A hand-made directory (a plan and a pose, no hashed manifest, no spec copy) is not checked as if
+    it were a build: the missing input is named (exit 2). Whole outputs: tests/test_verify.py."""
     d = tmp_path / "out"
-    (d / "parts").mkdir(parents=True)
+    d.mkdir()
     (d / "plan.json").write_text(json.dumps(good.to_json()))
     (d / "pose.json").write_text(json.dumps({"joints": {k: list(v) for k, v in good.joints.items()}}))
+    with pytest.raises(PipelineError, match="manifest.json: missing"):
+        verify.run_checks(d)
     (d / "manifest.json").write_text(json.dumps({"spec": str(FOURBAR), "layers": GOOD}))
-    for name, man in checks.plan_meshes(good, good.chord_error).items():
-        mesh = man.to_mesh()
-        trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts),
-                        process=False).export(d / "parts" / f"{name}.stl")
-    res = checks.run_checks(d)
-    assert res.verdict == "pass", res.text
-    js = json.loads((d / "checks.json").read_text())
-    assert js["verdict"] == "pass"
-    assert js["static"]["pairs_checked"] == 6 and js["mesh"]["verdict"] == "pass"
-    assert js["swept"]["range_deg"] == [0.0, 360.0] and js["swept"]["resolution_deg"]["max_step"] > 0
-    assert js["circuit"]["ok"]
-    # rebuilt from the spec when no plan.json is there: same verdict
-    (d / "plan.json").unlink()
-    assert checks.run_checks(d, meshes=False).verdict == "pass"
-    # a plan with a collision fails, naming the pair
-    bad = plan_parts(m, P, {"ground": 0, "coupler": 0, "crank": 1, "rocker": 1}, fab)
-    (d / "plan.json").write_text(json.dumps(bad.to_json()))
-    res = checks.run_checks(d, meshes=False)
-    assert res.verdict == "fail" and any("ground-coupler" in s for s in res["offending_pairs"])
+    with pytest.raises(PipelineError, match="manifest.json: name: missing"):
+        verify.run_checks(d)
+    assert not (d / "checks.json").exists()
 
 
 # ------------------------------------------------------------------------ every model in models/
@@ -436,3 +435,34 @@ def test_every_model_builds_clear_with_motion_aware_layers(path):
     asm = plan_parts(m, P, lay, fab)
     out = checks.check_assembly(m, L, asm, meshes=checks.plan_meshes(asm, asm.chord_error))
     assert out["verdict"] == "pass", out["offending_pairs"] or out["swept"].get("error")
+
+
+def test_designed_contacts_are_contacts_not_the_smallest_gap():
+    """Issue 15: an SDM insert seated in its pocket (gap 0 by design) was reported as the build's
+    "min gap 0.0000 mm (ground-A_shaft)". The worst gap is over real gaps; contacts are summarised."""
+    from pipeline.checks import motion_aware_layers
+
+    m = load_spec(ROOT / "models" / "sdm_fourbar.yaml")
+    L = Linkage.from_mechanism(m)
+    fab = resolve(m)
+    P = _pose(L, 1.0, [1])
+    asm = plan_parts(m, P, motion_aware_layers(m, P, fab, linkage=L), fab)
+    assert asm.contacts
+    res = checks.check_assembly(m, L, asm)
+    for part in ("static", "swept"):
+        w = res[part]["worst"]
+        assert w["kind"] != "contact" and w["min_gap"] > 0, (part, w)
+        cs = res[part]["contacts"]
+        assert cs["pairs"] == len(asm.contacts) and cs["seated"] is True
+        assert "ground-A_shaft" in cs["names"] or "A_shaft-ground" in cs["names"]
+    # a pocket that intersects its insert is still caught (contacts must touch, not overlap)
+    contact_pairs = [p for p in res["static"]["pairs"] if p["kind"] == "contact"]
+    assert all(p["ok"] and not p["intersects"] for p in contact_pairs)
+    curve = checks.swept_gap_curve(m, asm)
+    assert float(np.min(curve["min_gap"])) > 0  # the plotted minimum is over gaps, not contacts
+    from pipeline.build import _summary
+
+    text = _summary(m, {"objective": {"value": 1.0, "lower_bound": 1.0, "gap": 0.0}}, res, Path("out/x"),
+                    {"files": {"a.step": {}, "parts/ground.stl": {}}, "unhashed": {"timings.json": ""}})
+    assert "min gap 0.0000" not in text and f"designed contacts: {len(asm.contacts)} insert-pocket pairs seated" in text
+    assert "manifest.json" in text and "timings.json" in text and "parts/ (1 files)" in text

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import handoff
+from pipeline import handoff, jsonio
 from pipeline.errors import PipelineError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,10 +30,10 @@ def _dir(spec: Path, out: Path) -> tuple[Path, dict, object]:
     fab = resolve(mech)
     asm = plan_parts(mech, res.positions, plan_layers(mech, res.positions, fab), fab)
     out.mkdir(parents=True)
-    (out / "pose.json").write_text(json.dumps(js))
-    (out / "plan.json").write_text(json.dumps(asm.to_json()))
+    (out / "pose.json").write_text(jsonio.dumps(js))  # the build's encoder (12 significant digits)
+    (out / "plan.json").write_text(jsonio.dumps(asm.to_json()))
     shutil.copy(spec, out / "spec.yaml")
-    return out, js, asm
+    return out, json.loads((out / "pose.json").read_text()), asm
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +92,8 @@ def test_plan_validates_and_matches_the_pose(tmp_path, schema, model):
     # the same plan from (mech, pose, assembly)
     from pipeline.spec import load_spec
 
-    assert handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm) == plan
-    assert handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm.to_json()) == plan
+    assert jsonio.clean(handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm)) == plan
+    assert jsonio.clean(handoff.build_plan(load_spec(d / "spec.yaml"), pose, asm.to_json())) == plan
 
 
 def test_regions_are_scaled_by_the_field(tmp_path):
@@ -106,10 +106,11 @@ def test_regions_are_scaled_by_the_field(tmp_path):
     for j in plan["joints"]:
         s = mech.field.scale(np.array([[j["x"], j["y"]]]))[0]
         t = j["tolerance"]
-        assert t["scale"] == pytest.approx(list(s), rel=1e-12)
+        assert t["scale"] == pytest.approx(list(s), rel=jsonio.RELATIVE)
         R = mech.regions[j["joint"]]
         assert t["kind"] == "box"
-        assert t["hx"] == pytest.approx(R.hx * s[0], rel=1e-12) and t["hy"] == pytest.approx(R.hy * s[1], rel=1e-12)
+        assert t["hx"] == pytest.approx(R.hx * s[0], rel=jsonio.RELATIVE)
+        assert t["hy"] == pytest.approx(R.hy * s[1], rel=jsonio.RELATIVE)
         assert np.allclose(t["bbox"], [[-t["hx"], -t["hy"]], [t["hx"], t["hy"]]], rtol=1e-12, atol=0)
         assert s[0] > 1.0  # the linear field grows from the bed origin
 

@@ -32,7 +32,8 @@ class Task:
 def optimize_variant(mech, gap: float):
     """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G`` (the links
     the spec puts in one layer are passed in as data, as that command does)."""
-    from ..optimizer import optimize, same_layer_pairs
+    from ..layers import same_layer_pairs
+    from ..optimizer import optimize
 
     return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech))
 
