@@ -157,7 +157,7 @@ def test_a_bad_base_spec_is_an_error_of_the_sweep_file(tmp_path):
     path = sweep_file(tmp_path, {"base": "bad.yaml", "grid": {"links.bar.length": [40]}})
     with pytest.raises(SpecError) as e:
         load_sweep(path)
-    assert str(e.value).startswith(f"{path}: base: {bad}: links.bar.length: must be > 0")
+    assert str(e.value) == f"{path}: base: {bad}: links.bar.length: must be in [0.001, 100000] mm (got -5)"
 
 
 def test_cli_bad_sweep_file_exit_2_one_line_nothing_written(tmp_path):
@@ -176,16 +176,16 @@ def test_invalid_variants_are_rows_with_their_one_line_errors(tmp_path):
     got = s.table.to_pylist()
     assert [r["variant"] for r in got] == [0, 1, 2, 3]
     assert got[0]["error"] == "" and got[0]["certified"] is True
-    assert got[1]["error"] == f"{path}: variant 1: links.bar.length: must be > 0 (got -1)"
+    assert got[1]["error"] == f"{path}: variant 1: links.bar.length: must be in [0.001, 100000] mm (got -1)"
     assert got[2]["error"].startswith(f"{path}: variant 2: links.bar.length: ")
     assert got[3]["error"].startswith(f"{path}: variant 3: process.bed: ") and "cannot hold link bar" in got[3]["error"]
     for r in got[1:]:
         assert r["objective"] is None and r["certified"] is None and "\n" not in r["error"]
     assert s.errors == 3
     csv_rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
-    assert len(csv_rows) == 5 and "must be > 0 (got -1)" in csv_rows[2]
+    assert len(csv_rows) == 5 and "must be in [0.001, 100000] mm (got -1)" in csv_rows[2]
     html = (tmp_path / "out" / "sweep.html").read_text()
-    assert "must be &gt; 0 (got -1)" in html
+    assert "links.bar.length: must be in [0.001, 100000] mm (got -1)" in html
 
 
 # ------------------------------------------------------------------------------------- backends
