@@ -126,6 +126,7 @@ def test_csv_variants_cross_the_grid_in_file_order(tmp_path):
     ({"base": "L", "samples": {"n": 5, "ranges": {"links.bar.length": [2, 1]}}}, "samples.ranges.links.bar.length",
      "low must be < high"),
     ({"base": "L", "grid": {"links.bar.length": [1]}, "gap": 2}, "gap", "must be in (0, 1)"),
+    ({"base": "L", "grid": {"links.bar.length": [1]}, "time_limit": 0}, "time_limit", "must be in (0, 86400]"),
     ({"base": "L", "grid": {"links.bar.length": [1]}, "evaluators": ["nosuchmodule_xyz:f"]}, "evaluators[0]",
      "cannot import nosuchmodule_xyz"),
     ({"base": "L", "grid": {"links.bar.length": [1]}, "pareto": ["objective"]}, "pareto", "at least two columns"),
@@ -371,3 +372,10 @@ def test_gallery_sweeps_load_and_every_variant_is_a_valid_spec():
             load_spec_data(v.data(sw.base_data), sw.base, file=f"{path}: variant {v.index}")
         sizes[path.stem] = sw.size
     assert sizes == {"fourbar_crank_tolerance": 15, "processes": 9}
+
+
+def test_a_variant_stopped_by_the_time_limit_is_a_row_not_certified_with_its_gap(tmp_path):
+    path = sweep_file(tmp_path, {"base": str(FOURBAR), "grid": {"links.crank.length": [20]}, "time_limit": 1e-3})
+    row = run_sweep(path, tmp_path / "o", backend=Sequential(), report=False).table.to_pylist()[0]
+    assert row["error"] == "" and row["certified"] is False
+    assert row["gap"] > 1e-6 and row["lower_bound"] < row["objective"]

@@ -26,16 +26,17 @@ class Task:
     source: str                 # the base spec's path (names the mechanism, anchors relative paths)
     label: str                  # what its error messages start with: "<sweep file>: variant <i>"
     gap: float
+    time_limit: float = 120.0
     evaluators: tuple[str, ...] = ()
 
 
-def optimize_variant(mech, gap: float):
-    """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G`` (the links
-    the spec puts in one layer are passed in as data, as that command does)."""
+def optimize_variant(mech, gap: float, time_limit: float = 120.0):
+    """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G --time-limit S``
+    (the links the spec puts in one layer are passed in as data, as that command does)."""
     from ..layers import same_layer_pairs
     from ..optimizer import optimize
 
-    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech))
+    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech), time_limit=time_limit)
 
 
 def _one_line(err: BaseException) -> str:
@@ -52,7 +53,7 @@ def evaluate(task: Task) -> dict[str, Any]:
                            "boxes": None, "error": ""}
     try:
         mech = load_spec_data(task.data, task.source, file=task.label)
-        res = optimize_variant(mech, task.gap)
+        res = optimize_variant(mech, task.gap, task.time_limit)
         js = res.to_json()
         o = js["objective"]
         row.update(objective=float(o["value"]), lower_bound=float(o["lower_bound"]),

@@ -275,7 +275,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backe
     types = sweep.column_types()
     total = sweep.size
     meta = {"sweep": str(sweep.source), "name": sweep.name, "base": str(sweep.base), "digest": sweep.digest,
-            "variants": total, "paths": list(sweep.paths), "gap": sweep.gap, "evaluators": list(sweep.evaluators),
+            "variants": total, "paths": list(sweep.paths), "gap": sweep.gap, "time_limit": sweep.time_limit, "evaluators": list(sweep.evaluators),
             "pareto": [list(p) for p in sweep.pareto], "best": {"k": sweep.best_k, "by": sweep.best_by}}
     store = ResultStore(out, meta, resume=resume, types=types, flush_rows=flush_rows, flush_s=flush_s)
     t0 = time.perf_counter()
@@ -289,7 +289,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backe
         def tasks():
             for v in variants(sweep, skip=lambda i: done[i]):
                 in_flight_cols[v.index] = v.columns(types)
-                yield Task(v.index, v.data(sweep.base_data), source, f"{label}{v.index}", sweep.gap, sweep.evaluators)
+                yield Task(v.index, v.data(sweep.base_data), source, f"{label}{v.index}", sweep.gap,
+                           sweep.time_limit, sweep.evaluators)
 
         progress = Progress(total, quiet)
         ran = errors = 0

@@ -9,6 +9,7 @@ grid:                          # a full grid, the first axis slowest
 samples: {n: 500, seed: 1, method: lhs, ranges: {links.coupler.length: [50, 60]}}   # or method: random
 csv: variants.csv              # one column per path, one row per variant
 gap: 1.0e-6                    # the optimizer's relative gap for every variant
+time_limit: 120                # seconds per variant (as pipeline optimize --time-limit); then certified: false
 evaluators: [mypkg.accuracy:evaluate]   # optional per-variant columns: fn(mech, result) -> {column: value}
 pareto: [objective, support_volume]     # columns of the report's Pareto front (all minimized; {col: max})
 best: {k: 3, by: objective}    # the report's best variants (and `--build K` builds them)
@@ -35,7 +36,7 @@ from ..errors import SpecError
 
 __all__ = ["Sweep", "Axis", "load_sweep", "parse_path", "resolve_evaluator", "KEYS"]
 
-KEYS = ("name", "base", "grid", "samples", "csv", "gap", "evaluators", "pareto", "best")
+KEYS = ("name", "base", "grid", "samples", "csv", "gap", "time_limit", "evaluators", "pareto", "best")
 SAMPLE_KEYS = ("n", "seed", "method", "ranges")
 METHODS = ("random", "lhs")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_\-]*$")
@@ -67,6 +68,7 @@ class Sweep:
     base_data: dict
     axes: tuple[Axis, ...]
     gap: float = 1e-6
+    time_limit: float = 120.0
     evaluators: tuple[str, ...] = ()
     pareto: tuple[tuple[str, str], ...] = ()   # (column, "min" | "max")
     best_k: int = 3
@@ -421,6 +423,9 @@ def load_sweep(path: str | Path) -> Sweep:
     gap = raw.get("gap", 1e-6)
     if isinstance(gap, bool) or not isinstance(gap, (int, float)) or not 0 < gap < 1:
         check.fail("gap", f"must be in (0, 1) (got {_short(gap)})")
+    time_limit = raw.get("time_limit", 120.0)
+    if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not 0 < time_limit <= 86400:
+        check.fail("time_limit", f"must be in (0, 86400] seconds (got {_short(time_limit)})")
     evaluators = raw.get("evaluators", [])
     if not isinstance(evaluators, list):
         check.fail("evaluators", f"expected a list of 'package.module:function' (got {_short(evaluators)})")
@@ -436,7 +441,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(by, str) or not by:
         check.fail("best.by", f"expected a column name (got {_short(by)})")
     return Sweep(file=file, source=source, name=name, base=base, base_data=base_data, axes=tuple(axes),
-                 gap=float(gap), evaluators=tuple(evaluators), pareto=pareto, best_k=k, best_by=by,
+                 gap=float(gap), time_limit=float(time_limit), evaluators=tuple(evaluators), pareto=pareto, best_k=k, best_by=by,
                  digest=digest.hexdigest())
 
 
