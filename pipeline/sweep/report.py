@@ -48,7 +48,7 @@ def numeric_column(table, name: str) -> np.ndarray | None:
     col = table.column(name)
     if not (pa.types.is_integer(col.type) or pa.types.is_floating(col.type) or pa.types.is_boolean(col.type)):
         return None
-    return np.array([np.nan if x is None else float(x) for x in col.to_pylist()], float)
+    return col.cast(pa.float64()).fill_null(float("nan")).to_numpy()
 
 
 def best_rows(table, by: str, k: int) -> list[int]:
