@@ -11,7 +11,7 @@ MECH ?= fourbar
 SWEEP ?= fourbar_crank_tolerance
 ARGS ?=
 
-.PHONY: help venv list optimize build check report sweep test bench clean
+.PHONY: help venv slicer list optimize build check report sweep test bench clean
 
 help: ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -31,6 +31,17 @@ venv: $(VENV)/.stamp ## create .venv and install the project with its test extra
 list: venv ## list the models in models/ (MECH=NAME for the other targets)
 	$(PY) -m pipeline list $(ARGS)
 
+SLICER_PKG := prusa-slicer
+
+slicer: ## install PrusaSlicer (Debian prusa-slicer) for the slice step and its tests
+	@if command -v prusa-slicer >/dev/null; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $(SLICER_PKG); \
+	else \
+		echo "make slicer: prusa-slicer is not installed and this is not root with apt-get: install the Debian package $(SLICER_PKG)" >&2; \
+		exit 1; \
+	fi
+
 optimize: venv ## certified optimal build pose of models/$(MECH).yaml
 	$(PY) -m pipeline optimize models/$(MECH).yaml $(ARGS)
 
@@ -46,7 +57,7 @@ report: venv ## re-write the report of out/$(MECH)/
 sweep: venv ## every variant of models/sweeps/$(SWEEP).yaml into out/sweeps/<name>/ (results, sweep.html)
 	$(PY) -m pipeline sweep models/sweeps/$(SWEEP).yaml $(ARGS)
 
-test: venv ## run the test suite
+test: venv slicer ## run the test suite (installs the slicer first, see slicer)
 	$(PY) -m pytest tests -q
 
 bench: venv ## benchmarks (ratios against baselines from the same run)

@@ -63,16 +63,20 @@ class StepTimer:
 
 
 def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interference: bool = False,
-          quiet: bool = False, verbose: bool = False, time_limit: float = 120.0,
-          require_certified: bool = False) -> BuildSummary:
+          quiet: bool = False, verbose: bool = False, time_limit: float | None = 600.0,
+          require_certified: bool = False, deadline: float | None = None) -> BuildSummary:
     """Build ``spec_path`` into ``out`` (default ``out/<name>/``). Raises PipelineError on bad input.
 
     The output location is checked (see :mod:`pipeline.outdir`) right after the spec, before any
     expensive step. ``require_certified``: raise NotCertifiedError (exit 3, no output written) when the
-    search stops before certifying the gap."""
+    search stops before certifying the gap. ``time_limit`` (seconds from this call) and ``deadline`` (a
+    ``time.monotonic()`` instant, the CLI's whole-command limit) bound the search; the earlier wins."""
     from . import fabrication
     from .spec import load_spec
 
+    if time_limit is not None:
+        end = time.monotonic() + time_limit
+        deadline = end if deadline is None else min(deadline, end)
     steps = StepTimer(quiet, verbose)
     spec_path = Path(spec_path)
     mech = steps.run("spec", load_spec, spec_path)
@@ -82,7 +86,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     tmp = slot.open()  # the location checked, and the temporary directory made, before the work
     try:
         return _build_into(slot, tmp, steps, spec_path, mech, fab, gap, templates, allow_interference,
-                           time_limit, require_certified)
+                           deadline, require_certified)
     except OSError as e:
         if e.errno not in _WRITE_ERRORS:
             raise
@@ -102,7 +106,7 @@ def _note(msg: str) -> None:
 
 
 def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech, fab, gap,
-                templates, allow_interference: bool, time_limit: float, require_certified: bool) -> BuildSummary:
+                templates, allow_interference: bool, deadline: float | None, require_certified: bool) -> BuildSummary:
     from . import fabrication
     from .checks import check_assembly, motion_aware_layers, write_checks
     from .layers import same_layer_pairs
@@ -112,7 +116,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = steps.run("optimize", optimize, mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab),
-                    time_limit=time_limit, progress=steps.progress("optimize"))
+                    time_limit=None, deadline=deadline, progress=steps.progress("optimize"))
     pose = res.to_json()
     search_times = jsonio.pop_timings(pose)
     if require_certified and not res.certified:
@@ -143,6 +147,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 
     mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
     result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
+    result["slice"] = steps.run("slice", _slice, tmp, asm)
     write_checks(tmp, result)
     _handoff_and_report(tmp, steps, mech, pose, asm, fab)
     jsonio.add_timings(tmp, "pose.json", search_times)
@@ -157,6 +162,13 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
+
+
+def _slice(d: Path, asm) -> dict:
+    """The slicer round trip of the finished 3MF (``checks.json["slice"]``; "not run" without a slicer)."""
+    from .slicer.roundtrip import slice_step
+
+    return slice_step(d, asm.process)
 
 
 def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:
@@ -178,6 +190,12 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man
+
+
+def _slice_summary(res) -> str:
+    from .slicer.roundtrip import summary_line
+
+    return summary_line(res)
 
 
 def _summary(mech, pose, checks, out: Path, manifest) -> str:
@@ -202,6 +220,7 @@ def _summary(mech, pose, checks, out: Path, manifest) -> str:
         *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
                                          "certifying the optimum; the pose is the best found, not proved optimal"]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
+        f"  {_slice_summary(checks.get('slice'))}",
         f"  files: {', '.join(top)}",
     ]
     if (out / "report.html").exists():

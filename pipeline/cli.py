@@ -1,4 +1,4 @@
-"""Command line: ``pipeline build | optimize | check | report | list | schema | sweep``.
+"""Command line: ``pipeline build | optimize | check | slice | report | list | schema | sweep``.
 
 Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback), 3 the search was
 not certified and ``--require-certified`` was given, 130 interrupted (Ctrl-C, one line).
@@ -9,6 +9,7 @@ import argparse
 import errno
 import json
 import sys
+import time
 from pathlib import Path
 
 from . import jsonio
@@ -56,6 +57,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--clearance", type=float, default=None, metavar="C",
                    help="with FILE.step: the smallest gap (mm) any two solids may have (required there)")
 
+    p = sub.add_parser("slice", help="slice a built output's 3MF with PrusaSlicer and check the G-code against its plan",
+                       epilog=EXIT_CODES)
+    p.add_argument("dir", type=Path)
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds the slicer may take (default 600)")
+
     p = sub.add_parser("report", help="(re)write report.html / report.md of a built output directory", epilog=EXIT_CODES)
     p.add_argument("dir", type=Path)
 
@@ -79,16 +85,26 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _search_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--time-limit", type=float, default=120.0, metavar="SECONDS",
-                   help="stop the search after this long (default 120); the result then says NOT certified")
+    p.add_argument("--time-limit", type=float, default=600.0, metavar="SECONDS",
+                   help="stop the search when the command has run this long (default 600, set-up included); "
+                        "the result then says NOT certified")
     p.add_argument("--require-certified", action="store_true",
                    help=f"exit {EXIT_NOT_CERTIFIED} (and write no output) unless the optimum is certified")
+
+
+#: When this command started: ``--time-limit`` counts from here, so it covers the whole command.
+_STARTED = time.monotonic()
 
 
 def _time_limit(v: float) -> float:
     if not (0 < v <= 86400):
         raise PipelineError(f"--time-limit: must be in (0, 86400] seconds (got {v})")
     return v
+
+
+def _deadline(v: float) -> float:
+    """The ``time.monotonic()`` instant at which ``--time-limit`` seconds of this command are up."""
+    return _STARTED + _time_limit(v)
 
 
 def _not_certified(o: dict) -> str:
@@ -112,7 +128,7 @@ def cmd_optimize(args) -> int:
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
     res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), same_layer=same_layer_pairs(mech),
-                    time_limit=_time_limit(args.time_limit),
+                    time_limit=None, deadline=_deadline(args.time_limit),
                     progress=steps.progress("optimize"))
     js = res.to_json()
     code = EXIT_NOT_CERTIFIED if args.require_certified and not js["objective"]["certified"] else 0
@@ -151,7 +167,7 @@ def cmd_build(args) -> int:
 
     summary = build(args.spec, out=args.out, gap=_gap(args.gap), templates=args.templates,
                     allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose,
-                    time_limit=_time_limit(args.time_limit), require_certified=args.require_certified)
+                    deadline=_deadline(args.time_limit), require_certified=args.require_certified)
     if not args.quiet:
         print(summary.text)
     return summary.exit_code
@@ -184,6 +200,32 @@ def _check_step(args) -> int:
             why = ("OVERLAP" if p["overlap"] else "gap below clearance") if not p["ok"] else "ok"
             print(f"  {p['a']}-{p['b']}: common volume {p['common_volume']:.6g} mm^3, min distance "
                   f"{p['min_distance']:.6g} mm: {why}")
+    return 0 if res["verdict"] == "pass" else 1
+
+
+def cmd_slice(args) -> int:
+    from .checks import write_checks
+    from .export import manifest
+    from .outputs import read_json
+    from .report import write_report
+    from .slicer.roundtrip import slice_output, summary_line
+
+    d = args.dir
+    if not (d / "plan.json").is_file():
+        raise PipelineError(f"{d}: not a built output (no plan.json)", str(d))
+    res = slice_output(d, timeout=args.timeout)
+    ck = d / "checks.json"
+    old = read_json(ck) if ck.is_file() else {}
+    if not isinstance(old, dict):
+        raise PipelineError(f"{ck}: cannot read as a JSON object", str(ck))
+    write_checks(d, dict(old, slice=res))
+    manifest.refresh(d, ["checks.json"])  # keep manifest.json true for the file rewritten
+    if (d / "report.html").is_file():
+        write_report(d)
+    if not args.quiet:
+        print(summary_line(res))
+        for f in res["failures"][1:]:
+            print(f"  {f}")
     return 0 if res["verdict"] == "pass" else 1
 
 
@@ -261,7 +303,7 @@ def cmd_sweep(args) -> int:
     return summary.exit_code
 
 
-COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "report": cmd_report,
+COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "slice": cmd_slice, "report": cmd_report,
             "list": cmd_list, "schema": cmd_schema, "sweep": cmd_sweep}
 
 

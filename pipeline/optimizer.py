@@ -31,12 +31,27 @@ import numpy as np
 
 from . import distances
 from .constraints import ConstraintSet
-from .errors import InfeasibleError, KinematicsError
+from .errors import InfeasibleError, KinematicsError, SpecError
 from .kinematics import cos_range, sin_range
 
-__all__ = ["optimize", "Result", "Problem", "evaluate_pose"]
+__all__ = ["optimize", "Result", "Problem", "evaluate_pose", "ScaleError"]
+
+EPS = float(np.finfo(float).eps)
+ROUND_FACTOR = 64.0
+"""Rounding budget per pair: ``ROUND_FACTOR * eps * (L + rho_i + rho_j + bed)`` mm (a generous count of
+the few dozen floating-point operations between a pose and its variability, each rounding by at most
+eps times the magnitudes involved: link length, region size and, for reported positions, bed coordinates)."""
+SCALE_SHARE = 0.1
+"""The rounding budget may use at most this share of the requested gap, else the spec is refused."""
+
+
+class ScaleError(SpecError):
+    """A spec whose magnitudes double precision cannot certify to the requested gap (regions too small for
+    the links, a bed too large for its regions): names the field."""
 
 TWO_PI = 2.0 * np.pi
+DEFAULT_TIME_LIMIT = 600.0
+"""Default time limit of a search (s): generous; a stop before the gap is reported, never hidden."""
 
 
 # ------------------------------------------------------------------------------------------ geometry
@@ -70,6 +85,54 @@ def rotate_boxes(lo, hi, psi_lo, psi_hi):
     xlo, xhi = ext(cmin, cmax)
     ylo, yhi = ext(smin, smax)
     return np.stack([xlo, ylo], -1), np.stack([xhi, yhi], -1)
+
+
+def star_shaped(R) -> bool:
+    """True when the region is star-shaped about its nominal point (the origin): then s R grows with s
+    (s R is contained in s' R for 0 < s <= s'). Boxes, circles and ellipses are (convex, centred); a polygon
+    is when the origin lies in its kernel (on the inner side of every edge); a point set is not."""
+    from .regions import BoxRegion, EllipseRegion, PolygonRegion
+
+    if isinstance(R, (BoxRegion, EllipseRegion)):
+        return True
+    if isinstance(R, PolygonRegion):
+        v = np.asarray(R.vertices, float)
+        w = np.roll(v, -1, axis=0)
+        area = float(np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]))
+        cr = (w[:, 0] - v[:, 0]) * (-v[:, 1]) - (w[:, 1] - v[:, 1]) * (-v[:, 0])
+        return bool(np.all(cr * np.sign(area) >= 0.0))
+    return False
+
+
+def _point_set(R) -> np.ndarray | None:
+    """The points whose set defines a polygonal region exactly (box corners, polygon vertices, points)."""
+    from .regions import BoxRegion, PointsRegion, PolygonRegion
+
+    if isinstance(R, BoxRegion):
+        return np.asarray(R.hull(), float)
+    if isinstance(R, PolygonRegion):
+        return np.asarray(R.vertices, float)
+    if isinstance(R, PointsRegion):
+        return np.asarray(R.points, float)
+    return None
+
+
+def _same_set(a: np.ndarray, b: np.ndarray) -> bool:
+    return sorted(map(tuple, np.round(a, 15).tolist())) == sorted(map(tuple, np.round(b, 15).tolist()))
+
+
+def region_symmetries(R) -> tuple[bool, bool]:
+    """(centrally symmetric, symmetric about the machine's x axis) for a region about its nominal point.
+    Ellipses are centrally symmetric, and mirror symmetric when an axis lies along x (or a circle);
+    polygonal regions when their point set equals its negation / its mirror image."""
+    from .regions import EllipseRegion
+
+    if isinstance(R, EllipseRegion):
+        return True, R.a == R.b or abs(math.sin(2.0 * R.angle)) <= 1e-15
+    pts = _point_set(R)
+    if pts is None:
+        return False, False
+    return _same_set(pts, -pts), _same_set(pts, pts * np.array([1.0, -1.0]))
 
 
 # ------------------------------------------------------------------------------------------ witnesses
@@ -232,12 +295,14 @@ class Pair:
     global_lb: float
     dist: object
     wit: object = None  # Witness (uniform field): points of M for the second-order bound
+    round: float = 0.0  # rounding budget (mm) of this pair's variability
 
 
 class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
-    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=()):
+    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6,
+                 eliminate_offset: bool = True):
         self.mech = mech
         self.lk = linkage
         self.joints = list(linkage.joints)
@@ -245,6 +310,15 @@ class Problem:
         self.links = list(mech.links)
         self.field = mech.field
         self.uniform = bool(getattr(self.field, "uniform", True))
+        # Linear field, star-shaped regions: the bed offset is not a search variable. The scale
+        # s = 1 + g.(p - o) is affine with one gradient for every joint, so for given (psi, theta) the
+        # offset that keeps every joint inside the bed less its margin and pushes the mechanism as far
+        # against g as the bed allows minimises every joint's scale at once; each region s R then shrinks
+        # (star-shaped: nested), so every D_max falls and every D_min rises: no other feasible offset has
+        # a smaller variability for any pair. The optimum over (psi, theta, x, y) is therefore the optimum
+        # over (psi, theta) with that offset (``corner_offset``), exactly.
+        self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
+                       and all(star_shaped(mech.regions[j]) for j in linkage.joints))
         self.m = len(linkage.inputs)
         self.bed = tuple(float(v) for v in mech.bed)
         c = mech.constraints
@@ -257,7 +331,12 @@ class Problem:
         )
         obj = mech.objective
         self.kind = obj.kind
-        self.weights = np.array([float((obj.weights or {}).get(n, 1.0)) if obj.kind == "weighted" else 1.0 for n in self.links])
+        w = np.array([float((obj.weights or {}).get(n, 1.0)) if obj.kind == "weighted" else 1.0 for n in self.links])
+        # weights are normalised by a power of two (exact in binary floating point) so that the search
+        # works with weights of order 1 whatever their magnitude (1e-300 weights neither underflow nor
+        # meet an absolute slack); reported values are multiplied back (``wscale``).
+        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1])
+        self.weights = w / self.wscale
         # scale bounds over the bed (for Lipschitz constants under a field)
         if self.uniform:
             self.smax_bed = 1.0
@@ -275,16 +354,21 @@ class Problem:
                     L = float(np.hypot(*(pj - pi)))
                     off = float(np.arctan2(pj[1] - pi[1], pj[0] - pi[0]))
                     Ri, Rj = mech.regions[i], mech.regions[j]
-                    dist = distances.PairDistance(Ri, Rj)
+                    # D_min/D_max error bound: at most 1 % of the gap on the pair's own size
+                    tol = min(1e-9, 1e-2 * gap * (Ri.circumradius + Rj.circumradius))
+                    dist = distances.PairDistance(Ri, Rj, tol=tol)
                     lip = self._angle_lip(Ri, Rj, L)
                     p = Pair(name, i, j, self.jindex[i], self.jindex[j], L, off, li, lip, 0.0, dist)
+                    # rounding budget (see ROUND_FACTOR); reported positions are bed coordinates
+                    p.round = ROUND_FACTOR * EPS * (L + Ri.circumradius + Rj.circumradius + max(self.bed))
                     p.global_lb = self._global_lb(p)
                     p.wit = Witness(Ri, Rj, L, self.smax_bed)
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
+        self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs))
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
-        if not self.uniform:
+        if not self.uniform and not self.corner:
             X, Y = self.bed
             dims += [("x", self.margin, X - self.margin), ("y", self.margin, Y - self.margin)]
         self.dims = dims
@@ -293,6 +377,35 @@ class Problem:
         self.dhi = np.array([d[2] for d in dims])
         self.branch_sets = self._branch_sets()
         self.sens = self._sensitivities()
+        self.gap = float(gap)
+        if self.uniform:
+            per_link = np.zeros((1, len(self.links)))
+            for p in self.pairs:
+                per_link[0, p.link_index] += p.global_lb
+            self.check_scale(float(self._combine(per_link)[0]))
+
+    def check_scale(self, value: float) -> None:
+        """Refuse (ScaleError, naming the field) when the rounding budget exceeds ``SCALE_SHARE`` of the
+        requested gap on ``value``, a value the optimum is known to reach or exceed (a priori: the sum of
+        the pairs' certified global bounds; during the search: nothing smaller than the optimum is used)."""
+        if self.round_budget <= SCALE_SHARE * self.gap * value:
+            return
+        src = getattr(self.mech, "source", self.mech.name)
+        span = max(self.bed)
+        longest = max(p.length for p in self.pairs)
+        no_bed = sum(self.weights[p.link_index] * p.round * (1.0 - span / (p.round / (ROUND_FACTOR * EPS)))
+                     for p in self.pairs)
+        if no_bed <= SCALE_SHARE * self.gap * value:  # the bed's coordinates alone break the budget
+            field, what = "process.bed", f"a bed of {span:.3g} mm"
+        else:
+            raw_j = (getattr(self.mech, "raw", None) or {}).get("joints") or {}
+            j = min(self.joints, key=lambda k: self.rho[k])
+            own = isinstance(raw_j.get(j), dict) and "tolerance" in raw_j[j]
+            field = f"joints.{j}.tolerance" if own else "process.tolerance"
+            what = f"regions of {self.rho[j]:.3g} mm on links up to {longest:.3g} mm"
+        raise ScaleError(src, field, f"{what}: double-precision rounding (about {self.round_budget * self.wscale:.2g} mm) "
+                         f"exceeds {SCALE_SHARE:g} of the requested gap {self.gap:g} on an objective of "
+                         f"{value * self.wscale:.3g} mm; the optimum cannot be certified at this scale", obj=self.mech)
 
     # -------------------------------------------------------------- helpers
     def _angle_lip(self, Ri, Rj, L):
@@ -308,6 +421,9 @@ class Problem:
         ex = p.dist(d, si, sj)
         return np.asarray(ex.dmin), np.asarray(ex.dmax), np.asarray(ex.err)
 
+    def rho_of(self, p: Pair):
+        return (float(self.mech.regions[p.i].circumradius), float(self.mech.regions[p.j].circumradius))
+
     def _global_lb(self, p: Pair) -> float:
         """A certified lower bound of the pair's variability over all directions (and scales)."""
         n = 2048
@@ -315,9 +431,9 @@ class Problem:
         d = p.length * np.stack([np.cos(phi), np.sin(phi)], -1)
         if self.uniform:
             dmin, dmax, err = self.pair_values(p, d)
-            v = dmax - dmin - 2 * err
+            v = dmax - dmin - 2 * err - ROUND_FACTOR * EPS * (p.length + 2 * max(self.rho_of(p)))
             lip = p.lip
-            return float(np.min(v) - lip * math.pi / n) if np.isfinite(lip) else 0.0
+            return max(0.0, float(np.min(v) - lip * math.pi / n)) if np.isfinite(lip) else 0.0
         return 0.0
 
     def _branch_sets(self):
@@ -349,7 +465,7 @@ class Problem:
                         dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
                         amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
             S[1:1 + self.m] = amp + 1e-9
-        if not self.uniform:
+        if not self.uniform and not self.corner:
             # per-axis rate of change of the field's scales, sampled over the bed
             rng = np.random.default_rng(1)
             pts = rng.uniform(0, 1, (512, 2)) * np.array(self.bed)
@@ -369,12 +485,33 @@ class Problem:
         q = np.atleast_2d(q)
         theta = q[:, 1:1 + self.m]
         sol = self.lk.solve(theta, np.asarray(br, int))
+        if self.corner:
+            pos = self.lk.place(sol.pos, q[:, 0], np.zeros((q.shape[0], 2)))
+            return pos + self.corner_offset(pos)[:, None, :], np.asarray(sol.ok, bool)
         off = q[:, -2:] if not self.uniform else np.zeros((q.shape[0], 2))
         pos = self.lk.place(sol.pos, q[:, 0], off)
         return pos, np.asarray(sol.ok, bool)
 
+    def corner_offset(self, pos):
+        """Linear-field offset (K, 2) for turned ground-frame positions (K, J, 2): per axis, the joints'
+        lowest coordinate on the margin where the gradient is positive, the highest where it is
+        negative, the joints' extent centred where it is zero."""
+        lo, hi = pos.min(axis=1), pos.max(axis=1)
+        return self._corner(lo, lo, hi, hi)[0]
+
+    def _corner(self, lo_min, lo_max, hi_min, hi_max):
+        """Offset interval for joint extents whose lowest coordinate lies in [lo_min, lo_max] and highest in
+        [hi_min, hi_max] (per axis, (K, 2)); the offset is non-increasing in both."""
+        g = self.field.gradient
+        m = self.margin
+        X = np.array(self.bed)
+        t_lo = np.where(g > 0, m - lo_max, np.where(g < 0, X - m - hi_max, 0.5 * X - 0.5 * (lo_max + hi_max)))
+        t_hi = np.where(g > 0, m - lo_min, np.where(g < 0, X - m - hi_min, 0.5 * X - 0.5 * (lo_min + hi_min)))
+        return t_lo, t_hi
+
     def objective_at(self, pos):
-        """Objective (K,), per-pair (dmin, dmax) lists, from bed positions (K, J, 2)."""
+        """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
+        from bed positions (K, J, 2)."""
         K = pos.shape[0]
         per_link = np.zeros((K, len(self.links)))
         detail = []
@@ -387,14 +524,16 @@ class Problem:
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             per_link[:, p.link_index] += dmax - dmin
             detail.append((dmin, dmax, err))
-        return self._combine(per_link), per_link, detail
+        return self._combine(per_link) * self.wscale, per_link, detail
 
     def _combine(self, per_link):
         if self.kind == "max":
             return per_link.max(axis=1)
         return per_link @ self.weights
 
-    def evaluate_points(self, q, br):
+    def evaluate_points(self, q, br, internal: bool = False):
+        """Objective at poses q (K, D) of branch set br; inf where the pose does not close or is infeasible.
+        ``internal``: in the search's normalised units (divided by ``wscale``, exact)."""
         pos, ok = self.poses(q, br)
         val = np.full(q.shape[0], np.inf)
         if ok.any():
@@ -402,6 +541,8 @@ class Problem:
             ang = self.lk.link_angles(pk)
             feas = self.cons.feasible(pk, ang, self.uniform)
             v, _, _ = self.objective_at(pk)
+            if internal:
+                v = v / self.wscale
             vv = np.where(feas, v, np.inf)
             val[np.flatnonzero(ok)] = vv
         return val
@@ -418,7 +559,11 @@ class Problem:
         plo = np.asarray(iv.pos_lo, float)
         phi_ = np.asarray(iv.pos_hi, float)
         blo, bhi = rotate_boxes(plo, phi_, lo[:, 0], hi[:, 0])
-        if not self.uniform:
+        if self.corner:
+            t_lo, t_hi = self._corner(blo.min(axis=1), bhi.min(axis=1), blo.max(axis=1), bhi.max(axis=1))
+            blo = blo + t_lo[:, None, :]
+            bhi = bhi + t_hi[:, None, :]
+        elif not self.uniform:
             blo = blo + lo[:, None, -2:]
             bhi = bhi + hi[:, None, -2:]
         # the box centres' configurations: for the incumbent, the lower bounds and the same-layer rule
@@ -428,14 +573,22 @@ class Problem:
         cpos = np.where(cok[:, None, None], np.asarray(cs.pos, float), 0.0)
         a_c = self.lk.link_angles(cpos)
         centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
-        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform, centre)
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre)
         bad |= status == 0
         good &= status == 1
         # objective lower bound (first order) and, with a uniform field, the centres' values
         per_link = np.zeros((B, len(self.links)))
         value_c = np.zeros((B, len(self.links)))
         if not self.uniform:
-            s_lo, s_hi = self.field.scale_range(blo.reshape(-1, 2), bhi.reshape(-1, 2))
+            # bound tightening: a feasible pose has every joint inside the bed less its margin, so the
+            # scales range over the joint boxes clipped to that rectangle (an empty clip is infeasible
+            # and already classified as such)
+            X, Y = self.bed
+            inner_lo = np.array([self.margin, self.margin])
+            inner_hi = np.array([X - self.margin, Y - self.margin])
+            clo = np.clip(blo, inner_lo, inner_hi)
+            chi = np.clip(bhi, inner_lo, inner_hi)
+            s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
             s_lo = s_lo.reshape(B, -1, 2)
             s_hi = s_hi.reshape(B, -1, 2)
         for p in self.pairs:
@@ -460,17 +613,16 @@ class Problem:
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             value_c[:, p.link_index] += dmax - dmin
-            lb = dmax - dmin - 2 * err - p.lip * h - pen
+            lb = dmax - dmin - 2 * err - p.round - p.lip * h - pen
             if self.uniform:
                 lb = np.where(h >= math.pi, p.global_lb, np.maximum(lb, p.global_lb))
             else:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
         lb1 = self._combine(per_link)
-        if self.kind != "max":
-            extra = None if self.uniform else (s_lo, s_hi)
-            lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                     centres=(cq, cok, cpos, a_c)))
+        extra = None if self.uniform else (s_lo, s_hi)
+        lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
+                                                 centres=(cq, cok, cpos, a_c)))
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -483,12 +635,24 @@ class Problem:
         return lb1, bad, good, ubx
 
     def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
-        """Mean-value (second-order) lower bound of a sum objective over boxes (uniform field).
+        """Mean-value (second-order) lower bound of the objective over boxes.
 
-        F(q) >= sum_p w_p [psi_p(phi_c) + psi_p'(phi_c) dphi_p - K_p dphi_p^2 / 2] with the witness functions
-        psi_p <= V_p; the linear term is sum_l A_l (dpsi + dalpha_l(theta)), bounded with the interval
-        enclosure of the link angles' Jacobian (mean value theorem); dphi^2 with the angle intervals.
-        Only for boxes where every configuration closes (status 1); -inf elsewhere.
+        Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
+        witness functions psi_p <= V_p (fixed points of M, smooth, |psi''| <= K_p). For any weights W_l >= 0,
+        sum_l W_l V_l(q) >= sum_l W_l F_l + lin(W) - sum_l W_l Q_l, where the linear term
+        sum_l W_l A_l (dpsi + dalpha_l(theta)) is bounded with the interval enclosure of the link angles'
+        Jacobian (mean value theorem) and dphi^2 with the angle intervals.
+
+        * sum / weighted: W = the weights (the objective itself).
+        * max: max_l V_l >= sum_l W_l V_l for every W in the simplex; the bound is the best of the single
+          links (W = e_l) and of the mixture of the two links largest at the centre, whose weight is
+          chosen by golden-section search (the bound is concave in W, and every W gives a valid bound).
+          At a tie, where the optimum of a minimax sits, the mixture cancels the two links' slopes, so
+          the bound stays second order there.
+
+        Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
+        over the box (rho * ds per joint) is subtracted. Only for boxes where every configuration closes
+        (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget.
         """
         from .kinematics import angle_jacobian_intervals
 
@@ -508,22 +672,28 @@ class Problem:
             ok = np.asarray(sol.ok, bool).copy()
             pos = np.where(ok[:, None, None], sol.pos, 0.0)
             a_c = self.lk.link_angles(pos)  # local frame angles at the centres
-        pen = np.zeros(len(idx))
+        n = len(idx)
+        nl = len(self.links)
+        Fl = np.zeros((n, nl))
+        Sl = np.zeros((n, nl))
+        Ql = np.zeros((n, nl))
+        Pl = np.zeros((n, nl))
+        Rl = np.zeros(nl)
         if scales is not None:
             # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
             s_lo, s_hi = scales[0][idx], scales[1][idx]
-            bed = self.lk.place(pos, c[:, 0], c[:, -2:])
+            if self.corner:
+                bed = self.lk.place(pos, c[:, 0], np.zeros((len(c), 2)))
+                bed = bed + self.corner_offset(bed)[:, None, :]
+            else:
+                bed = self.lk.place(pos, c[:, 0], c[:, -2:])
             s_c = self.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
             ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
             for p in self.pairs:
-                pen += self.weights[p.link_index] * 2.0 * (self.rho[p.i] * ds[:, p.ii] + self.rho[p.j] * ds[:, p.jj])
+                Pl[:, p.link_index] += 2.0 * (self.rho[p.i] * ds[:, p.ii] + self.rho[p.j] * ds[:, p.jj])
         if self.m:
             wlo, whi, valid = angle_jacobian_intervals(self.lk, ang_lo, ang_hi)
             ok &= valid
-        nl = len(self.links)
-        A = np.zeros((len(idx), nl))
-        F = np.zeros(len(idx))
-        quad = np.zeros(len(idx))
         for p in self.pairs:
             li = p.link_index
             phi = a_c[:, li] + c[:, 0] + p.offset
@@ -532,22 +702,114 @@ class Problem:
             else:
                 val, slope, good = witness_terms(p.wit, phi, s_c[:, p.ii], s_c[:, p.jj])
             ok &= good
-            w = self.weights[li]
-            F += w * val
-            A[:, li] += w * slope
+            Fl[:, li] += val
+            Sl[:, li] += slope
             # largest |dphi| over the box: angle interval vs the centre's angle (same 2 pi branch)
             mid = 0.5 * (ang_lo[:, li] + ang_hi[:, li])
             ac = a_c[:, li] + TWO_PI * np.round((mid - a_c[:, li]) / TWO_PI)
             dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
-            quad += 0.5 * w * p.wit.K * dmax ** 2
+            Ql[:, li] += 0.5 * p.wit.K * dmax ** 2
+            Rl[li] += p.round
         hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
-        lin = -np.abs(A.sum(1)) * hpsi
-        if self.m:
-            glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
-            ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
-            t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
-            lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-        lb = F + lin - quad - pen - 1e-12
+        t = 0.5 * (hi[:, 1:1 + self.m] - lo[:, 1:1 + self.m])
+
+        def bound(W, Fl=Fl, Sl=Sl, lam=None):
+            """The bound for link weights W (n, nl) >= 0 (Fl, Sl: the links' witness values and slopes);
+            ``lam`` (n,): multiplier of the most active link-angle constraint (see below)."""
+            A = W * Sl
+            if lam is not None:
+                A = A + lam[:, None] * Cg
+            lin = -np.abs(A.sum(1)) * hpsi
+            if self.m:
+                glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
+                ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
+                lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
+            val = ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
+            return val if lam is None else val - lam * g_c
+
+        if self.kind != "max":
+            lb = bound(np.broadcast_to(self.weights, (n, nl)))
+        else:
+            eye = np.eye(nl)
+            lb = np.max(np.stack([bound(np.broadcast_to(eye[l], (n, nl))) for l in range(nl)]), axis=0)
+            if nl > 1:
+                order = np.argsort(-Fl, axis=1)
+                e1, e2 = eye[order[:, 0]], eye[order[:, 1]]
+                g = 0.5 * (math.sqrt(5.0) - 1.0)
+
+                def mix(x):
+                    return bound(x[:, None] * e1 + (1.0 - x[:, None]) * e2)
+
+                a_, b_ = np.zeros(n), np.ones(n)
+                x1, x2 = b_ - g, a_ + g
+                f1, f2 = mix(x1), mix(x2)
+                best = np.maximum(f1, f2)
+                for _ in range(24):
+                    up = f1 < f2  # the maximum lies in [x1, b]
+                    a_ = np.where(up, x1, a_)
+                    b_ = np.where(up, b_, x2)
+                    xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
+                    fn = mix(xn)
+                    x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
+                                      np.where(up, xn, x1), np.where(up, fn, f1))
+                    best = np.maximum(best, fn)
+                lb = np.maximum(lb, best)
+        # Lagrangian term for the link-angle limits. Where the optimum lies on a limit the objective's slope
+        # does not vanish there and a plain bound stays first order. For a feasible pose g(q) >= 0, so
+        # F(q) >= F(q) - lam g(q) for every lam >= 0. Over a box whose angle difference x = phi_a + off_a -
+        # phi_b - off_b stays inside one half turn (2 pi k, 2 pi k + pi) or (2 pi k - pi, 2 pi k), the
+        # unsigned angle is sigma (x - 2 pi k), linear in the two links' angles (psi cancels), so
+        # g(q) = g(c) + s (dphi_a - dphi_b) exactly (s = sigma for a minimum, -sigma for a maximum): the
+        # term enters the same mean-value bound as extra slopes -lam s, +lam s and a constant -lam g(c).
+        # One term per box (the most nearly active), lam by golden-section search on [0, 2 sum |slopes|]
+        # (the bound is concave in lam; every lam >= 0 gives a valid bound for the feasible poses, and
+        # infeasible poses do not count).
+        if self.cons.active_angles and ok.any():
+            C = self.cons
+            xc = a_c[:, C._ta] + C._oa - a_c[:, C._tb] - C._ob
+            xlo = ang_lo[:, C._ta] + C._oa - ang_hi[:, C._tb] - C._ob
+            xhi = ang_hi[:, C._ta] + C._oa - ang_lo[:, C._tb] - C._ob
+            k0 = np.floor(xlo / math.pi)
+            one = (xhi < (k0 + 1) * math.pi) & (xlo > k0 * math.pi)  # strictly inside one half turn
+            sigma = np.where(k0 % 2 == 0, 1.0, -1.0)  # even half turn: |wrap x| grows with x
+            u_c = np.abs((xc + math.pi) % TWO_PI - math.pi)
+            cand = []
+            if C.min_angle > 0.0:
+                cand.append((u_c - C.min_angle, sigma))
+            if C.max_angle < math.pi:
+                cand.append((C.max_angle - u_c, -sigma))
+            gs = np.concatenate([g_ for g_, _ in cand], axis=1)
+            ss = np.concatenate([s_ for _, s_ in cand], axis=1)
+            valid = np.concatenate([one] * len(cand), axis=1)
+            gs_m = np.where(valid, np.abs(gs), np.inf)
+            kk = np.argmin(gs_m, axis=1)
+            use = ok & np.isfinite(gs_m[np.arange(n), kk])
+            if use.any():
+                nt = len(C._ta)
+                term = kk % nt
+                sg = ss[np.arange(n), kk]
+                Cg = np.zeros((n, nl))
+                np.add.at(Cg, (np.arange(n), C._ta[term]), -sg)
+                np.add.at(Cg, (np.arange(n), C._tb[term]), sg)
+                g_c = np.where(use, gs[np.arange(n), kk], 0.0)
+                Wl = (np.broadcast_to(self.weights, (n, nl)) if self.kind != "max"
+                      else np.eye(nl)[np.argmax(Fl, axis=1)])
+                top = 2.0 * np.sum(np.abs(Wl * Sl), axis=1) + 1e-300
+                g = 0.5 * (math.sqrt(5.0) - 1.0)
+                a_, b_ = np.zeros(n), top
+                x1, x2 = b_ - g * (b_ - a_), a_ + g * (b_ - a_)
+                f1, f2 = bound(Wl, lam=x1), bound(Wl, lam=x2)
+                best = np.maximum(f1, f2)
+                for _ in range(30):
+                    up = f1 < f2
+                    a_ = np.where(up, x1, a_)
+                    b_ = np.where(up, b_, x2)
+                    xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
+                    fn = bound(Wl, lam=xn)
+                    x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
+                                      np.where(up, xn, x1), np.where(up, fn, f1))
+                    best = np.maximum(best, fn)
+                lb = np.where(use, np.maximum(lb, best), lb)
         out[idx] = np.where(ok, lb, -np.inf)
         return out
 
@@ -569,14 +831,15 @@ class Result:
     boxes: int
     seconds: float
     optima: list = dc_field(default_factory=list)  # single link: every optimal orientation (deg)
+    stop: str = "gap reached"  # why the search ended: "gap reached", or the limit that stopped it
 
     def to_json(self) -> dict:
         return pose_json(self)
 
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=(),
-             max_boxes: int = 3_000_000, batch: int = 512, time_limit: float = 120.0,
-             progress=None) -> Result:
+             max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
+             deadline: float | None = None, progress=None, symmetries: bool = True) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -584,22 +847,46 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
     (hulls of discs of radius r at their joints), as data from the caller (the fabrication decides them:
     :func:`pipeline.layers.same_layer_pairs`); none by default. ``progress(best, lower_bound, boxes)`` is called
-    after every round (for progress bars). Raises InfeasibleError when no pose is feasible.
+    after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
+    True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
+    when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
+    exact symmetries of :func:`search_symmetries` to search less (False: search everything).
+
+    Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
+    ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
+    search stops at the earlier of the two and the result then says ``certified`` False, the gap reached
+    and ``stop`` (why).
+
+    Certificate: the search stops when ``UB - LB <= gap * UB`` with no absolute slack. Every lower bound
+    subtracts the distances' certified error and a rounding budget (``ROUND_FACTOR``), so LB is a proved
+    bound in floating point; weights are normalised by a power of two, so their magnitude is immaterial.
     """
     from .kinematics import Linkage
 
     t0 = time.perf_counter()
+    stop_at = math.inf if time_limit is None else time.monotonic() + float(time_limit)
+    if deadline is not None:
+        stop_at = min(stop_at, float(deadline))
     try:
         lk = linkage or _parametrization(mech, Linkage)
     except KinematicsError as err:  # name the file, like every other bad-input message
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
-    P = Problem(mech, lk, margin=margin, same_layer=same_layer)
+    P = Problem(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
-    splits = [16] + [16] * P.m + ([8, 8] if not P.uniform else [])
+    splits = [16] + [16] * P.m + [8] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
+    sym = search_symmetries(P) if symmetries else []
+    P.symmetries = sym
+    for bi, dom in enumerate(domains):
+        if dom is None:
+            continue
+        if "half-turn" in sym:
+            dom[1][0] = math.pi
+        if "mirror" in sym and P.branch_sets[bi] and P.branch_sets[bi][0] < 0:
+            domains[bi] = None
     LOs, HIs, BRs = [], [], []
     for bi, dom in enumerate(domains):
         if dom is None:
@@ -629,26 +916,37 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
 
     update(LO, HI, BR, UBX)
     certified = False
+    stop = ""
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
+    scale_checked = P.uniform
     while True:
         if np.isfinite(ub):
+            if not scale_checked:
+                P.check_scale(ub)  # the optimum is at most ub: refuse when rounding would eat the gap
+                scale_checked = True
             # prune at half the gap so that a later, better incumbent still certifies the pruned boxes
             eps = 0.5 * gap * abs(ub)
-            cut = ub + 1e-15 if all_optima else ub - eps
+            cut = ub if all_optima else ub - eps
             keep = LB <= cut
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
             LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
         glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
         if progress is not None:
-            progress(ub, glb, nbox)
-        if np.isfinite(ub) and ub - glb <= gap * abs(ub) + 1e-15:
-            if not all_optima or np.all(UBX - LB <= gap * abs(ub) + 1e-15):
+            progress(ub * P.wscale, glb * P.wscale, nbox)
+        if np.isfinite(ub) and ub - glb <= gap * abs(ub):
+            if not all_optima or np.all(UBX - LB <= gap * abs(ub)):
                 certified = True
+                stop = "gap reached"
                 break
         if not len(LB):
+            stop = "every box pruned"
             break
-        if nbox >= max_boxes or time.perf_counter() - t0 > time_limit:
+        if nbox >= max_boxes:
+            stop = f"box limit ({max_boxes} boxes) reached"
+            break
+        if time.monotonic() > stop_at:
+            stop = "time limit reached" + (f" ({time_limit:g} s)" if time_limit is not None and deadline is None else "")
             break
         # choose boxes to split
         if all_optima and np.isfinite(ub) and ub - glb <= gap * abs(ub):
@@ -683,17 +981,54 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
     if best is None:
-        raise InfeasibleError(f"{getattr(mech, 'source', mech.name)}: {_infeasibility_message(P)}", obj=mech)
+        src = getattr(mech, "source", mech.name)
+        if not len(LB):
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox)}", obj=mech)
+            err.proved = True
+        else:
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox, proved=False, stop=stop)}", obj=mech)
+            err.proved = False
+        raise err
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
         q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
-    res_gap = (ub - glb) / abs(ub) if ub > 0 else 0.0
+    res_gap = (ub - glb) / abs(ub) if ub > 0 else (0.0 if glb >= ub else math.inf)
+    certified = certified or res_gap <= gap  # the polish may close the gap
+    if certified:
+        stop = "gap reached"
     pos = _final_positions(P, q, P.branch_sets[bi])
-    res = Result(mech, P, q, P.branch_sets[bi], ub, glb, res_gap, certified, pos, nbox, time.perf_counter() - t0)
+    res = Result(mech, P, q, P.branch_sets[bi], ub * P.wscale, glb * P.wscale, res_gap, certified, pos, nbox,
+                 time.perf_counter() - t0, stop=stop)
     if all_optima:
-        res.optima = _clusters(LO, HI, UBX, ub, gap)
+        res.optima = _clusters(LO, HI, UBX, ub, gap, P.wscale)
     return res
+
+
+def search_symmetries(P: Problem) -> list:
+    """Exact symmetries of the objective and of the feasible set that let the search cover less.
+
+    * "half-turn": uniform field, every region centrally symmetric: each M = R_j (+) (-R_i) is (M = -M), so
+      D_min and D_max at -d equal those at d; turning the whole mechanism by pi changes no variability and
+      no constraint (angles, spacings and the bed extent are invariant): psi in [0, pi] suffices.
+    * "mirror": uniform field, every region symmetric about the machine's x axis, every link binary (its
+      mirror image is the same link), the branch free and no working range: the mirror image of a pose
+      about the x axis is a pose (all dyad signs flipped) with the same variabilities and constraint
+      values, so the branch sets whose first dyad sign is -1 need no search (a full-turn working range is
+      its own mirror image; a partial one is not, and keeps every branch).
+    Single links keep the whole circle (every optimal orientation is listed)."""
+    if not P.uniform or P.m == 0:
+        return []
+    cs, ms = zip(*(region_symmetries(P.mech.regions[j]) for j in P.joints))
+    out = []
+    if all(cs):
+        out.append("half-turn")
+    binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
+    if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
+            and (getattr(P, "motion_range_deg", None) is None
+                 or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
+        out.append("mirror")
+    return out
 
 
 def circuit_domains(P: Problem, n: int = 1440):
@@ -755,7 +1090,7 @@ def _polish(P: Problem, q, br, value, step, iters: int = 16):
     for _ in range(iters):
         cand = np.concatenate([q + eye * step, q - eye * step])
         cand = np.clip(cand, P.dlo, P.dhi)
-        v = P.evaluate_points(cand, br)
+        v = P.evaluate_points(cand, br, internal=True)
         k = int(np.argmin(v))
         if v[k] < value:
             q, value = cand[k], float(v[k])
@@ -791,11 +1126,11 @@ def _eval(P: Problem, LO, HI, BR):
         if ubx is not None:
             UBX[live] = ubx[~bad]
         elif len(live):
-            UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br)
+            UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br, internal=True)
     return LB, UBX
 
 
-def _clusters(LO, HI, UBX, ub, gap):
+def _clusters(LO, HI, UBX, ub, gap, wscale=1.0):
     """Every optimal orientation of a single link: clusters of surviving psi intervals."""
     order = np.argsort(LO[:, 0])
     lo, hi, val = LO[order, 0], HI[order, 0], UBX[order]
@@ -811,11 +1146,11 @@ def _clusters(LO, HI, UBX, ub, gap):
     out = []
     for g in groups:
         k = g[int(np.argmin(val[g]))]
-        if val[k] <= ub + gap * abs(ub) + 1e-15:
+        if val[k] <= ub + gap * abs(ub):
             out.append({
                 "angle_deg": float(np.degrees(0.5 * (lo[k] + hi[k])) % 360.0),
                 "from_deg": float(np.degrees(lo[g[0]])), "to_deg": float(np.degrees(hi[g[-1]])),
-                "value": float(val[k]),
+                "value": float(val[k]) * wscale,
             })
     return out
 
@@ -829,7 +1164,15 @@ def _final_positions(P: Problem, q, br) -> dict:
     return {j: (float(pos[k, 0]), float(pos[k, 1])) for k, j in enumerate(P.joints)}
 
 
-def _infeasibility_message(P: Problem) -> str:
+def _infeasibility_message(P: Problem, boxes: int = 0, proved: bool = True, stop: str = "") -> str:
+    """Which constraint no pose meets, how close the best sampled pose comes, and whether infeasibility is
+    proved (the search showed every one of its ``boxes`` surely infeasible) or not (a limit stopped it)."""
+    how = (f" (proved: all {boxes} boxes of the search are infeasible)" if proved else
+           f" (NOT proved infeasible: {stop or 'the search stopped'} after {boxes} boxes without a feasible pose)")
+    return _infeasibility_reason(P) + how
+
+
+def _infeasibility_reason(P: Problem) -> str:
     """Which constraint no pose meets, and how close the best sampled pose comes."""
     rng = np.random.default_rng(1)
     K = 20000
@@ -911,7 +1254,12 @@ def pose_json(res: Result) -> dict:
     }
     if P.lk.fourbar is not None and report:
         pose["branch"] = next(iter(report.values()))["name"]
-    if not P.uniform:
+    if P.corner:
+        sol = P.lk.solve(q[None, 1:1 + P.m], np.asarray(res.branches, int))
+        turned = P.lk.place(sol.pos, q[0], np.zeros((1, 2)))
+        pose["offset"] = [float(v) for v in P.corner_offset(turned)[0]]
+        pose["placement"] = "pushed against the linear field's gradient to the bed margin (exact: every scale is smallest there)"
+    elif not P.uniform:
         pose["offset"] = [float(q[-2]), float(q[-1])]
     else:
         pose["placement"] = "joints' bounding box centred on the bed (uniform field)"
@@ -920,10 +1268,11 @@ def pose_json(res: Result) -> dict:
         "joints": {j: [x, y] for j, (x, y) in res.positions.items()},
         "links": ev["links"],
         "objective": {"kind": P.kind, "value": ev["objective"], "lower_bound": res.lower_bound,
-                      "gap": res.gap, "certified": res.certified},
+                      "gap": res.gap, "certified": res.certified, "stop": res.stop},
         "constraints": ev["constraints"],
         "pose": pose,
-        "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets)},
+        "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets),
+                   "symmetries": list(getattr(P, "symmetries", [])), "stop": res.stop},
     }
     if res.optima:
         out["optimal_orientations"] = res.optima
