@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import sys
 import tempfile
 import time
@@ -271,6 +272,88 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                   f"grid below the lower bound: {below}", flush=True)
 
 
+def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int = 2) -> None:
+    """Variants/s of a four-bar sweep (sequential vs pool vs Dask LocalCluster, each including its start-up)
+    and the peak memory of a large single-link sweep run by the CLI (driver and workers, sampled); a count
+    of 0 leaves that part out."""
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if n_variants > 0:
+            _sweep_throughput(tmp, n_variants, workers)
+        if n_big > 0:
+            _sweep_memory_growth(tmp, n_big, workers)
+
+
+def _sweep_throughput(tmp: Path, n_variants: int, workers: int) -> None:
+    import yaml
+
+    from .sweep import Dask, Pool, Sequential, run_sweep
+
+    print(f"\n== sweeps: {n_variants}-variant four-bar (LHS over crank and coupler), {workers} workers ==")
+    sw = tmp / "fourbar_lhs.yaml"
+    sw.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "fourbar.yaml"), "samples": {
+        "n": n_variants, "seed": 1, "method": "lhs",
+        "ranges": {"links.crank.length": [16.0, 24.0], "links.coupler.length": [50.0, 60.0]}}}))
+    backends = [("sequential", Sequential), ("pool", lambda: Pool(workers)),
+                ("dask LocalCluster", lambda: Dask(cluster="local", workers=workers))]
+    rates, tables = {}, {}
+    for label, make in backends:
+        t = time.perf_counter()
+        b = make()
+        try:
+            s = run_sweep(sw, tmp / label.split()[0], backend=b, report=False)
+        finally:
+            b.close()
+        el = time.perf_counter() - t
+        rates[label] = n_variants / el
+        busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
+        tables[label] = s.table.drop_columns(["seconds"])
+        print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
+              f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors; "
+              f"variants' own seconds / wall {busy / el:.2f}; load average {os.getloadavg()[0]:.1f})")
+    same = all(t.equals(tables["sequential"]) for t in tables.values())
+    print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
+          f"(target >= 0.85); rows identical across backends: {same}")
+
+
+def _sweep_memory_growth(tmp: Path, n_big: int, workers: int) -> None:
+    print(f"\n== sweeps: peak memory of single-link sweeps (pipeline sweep, {workers} workers): "
+          f"{n_big // 10} variants as the baseline, then {n_big} ==")
+    peaks = {}
+    for n in (n_big // 10, n_big):
+        peaks[n] = _sweep_memory(tmp, n, workers)
+    small, large = peaks[n_big // 10], peaks[n_big]
+    print(f"{'':>18}  growth x{n_big / max(n_big // 10, 1):.0f} variants: driver {large[0] / small[0]:.2f}x, "
+          f"driver + workers {large[1] / small[1]:.2f}x (flat is 1.0x; target under 1 GiB at 100000)")
+
+
+def _sweep_memory(tmp: Path, n: int, workers: int) -> tuple[int, int]:
+    """Run an n-variant single-link sweep through the CLI, sampling the RSS of the driver and its workers."""
+    import psutil
+    import pyarrow.parquet as pq
+    import yaml
+
+    big = tmp / f"link_{n}.yaml"
+    big.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "link.yaml"), "samples": {
+        "n": n, "seed": 1, "method": "lhs", "ranges": {"links.bar.length": [30.0, 80.0]}}}))
+    t = time.perf_counter()
+    proc = psutil.Popen([sys.executable, "-m", "pipeline", "sweep", str(big), "--out", str(tmp / f"big{n}"),
+                         "--workers", str(workers), "--quiet"], cwd=ROOT)
+    peak_total = peak_driver = 0
+    while proc.poll() is None:
+        try:
+            rss = [p.memory_info().rss for p in (proc, *proc.children(recursive=True))]
+        except psutil.Error:
+            continue
+        peak_driver, peak_total = max(peak_driver, rss[0]), max(peak_total, sum(rss))
+        time.sleep(0.2)
+    el = time.perf_counter() - t
+    rows = pq.read_metadata(tmp / f"big{n}" / "results.parquet").num_rows if proc.returncode == 0 else 0
+    print(f"{'single link':>18}: {n} variants, {rows} rows in {el:.1f} s ({n / el:.1f} variants/s); peak RSS driver "
+          f"{peak_driver / 2**20:.0f} MiB, driver + workers {peak_total / 2**20:.0f} MiB; exit status {proc.returncode}")
+    return peak_driver, peak_total
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -280,7 +363,14 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=30, help="random specs per family (default 30)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="optimizer time limit per spec (s)")
     ap.add_argument("--only-random", action="store_true", help="only the random spec families")
+    ap.add_argument("--only", choices=["sweep"], default=None, help="run only this section")
+    ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200; 0 leaves it out)")
+    ap.add_argument("--sweep-big", type=int, default=100_000,
+                    help="variants of the memory sweep (100000, after a tenth as baseline; 0 leaves it out)")
     args = ap.parse_args(argv)
+    if args.only == "sweep":
+        sweep_benchmarks(args.sweep_variants, args.sweep_big)
+        return 0
     fams = [f for f in args.families.split(",") if f]
     if fams:
         random_families(fams, args.n, args.time_limit)
@@ -317,6 +407,7 @@ def main(argv=None) -> int:
                 f"grid up to {n}^{res.problem.D} did NOT reach it in {t_grid:.2f} s (best {gbest:.9f}); ratio > {t_grid / t_opt:.1f}x")
         print(f"{label:>14}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}, {res.boxes} boxes) in {t_opt:.3f} s; {tail}")
     fabrication_benchmarks()
+    sweep_benchmarks(args.sweep_variants, args.sweep_big)
     return 0
 
 
