@@ -145,13 +145,9 @@ def model_summary(path: Path) -> str:
 
 
 def cmd_list(args) -> int:
-    import shutil
-    import textwrap
-
-    width = max(60, min(shutil.get_terminal_size((100, 20)).columns, 120))
+    """One line per model: its name and the whole first sentence of its description."""
     for path in sorted(Path(args.models).glob("*.yaml")):
-        print(textwrap.fill(model_summary(path), width, initial_indent=f"{path.stem:<16} ",
-                            subsequent_indent=" " * 17) if model_summary(path) else path.stem)
+        print(f"{path.stem:<16} {model_summary(path)}".rstrip())
     return 0
 
 

@@ -84,7 +84,7 @@ def test_help_everywhere(cmd):
 
 
 def _listed(stdout: str) -> dict[str, str]:
-    """``pipeline list`` output -> {model: description} (continuation lines are indented)."""
+    """``pipeline list`` output -> {model: description} (an indented line would continue one)."""
     out: dict[str, str] = {}
     for line in stdout.splitlines():
         if line.startswith(" "):
