@@ -90,7 +90,10 @@ def test_json_outputs_carry_no_float_noise(two_builds):
         text = (a / name).read_text()
         for x in floats(json.loads(text)):
             assert len(repr(abs(x)).replace(".", "").lstrip("0").split("e")[0]) <= jsonio.SIGNIFICANT, (name, x)
-        assert "9999999999" not in text and "0000000000001" not in text, name
+    # the examples: limits that are spec values read as spec values, not 29.999999999999996
+    pose = json.loads((a / "pose.json").read_text())
+    for c in pose["constraints"].values():
+        assert len(repr(float(c["limit"])).rstrip("0")) <= 10, c
 
 
 def test_clean_rounds_arithmetic_noise_and_keeps_exact_values():
