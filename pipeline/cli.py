@@ -254,15 +254,11 @@ def model_summary(text: str) -> str:
 
 
 def cmd_list(args) -> int:
-    """One entry per model; a file that cannot be read gets one line on stderr (exit 2), the others
-    are still listed."""
-    import shutil
-    import textwrap
-
+    """One line per model: its name and the whole first sentence of its description; a file that
+    cannot be read gets one line on stderr (exit 2), the others are still listed."""
     d = Path(args.models)
     if not d.is_dir():
         raise PipelineError(f"--models: {d}: not a directory", str(d))
-    width = max(60, min(shutil.get_terminal_size((100, 20)).columns, 120))
     code = 0
     for path in sorted(d.glob("*.yaml")):
         try:
@@ -273,9 +269,7 @@ def cmd_list(args) -> int:
             print(f"error: {path}: {why}", file=sys.stderr)
             code = 2
             continue
-        summary = model_summary(head)
-        print(textwrap.fill(summary, width, initial_indent=f"{path.stem:<16} ",
-                            subsequent_indent=" " * 17) if summary else path.stem)
+        print(f"{path.stem:<16} {model_summary(head)}".rstrip())
     return code
 
 
