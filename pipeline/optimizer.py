@@ -839,7 +839,8 @@ class Result:
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=None,
              max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
-             deadline: float | None = None, progress=None, symmetries: bool = True) -> Result:
+             deadline: float | None = None, progress=None, symmetries: bool = True,
+             workers: int | None = None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -850,7 +851,10 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
     True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
     when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
-    exact symmetries of :func:`search_symmetries` to search less (False: search everything).
+    exact symmetries of :func:`search_symmetries` to search less (False: search everything). ``workers``:
+    processes that evaluate the boxes of a large round in parallel (default: the machine's cores, at most 4;
+    1: none). Boxes are independent, so the result does not depend on it; workers are forked (numpy only,
+    no OCCT) and get only the boxes' corners.
 
     Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
     ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
@@ -902,7 +906,72 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
                               f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
     LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
-    LB, UBX = _eval(P, LO, HI, BR)
+    pool = _Pool(P, workers)
+    try:
+        return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
+                       batch=batch, time_limit=time_limit, deadline=deadline, stop_at=stop_at, t0=t0,
+                       progress=progress)
+    finally:
+        pool.close()
+
+
+class _Pool:
+    """Forked worker processes evaluating chunks of boxes (``_eval``) for one Problem; a no-op with one
+    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process."""
+
+    min_boxes = 1024
+
+    def __init__(self, P: Problem, workers: int | None):
+        import os
+
+        self.n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+        self.pool = None
+        self.P = P
+
+    def _start(self):
+        """Fork the workers (lazily: small searches never pay for them). They inherit the Problem."""
+        import multiprocessing as mp
+
+        global _WORKER_PROBLEM
+        if "fork" not in mp.get_all_start_methods():
+            self.n = 1
+            return
+        _WORKER_PROBLEM = self.P
+        try:
+            self.pool = mp.get_context("fork").Pool(self.n)
+        finally:
+            _WORKER_PROBLEM = None
+
+    def eval(self, P: Problem, LO, HI, BR):
+        if self.n <= 1 or len(LO) < self.min_boxes:
+            return _eval(P, LO, HI, BR)
+        if self.pool is None:
+            self._start()
+            if self.pool is None:
+                return _eval(P, LO, HI, BR)
+        parts = np.array_split(np.arange(len(LO)), self.n)
+        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
+        return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+            self.pool = None
+
+
+_WORKER_PROBLEM = None  # the Problem a forked worker inherits (set only while the pool forks)
+
+
+def _eval_worker(args):
+    return _eval(_WORKER_PROBLEM, *args)
+
+
+def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, time_limit, deadline, stop_at,
+            t0, progress):
+    """The branch-and-bound loop of :func:`optimize` (see there)."""
+    D = P.D
+    LB, UBX = pool.eval(P, LO, HI, BR)
     keep = np.isfinite(LB)
     LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
     ub = np.inf
@@ -971,7 +1040,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
             lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
-        lb2, ubx2 = _eval(P, lo2, hi2, br2)
+        lb2, ubx2 = pool.eval(P, lo2, hi2, br2)
         nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
