@@ -30,9 +30,10 @@ def closure_error(res):
     return worst
 
 
-# (family, seed, grid cells per pose variable): one or two of each family, all four field kinds covered by
-# fourbar_field's cycle (seed % 3: linear, radial, grid)
-CASES = [("fourbar", 1, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
+# (family, seed, grid cells per pose variable): a few of each family, the fields covered by fourbar_field's
+# cycle (seed % 3: linear, radial, grid); fourbar seed 3 has its optimum on the minimum link angle (the
+# Lagrangian term of the bound), seed 4 is weighted
+CASES = [("fourbar", 1, 400), ("fourbar", 3, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
          ("watt", 0, 150), ("stephenson", 1, 150)]
 
 
