@@ -888,7 +888,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
-    splits = [16] + [16] * P.m + [8] * (P.D - 1 - P.m)
+    splits = [16] + [16] * P.m + [4] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
     sym = search_symmetries(P) if symmetries else []
@@ -978,8 +978,15 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             t0, progress):
     """The branch-and-bound loop of :func:`optimize` (see there)."""
     D = P.D
-    LB, UBX = pool.eval(P, LO, HI, BR)
-    keep = np.isfinite(LB)
+    # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
+    LB = np.full(len(LO), -np.inf)
+    UBX = np.full(len(LO), np.inf)
+    for s0 in range(0, len(LO), 1024):
+        if time.monotonic() > stop_at:
+            break
+        k = slice(s0, s0 + 1024)
+        LB[k], UBX[k] = pool.eval(P, LO[k], HI[k], BR[k])
+    keep = LB < np.inf
     LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
     ub = np.inf
     best = None
@@ -997,6 +1004,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     stop = ""
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
     scale_checked = P.uniform
+    last_round = 0.0
     while True:
         if np.isfinite(ub):
             if not scale_checked:
@@ -1023,10 +1031,12 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         if nbox >= max_boxes:
             stop = f"box limit ({max_boxes} boxes) reached"
             break
-        if time.monotonic() > stop_at:
+        # stop when the next round would likely end past the limit (a round's cost is about the last one's)
+        if time.monotonic() + last_round > stop_at:
             stop = "time limit reached" + (f" ({time_limit:g} s)" if time_limit is not None and deadline is None else "")
             break
         # choose boxes to split
+        round_t0 = time.monotonic()
         if all_optima and np.isfinite(ub) and ub - glb <= gap * abs(ub):
             cand = np.flatnonzero(UBX - LB > gap * abs(ub))
             sel = cand[:batch]
@@ -1058,6 +1068,9 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         LB = np.concatenate([LB[mask], lb2[ok]])
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
+        last_round = time.monotonic() - round_t0
+        if last_round > 0.5 and batch > 32:  # keep rounds short so that a limit is met closely
+            batch //= 2
     if best is None:
         src = getattr(mech, "source", mech.name)
         if not len(LB):
@@ -1270,7 +1283,10 @@ def _infeasibility_message(P: Problem, boxes: int = 0, proved: bool = True, stop
     proved (the search showed every one of its ``boxes`` surely infeasible) or not (a limit stopped it)."""
     how = (f" (proved: all {boxes} boxes of the search are infeasible)" if proved else
            f" (NOT proved infeasible: {stop or 'the search stopped'} after {boxes} boxes without a feasible pose)")
-    return _infeasibility_reason(P) + how
+    reason = _infeasibility_reason(P)
+    if not proved and reason.startswith("constraints: no feasible pose: the constraints cannot be met together"):
+        reason = "constraints: no feasible pose found"  # nothing proved: claim nothing
+    return reason + how
 
 
 def _infeasibility_reason(P: Problem) -> str:

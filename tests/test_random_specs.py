@@ -97,11 +97,17 @@ def test_infeasibility_is_proved_by_the_search(tmp_path):
 
 
 def test_a_stop_before_the_gap_is_reported(tmp_path):
-    res = optimize(load(tmp_path, fourbar_raw()), time_limit=0.0)
+    mech = load(tmp_path, fourbar_raw())
+    res = optimize(mech, max_boxes=600)
     js = res.to_json()["objective"]
     assert res.certified is False and js["certified"] is False
-    assert js["stop"].startswith("time limit reached")
+    assert js["stop"].startswith("box limit")
     assert js["gap"] > 1e-6 and js["lower_bound"] <= js["value"]
+    # no time at all: nothing was searched, so nothing is claimed (not proved infeasible either)
+    with pytest.raises(InfeasibleError) as e:
+        optimize(mech, time_limit=0.0)
+    assert e.value.proved is False and "NOT proved infeasible" in str(e.value)
+
 
 
 @pytest.mark.parametrize("seed", [0, 3])
