@@ -342,7 +342,7 @@ class Problem:
         # weights are normalised by a power of two (exact in binary floating point) so that the search
         # works with weights of order 1 whatever their magnitude (1e-300 weights neither underflow nor
         # meet an absolute slack); reported values are multiplied back (``wscale``).
-        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1])
+        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1]) if obj.kind != "max" else 1.0
         self.weights = w / self.wscale
         # scale bounds over the bed (for Lipschitz constants under a field)
         if self.uniform:

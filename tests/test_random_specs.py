@@ -43,7 +43,13 @@ def test_random_spec_never_worse_than_grid_and_bound_holds(tmp_path, family, see
     result states), and no grid point lies below the lower bound, certified or not."""
     res = optimize(load(tmp_path, random_spec(family, seed)), time_limit=20)
     assert closure_error(res) <= 1e-9
-    assert all(c["satisfied"] for c in res.to_json()["constraints"].values())
+    js = res.to_json()
+    assert all(c["satisfied"] for c in js["constraints"].values())
+    # the objective is the spec's combination of the reported per-link variabilities
+    var = {k: v["variability"] for k, v in js["links"].items()}
+    o = res.mech.objective
+    want = max(var.values()) if o.kind == "max" else sum(o.weights[k] * v for k, v in var.items())
+    assert js["objective"]["value"] == pytest.approx(want, rel=1e-9)
     g = grid_best(res.problem, n)
     assert res.lower_bound <= g
     assert res.value <= g * (1 + max(res.gap, 1e-6))
