@@ -2,23 +2,30 @@
 
 Pose variables ``q = (psi, theta_1..theta_m[, x, y])``: the rotation of the whole mechanism on the bed,
 the independent input angles (relative to the ground link), and, under a non-uniform field, the bed
-position of the ground frame's origin. The dyads' branch signs are a discrete variable: every allowed
-combination is searched.
+position of the ground frame's origin (eliminated exactly under a linear field with star-shaped regions:
+:attr:`Problem.corner`). The dyads' branch signs are a discrete variable: every allowed combination is
+searched (one of each mirror pair where :func:`search_symmetries` proves them equivalent).
 
 Objective (paper eq. 6): per link, the sum over its joint pairs of ``D_max - D_min``; then sum, max or a
 weighted sum over all links (ground included).
 
-Lower bounds over a box of pose variables come from
+Lower bounds over a box of pose variables (the best of them is kept; each is proved):
 * the kinematics' conservative interval extension (joint boxes, link frame-angle intervals),
-* for each joint pair, ``V(phi_c, s_c) - Lip_phi * h_phi - 2 (rho_i ds_i + rho_j ds_j) - 2 err``: the
-  variability at the middle of the pair's direction interval and of its joints' field-scale ranges,
-  with the exact Lipschitz constant of V in the direction angle (``distances.angle_lipschitz``) and the
-  Hausdorff bound of scaling a region (rho is the region's circumradius),
+* first order, for each joint pair, ``V(phi_c, s_c) - Lip_phi * h_phi - 2 (rho_i ds_i + rho_j ds_j) - 2 err``:
+  the variability at the middle of the pair's direction interval and of its joints' field-scale ranges
+  (joint boxes clipped to the bed less its margin), with the exact Lipschitz constant of V in the
+  direction angle (``distances.angle_lipschitz``) and the Hausdorff bound of scaling a region (rho is the
+  region's circumradius),
+* second order (:meth:`Problem._second_order`): smooth witness minorants of each V with the interval
+  Jacobian of the link angles; for ``max`` per link and across the two largest links; with a Lagrangian
+  term for the most nearly active link-angle limit,
 * constraints classified on the box: surely infeasible boxes are pruned.
 Upper bounds are actual poses (box centres) that close and meet every constraint.
 
-The search stops when ``(UB - LB) <= gap * UB``: the returned pose is certified within the relative gap of
-the global minimum over all feasible poses (up to floating-point rounding, which is far below the gap).
+Certificate: the search stops when ``UB - LB <= gap * UB``, a relative test with no absolute slack. Every
+lower bound subtracts the distances' certified error and a rounding budget (``ROUND_FACTOR``); when that
+budget exceeds ``SCALE_SHARE`` of the gap the spec is refused (:class:`ScaleError`). Infeasibility is proved
+when every box is pruned; a search stopped by a limit says so (``Result.stop``, ``InfeasibleError.proved``).
 """
 from __future__ import annotations
 
@@ -335,7 +342,7 @@ class Problem:
         # weights are normalised by a power of two (exact in binary floating point) so that the search
         # works with weights of order 1 whatever their magnitude (1e-300 weights neither underflow nor
         # meet an absolute slack); reported values are multiplied back (``wscale``).
-        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1])
+        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1]) if obj.kind != "max" else 1.0
         self.weights = w / self.wscale
         # scale bounds over the bed (for Lipschitz constants under a field)
         if self.uniform:
@@ -839,7 +846,8 @@ class Result:
 
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=(),
              max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
-             deadline: float | None = None, progress=None, symmetries: bool = True) -> Result:
+             deadline: float | None = None, progress=None, symmetries: bool = True,
+             workers: int | None = None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -850,7 +858,10 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
     True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
     when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
-    exact symmetries of :func:`search_symmetries` to search less (False: search everything).
+    exact symmetries of :func:`search_symmetries` to search less (False: search everything). ``workers``:
+    processes that evaluate the boxes of a large round in parallel (default: the machine's cores, at most 4;
+    1: none). Boxes are independent, so the result does not depend on it; workers are forked (numpy only,
+    no OCCT) and get only the boxes' corners.
 
     Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
     ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
@@ -875,7 +886,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
-    splits = [16] + [16] * P.m + [8] * (P.D - 1 - P.m)
+    splits = [16] + [16] * P.m + [4] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
     sym = search_symmetries(P) if symmetries else []
@@ -900,8 +911,80 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
                               f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
     LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
-    LB, UBX = _eval(P, LO, HI, BR)
-    keep = np.isfinite(LB)
+    pool = _Pool(P, workers)
+    try:
+        return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
+                       batch=batch, time_limit=time_limit, deadline=deadline, stop_at=stop_at, t0=t0,
+                       progress=progress)
+    finally:
+        pool.close()
+
+
+class _Pool:
+    """Forked worker processes evaluating chunks of boxes (``_eval``) for one Problem; a no-op with one
+    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process."""
+
+    min_boxes = 1024
+
+    def __init__(self, P: Problem, workers: int | None):
+        import os
+
+        self.n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+        self.pool = None
+        self.P = P
+
+    def _start(self):
+        """Fork the workers (lazily: small searches never pay for them). They inherit the Problem."""
+        import multiprocessing as mp
+
+        global _WORKER_PROBLEM
+        if "fork" not in mp.get_all_start_methods():
+            self.n = 1
+            return
+        _WORKER_PROBLEM = self.P
+        try:
+            self.pool = mp.get_context("fork").Pool(self.n)
+        finally:
+            _WORKER_PROBLEM = None
+
+    def eval(self, P: Problem, LO, HI, BR):
+        if self.n <= 1 or len(LO) < self.min_boxes:
+            return _eval(P, LO, HI, BR)
+        if self.pool is None:
+            self._start()
+            if self.pool is None:
+                return _eval(P, LO, HI, BR)
+        parts = np.array_split(np.arange(len(LO)), self.n)
+        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
+        return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+            self.pool = None
+
+
+_WORKER_PROBLEM = None  # the Problem a forked worker inherits (set only while the pool forks)
+
+
+def _eval_worker(args):
+    return _eval(_WORKER_PROBLEM, *args)
+
+
+def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, time_limit, deadline, stop_at,
+            t0, progress):
+    """The branch-and-bound loop of :func:`optimize` (see there)."""
+    D = P.D
+    # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
+    LB = np.full(len(LO), -np.inf)
+    UBX = np.full(len(LO), np.inf)
+    for s0 in range(0, len(LO), 1024):
+        if time.monotonic() > stop_at:
+            break
+        k = slice(s0, s0 + 1024)
+        LB[k], UBX[k] = pool.eval(P, LO[k], HI[k], BR[k])
+    keep = LB < np.inf
     LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
     ub = np.inf
     best = None
@@ -919,6 +1002,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     stop = ""
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
     scale_checked = P.uniform
+    last_round = 0.0
     while True:
         if np.isfinite(ub):
             if not scale_checked:
@@ -945,10 +1029,12 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         if nbox >= max_boxes:
             stop = f"box limit ({max_boxes} boxes) reached"
             break
-        if time.monotonic() > stop_at:
+        # stop when the next round would likely end past the limit (a round's cost is about the last one's)
+        if time.monotonic() + last_round > stop_at:
             stop = "time limit reached" + (f" ({time_limit:g} s)" if time_limit is not None and deadline is None else "")
             break
         # choose boxes to split
+        round_t0 = time.monotonic()
         if all_optima and np.isfinite(ub) and ub - glb <= gap * abs(ub):
             cand = np.flatnonzero(UBX - LB > gap * abs(ub))
             sel = cand[:batch]
@@ -969,7 +1055,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
             lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
-        lb2, ubx2 = _eval(P, lo2, hi2, br2)
+        lb2, ubx2 = pool.eval(P, lo2, hi2, br2)
         nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
@@ -980,6 +1066,9 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         LB = np.concatenate([LB[mask], lb2[ok]])
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
+        last_round = time.monotonic() - round_t0
+        if last_round > 0.5 and batch > 32:  # keep rounds short so that a limit is met closely
+            batch //= 2
     if best is None:
         src = getattr(mech, "source", mech.name)
         if not len(LB):
@@ -1169,7 +1258,10 @@ def _infeasibility_message(P: Problem, boxes: int = 0, proved: bool = True, stop
     proved (the search showed every one of its ``boxes`` surely infeasible) or not (a limit stopped it)."""
     how = (f" (proved: all {boxes} boxes of the search are infeasible)" if proved else
            f" (NOT proved infeasible: {stop or 'the search stopped'} after {boxes} boxes without a feasible pose)")
-    return _infeasibility_reason(P) + how
+    reason = _infeasibility_reason(P)
+    if not proved and reason.startswith("constraints: no feasible pose: the constraints cannot be met together"):
+        reason = "constraints: no feasible pose found"  # nothing proved: claim nothing
+    return reason + how
 
 
 def _infeasibility_reason(P: Problem) -> str:

@@ -30,9 +30,10 @@ def closure_error(res):
     return worst
 
 
-# (family, seed, grid cells per pose variable): one or two of each family, all four field kinds covered by
-# fourbar_field's cycle (seed % 3: linear, radial, grid)
-CASES = [("fourbar", 1, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
+# (family, seed, grid cells per pose variable): a few of each family, the fields covered by fourbar_field's
+# cycle (seed % 3: linear, radial, grid); fourbar seed 3 has its optimum on the minimum link angle (the
+# Lagrangian term of the bound), seed 4 is weighted
+CASES = [("fourbar", 1, 400), ("fourbar", 3, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
          ("watt", 0, 150), ("stephenson", 1, 150)]
 
 
@@ -42,7 +43,13 @@ def test_random_spec_never_worse_than_grid_and_bound_holds(tmp_path, family, see
     result states), and no grid point lies below the lower bound, certified or not."""
     res = optimize(load(tmp_path, random_spec(family, seed)), time_limit=20)
     assert closure_error(res) <= 1e-9
-    assert all(c["satisfied"] for c in res.to_json()["constraints"].values())
+    js = res.to_json()
+    assert all(c["satisfied"] for c in js["constraints"].values())
+    # the objective is the spec's combination of the reported per-link variabilities
+    var = {k: v["variability"] for k, v in js["links"].items()}
+    o = res.mech.objective
+    want = max(var.values()) if o.kind == "max" else sum(o.weights[k] * v for k, v in var.items())
+    assert js["objective"]["value"] == pytest.approx(want, rel=1e-9)
     g = grid_best(res.problem, n)
     assert res.lower_bound <= g
     assert res.value <= g * (1 + max(res.gap, 1e-6))
@@ -112,11 +119,17 @@ def test_infeasibility_is_proved_by_the_search(tmp_path):
 
 
 def test_a_stop_before_the_gap_is_reported(tmp_path):
-    res = optimize(load(tmp_path, fourbar_raw()), time_limit=0.0)
+    mech = load(tmp_path, fourbar_raw())
+    res = optimize(mech, max_boxes=600)
     js = res.to_json()["objective"]
     assert res.certified is False and js["certified"] is False
-    assert js["stop"].startswith("time limit reached")
+    assert js["stop"].startswith("box limit")
     assert js["gap"] > 1e-6 and js["lower_bound"] <= js["value"]
+    # no time at all: nothing was searched, so nothing is claimed (not proved infeasible either)
+    with pytest.raises(InfeasibleError) as e:
+        optimize(mech, time_limit=0.0)
+    assert e.value.proved is False and "NOT proved infeasible" in str(e.value)
+
 
 
 @pytest.mark.parametrize("seed", [0, 3])
