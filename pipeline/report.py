@@ -155,7 +155,7 @@ def build_margin(mech, pose: Mapping | None = None) -> float:
 
 def _problem(mech, margin: float | None = None):
     from .kinematics import Linkage
-    from .optimizer import Problem, _parametrization
+    from .optimizer import Problem, parametrization as _parametrization
 
     return Problem(mech, _parametrization(mech, Linkage), margin=margin)
 

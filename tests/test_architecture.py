@@ -111,7 +111,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_the_import_graph_sees_relative_and_lazy_imports():
     g = import_graph()
-    assert "pipeline.kinematics" in g["pipeline.optimizer"]  # module level, relative
+    assert "pipeline.kinematics" in g["pipeline.optimizer.bounds"]  # module level, relative
     assert "pipeline.checks" in g["pipeline.build"]  # inside a function
     assert "pipeline.clearance" in g["pipeline.checks.bodies"]  # from .. import clearance
 

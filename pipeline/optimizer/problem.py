@@ -1,0 +1,374 @@
+"""The optimization problem compiled from a mechanism: its joint pairs, constraints and the first-order
+bounds over boxes of pose variables (:class:`Problem`)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import distances
+from ..constraints import ConstraintSet
+from .bounds import EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness, rotate_boxes, star_shaped
+
+__all__ = ["Pair", "Problem"]
+
+# ------------------------------------------------------------------------------------------ problem
+@dataclass
+class Pair:
+    link: str
+    i: str
+    j: str
+    ii: int
+    jj: int
+    length: float
+    offset: float  # direction of j - i in the link frame
+    link_index: int
+    lip: float
+    global_lb: float
+    dist: object
+    wit: object = None  # Witness (uniform field): points of M for the second-order bound
+    round: float = 0.0  # rounding budget (mm) of this pair's variability
+
+
+class Problem:
+    """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
+
+    def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6,
+                 eliminate_offset: bool = True):
+        self.mech = mech
+        self.lk = linkage
+        self.joints = list(linkage.joints)
+        self.jindex = {j: k for k, j in enumerate(self.joints)}
+        self.links = list(mech.links)
+        self.field = mech.field
+        self.uniform = bool(getattr(self.field, "uniform", True))
+        # Linear field, star-shaped regions: the bed offset is not a search variable. The scale
+        # s = 1 + g.(p - o) is affine with one gradient for every joint, so for given (psi, theta) the
+        # offset that keeps every joint inside the bed less its margin and pushes the mechanism as far
+        # against g as the bed allows minimises every joint's scale at once; each region s R then shrinks
+        # (star-shaped: nested), so every D_max falls and every D_min rises: no other feasible offset has
+        # a smaller variability for any pair. The optimum over (psi, theta, x, y) is therefore the optimum
+        # over (psi, theta) with that offset (``corner_offset``), exactly.
+        self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
+                       and all(star_shaped(mech.regions[j]) for j in linkage.joints))
+        self.m = len(linkage.inputs)
+        self.bed = tuple(float(v) for v in mech.bed)
+        c = mech.constraints
+        self.margin = float(c.bed_margin if margin is None else max(margin, c.bed_margin))
+        shapes = {name: {j: tuple(map(float, p)) for j, p in mech.links[name].shape.items()} for name in self.links}
+        self.cons = ConstraintSet(
+            self.joints, shapes,
+            min_angle=math.radians(c.min_link_angle_deg), max_angle=math.radians(c.max_link_angle_deg),
+            spacing=c.min_joint_spacing, bed=self.bed, margin=self.margin, same_layer=same_layer,
+        )
+        obj = mech.objective
+        self.kind = obj.kind
+        w = np.array([float((obj.weights or {}).get(n, 1.0)) if obj.kind == "weighted" else 1.0 for n in self.links])
+        # weights are normalised by a power of two (exact in binary floating point) so that the search
+        # works with weights of order 1 whatever their magnitude (1e-300 weights neither underflow nor
+        # meet an absolute slack); reported values are multiplied back (``wscale``).
+        self.wscale = float(2.0 ** math.frexp(float(np.max(w)))[1]) if obj.kind != "max" else 1.0
+        self.weights = w / self.wscale
+        # scale bounds over the bed (for Lipschitz constants under a field)
+        if self.uniform:
+            self.smax_bed = 1.0
+        else:
+            smin, smax = self.field.scale_range(np.zeros((1, 2)), np.array([self.bed]))
+            self.smax_bed = float(np.max(smax))
+        self.pairs: list[Pair] = []
+        for li, name in enumerate(self.links):
+            shp = shapes[name]
+            js = list(mech.links[name].joints)
+            for a in range(len(js)):
+                for b in range(a + 1, len(js)):
+                    i, j = js[a], js[b]
+                    pi, pj = np.array(shp[i]), np.array(shp[j])
+                    L = float(np.hypot(*(pj - pi)))
+                    off = float(np.arctan2(pj[1] - pi[1], pj[0] - pi[0]))
+                    Ri, Rj = mech.regions[i], mech.regions[j]
+                    # D_min/D_max error bound: at most 1 % of the gap on the pair's own size
+                    tol = min(1e-9, 1e-2 * gap * (Ri.circumradius + Rj.circumradius))
+                    dist = distances.PairDistance(Ri, Rj, tol=tol)
+                    lip = self._angle_lip(Ri, Rj, L)
+                    p = Pair(name, i, j, self.jindex[i], self.jindex[j], L, off, li, lip, 0.0, dist)
+                    # rounding budget (see ROUND_FACTOR); reported positions are bed coordinates
+                    p.round = ROUND_FACTOR * EPS * (L + Ri.circumradius + Rj.circumradius + max(self.bed))
+                    p.global_lb = self._global_lb(p)
+                    p.wit = Witness(Ri, Rj, L, self.smax_bed)
+                    self.pairs.append(p)
+        self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
+        self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs))
+        # pose-variable dimensions
+        dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
+        if not self.uniform and not self.corner:
+            X, Y = self.bed
+            dims += [("x", self.margin, X - self.margin), ("y", self.margin, Y - self.margin)]
+        self.dims = dims
+        self.D = len(dims)
+        self.dlo = np.array([d[1] for d in dims])
+        self.dhi = np.array([d[2] for d in dims])
+        self.branch_sets = self._branch_sets()
+        self.sens = self._sensitivities()
+        self.gap = float(gap)
+        if self.uniform:
+            per_link = np.zeros((1, len(self.links)))
+            for p in self.pairs:
+                per_link[0, p.link_index] += p.global_lb
+            self.check_scale(float(self._combine(per_link)[0]))
+
+    def check_scale(self, value: float) -> None:
+        """Refuse (ScaleError, naming the field) when the rounding budget exceeds ``SCALE_SHARE`` of the
+        requested gap on ``value``, a value the optimum is known to reach or exceed (a priori: the sum of
+        the pairs' certified global bounds; during the search: nothing smaller than the optimum is used)."""
+        if self.round_budget <= SCALE_SHARE * self.gap * value:
+            return
+        src = getattr(self.mech, "source", self.mech.name)
+        span = max(self.bed)
+        longest = max(p.length for p in self.pairs)
+        no_bed = sum(self.weights[p.link_index] * p.round * (1.0 - span / (p.round / (ROUND_FACTOR * EPS)))
+                     for p in self.pairs)
+        if no_bed <= SCALE_SHARE * self.gap * value:  # the bed's coordinates alone break the budget
+            field, what = "process.bed", f"a bed of {span:.3g} mm"
+        else:
+            raw_j = (getattr(self.mech, "raw", None) or {}).get("joints") or {}
+            j = min(self.joints, key=lambda k: self.rho[k])
+            own = isinstance(raw_j.get(j), dict) and "tolerance" in raw_j[j]
+            field = f"joints.{j}.tolerance" if own else "process.tolerance"
+            what = f"regions of {self.rho[j]:.3g} mm on links up to {longest:.3g} mm"
+        raise ScaleError(src, field, f"{what}: double-precision rounding (about {self.round_budget * self.wscale:.2g} mm) "
+                         f"exceeds {SCALE_SHARE:g} of the requested gap {self.gap:g} on an objective of "
+                         f"{value * self.wscale:.3g} mm; the optimum cannot be certified at this scale", obj=self.mech)
+
+    # -------------------------------------------------------------- helpers
+    def _angle_lip(self, Ri, Rj, L):
+        if self.uniform:
+            return float(distances.angle_lipschitz(Ri, Rj, L))
+        rho = (Ri.circumradius + Rj.circumradius) * self.smax_bed
+        if rho >= L:
+            return float("inf")
+        return float(2.0 * L * rho / (L - rho))
+
+    def pair_values(self, p: Pair, d, si=None, sj=None):
+        """(dmin, dmax, err) of pair p for joint vectors d (K, 2)."""
+        ex = p.dist(d, si, sj)
+        return np.asarray(ex.dmin), np.asarray(ex.dmax), np.asarray(ex.err)
+
+    def rho_of(self, p: Pair):
+        return (float(self.mech.regions[p.i].circumradius), float(self.mech.regions[p.j].circumradius))
+
+    def _global_lb(self, p: Pair) -> float:
+        """A certified lower bound of the pair's variability over all directions (and scales)."""
+        n = 2048
+        phi = (np.arange(n) + 0.5) * (TWO_PI / n)
+        d = p.length * np.stack([np.cos(phi), np.sin(phi)], -1)
+        if self.uniform:
+            dmin, dmax, err = self.pair_values(p, d)
+            v = dmax - dmin - 2 * err - ROUND_FACTOR * EPS * (p.length + 2 * max(self.rho_of(p)))
+            lip = p.lip
+            return max(0.0, float(np.min(v) - lip * math.pi / n)) if np.isfinite(lip) else 0.0
+        return 0.0
+
+    def _branch_sets(self):
+        """Every branch-sign combination the spec allows (all 2^n_dyads without ``branch:``)."""
+        want = getattr(self.mech, "branch", None)
+        return [tuple(int(v) for v in sg) for sg in self.lk.branch_combinations(want)] or [()]
+
+    def _sensitivities(self):
+        """Heuristic per-dimension sensitivities for choosing the split axis (speed only, not bounds)."""
+        S = np.zeros(self.D)
+        lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in self.pairs])
+        w = self.weights[[p.link_index for p in self.pairs]]
+        S[0] = float(np.sum(w * lips)) + 1e-9
+        if self.m:
+            rng = np.random.default_rng(0)
+            th = rng.uniform(0, TWO_PI, (256, self.m))
+            amp = np.zeros(self.m)
+            for br in self.branch_sets[:4]:
+                base = self.lk.solve(th, np.array(br, int))
+                a0 = self.lk.link_angles(base.pos)
+                for k in range(self.m):
+                    th2 = th.copy()
+                    th2[:, k] += 1e-6
+                    s2 = self.lk.solve(th2, np.array(br, int))
+                    a1 = self.lk.link_angles(s2.pos)
+                    ok = base.ok & s2.ok
+                    if ok.any():
+                        da = np.abs(((a1 - a0 + np.pi) % TWO_PI - np.pi)[ok]) / 1e-6
+                        dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
+                        amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
+            S[1:1 + self.m] = amp + 1e-9
+        if not self.uniform and not self.corner:
+            # per-axis rate of change of the field's scales, sampled over the bed
+            rng = np.random.default_rng(1)
+            pts = rng.uniform(0, 1, (512, 2)) * np.array(self.bed)
+            h = 1e-3 * max(self.bed)
+            base = self.field.scale(pts)
+            tot = sum(2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs)
+            for k in range(2):
+                dp = np.zeros(2)
+                dp[k] = h
+                rate = float(np.max(np.abs(self.field.scale(pts + dp) - base))) / h
+                S[self.D - 2 + k] = tot * rate + 1e-9
+        return S
+
+    # -------------------------------------------------------------- points
+    def poses(self, q, br):
+        """Joint positions (K, J, 2) in bed-frame orientation (uniform field: not yet centred) and ok."""
+        q = np.atleast_2d(q)
+        theta = q[:, 1:1 + self.m]
+        sol = self.lk.solve(theta, np.asarray(br, int))
+        if self.corner:
+            pos = self.lk.place(sol.pos, q[:, 0], np.zeros((q.shape[0], 2)))
+            return pos + self.corner_offset(pos)[:, None, :], np.asarray(sol.ok, bool)
+        off = q[:, -2:] if not self.uniform else np.zeros((q.shape[0], 2))
+        pos = self.lk.place(sol.pos, q[:, 0], off)
+        return pos, np.asarray(sol.ok, bool)
+
+    def corner_offset(self, pos):
+        """Linear-field offset (K, 2) for turned ground-frame positions (K, J, 2): per axis, the joints'
+        lowest coordinate on the margin where the gradient is positive, the highest where it is
+        negative, the joints' extent centred where it is zero."""
+        lo, hi = pos.min(axis=1), pos.max(axis=1)
+        return self._corner(lo, lo, hi, hi)[0]
+
+    def _corner(self, lo_min, lo_max, hi_min, hi_max):
+        """Offset interval for joint extents whose lowest coordinate lies in [lo_min, lo_max] and highest in
+        [hi_min, hi_max] (per axis, (K, 2)); the offset is non-increasing in both."""
+        g = self.field.gradient
+        m = self.margin
+        X = np.array(self.bed)
+        t_lo = np.where(g > 0, m - lo_max, np.where(g < 0, X - m - hi_max, 0.5 * X - 0.5 * (lo_max + hi_max)))
+        t_hi = np.where(g > 0, m - lo_min, np.where(g < 0, X - m - hi_min, 0.5 * X - 0.5 * (lo_min + hi_min)))
+        return t_lo, t_hi
+
+    def objective_at(self, pos):
+        """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
+        from bed positions (K, J, 2)."""
+        K = pos.shape[0]
+        per_link = np.zeros((K, len(self.links)))
+        detail = []
+        for p in self.pairs:
+            d = pos[:, p.jj] - pos[:, p.ii]
+            si = sj = None
+            if not self.uniform:
+                si = self.field.scale(pos[:, p.ii])
+                sj = self.field.scale(pos[:, p.jj])
+            dmin, dmax, err = self.pair_values(p, d, si, sj)
+            per_link[:, p.link_index] += dmax - dmin
+            detail.append((dmin, dmax, err))
+        return self._combine(per_link) * self.wscale, per_link, detail
+
+    def _combine(self, per_link):
+        if self.kind == "max":
+            return per_link.max(axis=1)
+        return per_link @ self.weights
+
+    def evaluate_points(self, q, br, internal: bool = False):
+        """Objective at poses q (K, D) of branch set br; inf where the pose does not close or is infeasible.
+        ``internal``: in the search's normalised units (divided by ``wscale``, exact)."""
+        pos, ok = self.poses(q, br)
+        val = np.full(q.shape[0], np.inf)
+        if ok.any():
+            pk = pos[ok]
+            ang = self.lk.link_angles(pk)
+            feas = self.cons.feasible(pk, ang, self.uniform)
+            v, _, _ = self.objective_at(pk)
+            if internal:
+                v = v / self.wscale
+            vv = np.where(feas, v, np.inf)
+            val[np.flatnonzero(ok)] = vv
+        return val
+
+    # -------------------------------------------------------------- boxes
+    def evaluate_boxes(self, lo, hi, br):
+        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
+        B = lo.shape[0]
+        th_lo, th_hi = lo[:, 1:1 + self.m], hi[:, 1:1 + self.m]
+        iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int))
+        status = np.asarray(iv.status)
+        ang_lo = np.asarray(iv.ang_lo, float)
+        ang_hi = np.asarray(iv.ang_hi, float)
+        plo = np.asarray(iv.pos_lo, float)
+        phi_ = np.asarray(iv.pos_hi, float)
+        blo, bhi = rotate_boxes(plo, phi_, lo[:, 0], hi[:, 0])
+        if self.corner:
+            t_lo, t_hi = self._corner(blo.min(axis=1), bhi.min(axis=1), blo.max(axis=1), bhi.max(axis=1))
+            blo = blo + t_lo[:, None, :]
+            bhi = bhi + t_hi[:, None, :]
+        elif not self.uniform:
+            blo = blo + lo[:, None, -2:]
+            bhi = bhi + hi[:, None, -2:]
+        # the box centres' configurations: for the incumbent, the lower bounds and the same-layer rule
+        cq = 0.5 * (lo + hi)
+        cs = self.lk.solve(cq[:, 1:1 + self.m], np.asarray(br, int))
+        cok = np.asarray(cs.ok, bool)
+        cpos = np.where(cok[:, None, None], np.asarray(cs.pos, float), 0.0)
+        a_c = self.lk.link_angles(cpos)
+        centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre)
+        bad |= status == 0
+        good &= status == 1
+        # objective lower bound (first order) and, with a uniform field, the centres' values
+        per_link = np.zeros((B, len(self.links)))
+        value_c = np.zeros((B, len(self.links)))
+        if not self.uniform:
+            # bound tightening: a feasible pose has every joint inside the bed less its margin, so the
+            # scales range over the joint boxes clipped to that rectangle (an empty clip is infeasible
+            # and already classified as such)
+            X, Y = self.bed
+            inner_lo = np.array([self.margin, self.margin])
+            inner_hi = np.array([X - self.margin, Y - self.margin])
+            clo = np.clip(blo, inner_lo, inner_hi)
+            chi = np.clip(bhi, inner_lo, inner_hi)
+            s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
+            s_lo = s_lo.reshape(B, -1, 2)
+            s_hi = s_hi.reshape(B, -1, 2)
+        for p in self.pairs:
+            a_lo = ang_lo[:, p.link_index] + lo[:, 0] + p.offset
+            a_hi = ang_hi[:, p.link_index] + hi[:, 0] + p.offset
+            h = 0.5 * (a_hi - a_lo)
+            c = 0.5 * (a_hi + a_lo)
+            si = sj = None
+            pen = 0.0
+            if self.uniform:
+                # evaluate at the centre configuration's own angle (its value is also the incumbent's)
+                pc = a_c[:, p.link_index] + cq[:, 0] + p.offset
+                pc = pc + TWO_PI * np.round((c - pc) / TWO_PI)
+                c = np.where(cok, pc, c)
+                h = np.where(cok, np.maximum(a_hi - c, c - a_lo), h)
+            else:
+                si = 0.5 * (s_lo[:, p.ii] + s_hi[:, p.ii])
+                sj = 0.5 * (s_lo[:, p.jj] + s_hi[:, p.jj])
+                dsi = 0.5 * np.max(s_hi[:, p.ii] - s_lo[:, p.ii], axis=1)
+                dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
+                pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
+            d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
+            dmin, dmax, err = self.pair_values(p, d, si, sj)
+            value_c[:, p.link_index] += dmax - dmin
+            lb = dmax - dmin - 2 * err - p.round - p.lip * h - pen
+            if self.uniform:
+                lb = np.where(h >= math.pi, p.global_lb, np.maximum(lb, p.global_lb))
+            else:
+                lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
+            per_link[:, p.link_index] += lb
+        lb1 = self._combine(per_link)
+        extra = None if self.uniform else (s_lo, s_hi)
+        lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
+                                                 centres=(cq, cok, cpos, a_c)))
+        ubx = None
+        if self.uniform:
+            # centre values: feasible closing centres are actual poses (the field does not matter)
+            ubx = np.full(B, np.inf)
+            if cok.any():
+                k = np.flatnonzero(cok)
+                pb = self.lk.place(cpos[k], cq[k, 0], np.zeros((len(k), 2)))
+                feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
+                ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
+        return lb1, bad, good, ubx
+
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
+        """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
+        from .second_order import second_order
+
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres)

@@ -1,0 +1,490 @@
+"""The branch-and-bound search (:func:`optimize`) and its result (:class:`Result`)."""
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+
+from ..errors import InfeasibleError, KinematicsError
+from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries
+from .pose import SPEC_FIELD, pose_json
+from .problem import Problem
+
+__all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization"]
+
+@dataclass
+class Result:
+    """The certified optimum and everything the report needs."""
+
+    mech: object
+    problem: Problem
+    q: np.ndarray
+    branches: tuple
+    value: float
+    lower_bound: float
+    gap: float
+    certified: bool
+    positions: dict
+    boxes: int
+    seconds: float
+    optima: list = dc_field(default_factory=list)  # single link: every optimal orientation (deg)
+    stop: str = "gap reached"  # why the search ended: "gap reached", or the limit that stopped it
+
+    def to_json(self) -> dict:
+        return pose_json(self)
+
+
+def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=(),
+             max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
+             deadline: float | None = None, progress=None, symmetries: bool = True,
+             workers: int | None = None) -> Result:
+    """Certified global minimum of the objective over all feasible build poses of ``mech``.
+
+    ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
+    the outline's half width so every outline fits). ``same_layer``: [(link_a, link_b, r_a, r_b,
+    clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
+    (hulls of discs of radius r at their joints), as data from the caller (the fabrication decides them:
+    :func:`pipeline.layers.same_layer_pairs`); none by default. ``progress(best, lower_bound, boxes)`` is called
+    after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
+    True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
+    when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
+    exact symmetries of :func:`search_symmetries` to search less (False: search everything). ``workers``:
+    processes that evaluate the boxes of a large round in parallel (default: the machine's cores, at most 4;
+    1: none). Boxes are independent, so the result does not depend on it; workers are forked (numpy only,
+    no OCCT) and get only the boxes' corners.
+
+    Time: ``time_limit`` (seconds, None for none) counts from this call; ``deadline`` (a
+    ``time.monotonic()`` instant) lets a command apply one limit to all its work, set-up included. The
+    search stops at the earlier of the two and the result then says ``certified`` False, the gap reached
+    and ``stop`` (why).
+
+    Certificate: the search stops when ``UB - LB <= gap * UB`` with no absolute slack. Every lower bound
+    subtracts the distances' certified error and a rounding budget (``ROUND_FACTOR``), so LB is a proved
+    bound in floating point; weights are normalised by a power of two, so their magnitude is immaterial.
+    """
+    from ..kinematics import Linkage
+
+    t0 = time.perf_counter()
+    stop_at = math.inf if time_limit is None else time.monotonic() + float(time_limit)
+    if deadline is not None:
+        stop_at = min(stop_at, float(deadline))
+    try:
+        lk = linkage or parametrization(mech, Linkage)
+    except KinematicsError as err:  # name the file, like every other bad-input message
+        raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
+    P = Problem(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
+    all_optima = P.m == 0 and P.uniform
+    D = P.D
+    # initial grid, per branch set over the input domain that keeps the working range on its circuit
+    splits = [16] + [16] * P.m + [4] * (P.D - 1 - P.m)
+    cells = np.array(list(itertools.product(*[range(s) for s in splits])))
+    domains = circuit_domains(P)
+    sym = search_symmetries(P) if symmetries else []
+    P.symmetries = sym
+    for bi, dom in enumerate(domains):
+        if dom is None:
+            continue
+        if "half-turn" in sym:
+            dom[1][0] = math.pi
+        if "mirror" in sym and P.branch_sets[bi] and P.branch_sets[bi][0] < 0:
+            domains[bi] = None
+    LOs, HIs, BRs = [], [], []
+    for bi, dom in enumerate(domains):
+        if dom is None:
+            continue
+        dlo, dhi = dom
+        axes = [np.linspace(dlo[k], dhi[k], splits[k] + 1) for k in range(D)]
+        LOs.append(np.stack([axes[k][cells[:, k]] for k in range(D)], -1))
+        HIs.append(np.stack([axes[k][cells[:, k] + 1] for k in range(D)], -1))
+        BRs.append(np.full(len(cells), bi))
+    if not LOs:
+        raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
+                              f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
+    LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
+    pool = _Pool(P, workers)
+    try:
+        return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
+                       batch=batch, time_limit=time_limit, deadline=deadline, stop_at=stop_at, t0=t0,
+                       progress=progress)
+    finally:
+        pool.close()
+
+
+class _Pool:
+    """Forked worker processes evaluating chunks of boxes (``_eval``) for one Problem; a no-op with one
+    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process."""
+
+    min_boxes = 1024
+
+    def __init__(self, P: Problem, workers: int | None):
+        import os
+
+        self.n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+        self.pool = None
+        self.P = P
+
+    def _start(self):
+        """Fork the workers (lazily: small searches never pay for them). They inherit the Problem."""
+        import multiprocessing as mp
+
+        import threading
+
+        global _WORKER_PROBLEM
+        # fork only from a single-threaded, non-daemonic process: a daemonic worker (a Dask worker,
+        # a multiprocessing pool's) may not have children, and forking a threaded process can deadlock
+        if ("fork" not in mp.get_all_start_methods() or mp.current_process().daemon
+                or threading.active_count() > 1):
+            self.n = 1
+            return
+        _WORKER_PROBLEM = self.P
+        try:
+            self.pool = mp.get_context("fork").Pool(self.n)
+        finally:
+            _WORKER_PROBLEM = None
+
+    def eval(self, P: Problem, LO, HI, BR):
+        if self.n <= 1 or len(LO) < self.min_boxes:
+            return _eval(P, LO, HI, BR)
+        if self.pool is None:
+            self._start()
+            if self.pool is None:
+                return _eval(P, LO, HI, BR)
+        parts = np.array_split(np.arange(len(LO)), self.n)
+        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
+        return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+            self.pool = None
+
+
+_WORKER_PROBLEM = None  # the Problem a forked worker inherits (set only while the pool forks)
+
+
+def _eval_worker(args):
+    return _eval(_WORKER_PROBLEM, *args)
+
+
+def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, time_limit, deadline, stop_at,
+            t0, progress):
+    """The branch-and-bound loop of :func:`optimize` (see there)."""
+    # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
+    LB = np.full(len(LO), -np.inf)
+    UBX = np.full(len(LO), np.inf)
+    for s0 in range(0, len(LO), 1024):
+        if time.monotonic() > stop_at:
+            break
+        k = slice(s0, s0 + 1024)
+        LB[k], UBX[k] = pool.eval(P, LO[k], HI[k], BR[k])
+    keep = LB < np.inf
+    LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
+    ub = np.inf
+    best = None
+    nbox = len(keep)
+
+    def update(lo, hi, br, ubx):
+        nonlocal ub, best
+        if len(ubx) and np.min(ubx) < ub:
+            k = int(np.argmin(ubx))
+            ub = float(ubx[k])
+            best = (0.5 * (lo[k] + hi[k]), int(br[k]))
+
+    update(LO, HI, BR, UBX)
+    certified = False
+    stop = ""
+    pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
+    scale_checked = P.uniform
+    last_round = 0.0
+    while True:
+        if np.isfinite(ub):
+            if not scale_checked:
+                P.check_scale(ub)  # the optimum is at most ub: refuse when rounding would eat the gap
+                scale_checked = True
+            # prune at half the gap so that a later, better incumbent still certifies the pruned boxes
+            eps = 0.5 * gap * abs(ub)
+            cut = ub if all_optima else ub - eps
+            keep = LB <= cut
+            if not keep.all():
+                pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
+            LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
+        glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
+        if progress is not None:
+            progress(ub * P.wscale, glb * P.wscale, nbox)
+        if np.isfinite(ub) and ub - glb <= gap * abs(ub):
+            if not all_optima or np.all(UBX - LB <= gap * abs(ub)):
+                certified = True
+                stop = "gap reached"
+                break
+        if not len(LB):
+            stop = "every box pruned"
+            break
+        if nbox >= max_boxes:
+            stop = f"box limit ({max_boxes} boxes) reached"
+            break
+        # stop when the next round would likely end past the limit (a round's cost is about the last one's)
+        if time.monotonic() + last_round > stop_at:
+            stop = "time limit reached" + (f" ({time_limit:g} s)" if time_limit is not None and deadline is None else "")
+            break
+        # choose boxes to split
+        round_t0 = time.monotonic()
+        if all_optima and np.isfinite(ub) and ub - glb <= gap * abs(ub):
+            cand = np.flatnonzero(UBX - LB > gap * abs(ub))
+            sel = cand[:batch]
+        else:
+            nsel = min(batch, len(LB))
+            sel = np.argpartition(LB, nsel - 1)[:nsel] if nsel < len(LB) else np.arange(len(LB))
+        lo, hi, br = LO[sel], HI[sel], BR[sel]
+        w = (hi - lo)
+        score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
+        ax = np.argmax(score, axis=1)
+        n = len(sel)
+        parts = 2 if n * 2 >= batch // 4 else 8  # few live boxes: split many ways, fewer rounds
+        rows = np.arange(n)
+        a0, a1 = lo[rows, ax], hi[rows, ax]
+        lo2 = np.concatenate([lo] * parts)
+        hi2 = np.concatenate([hi] * parts)
+        for k in range(parts):
+            lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
+            hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
+        br2 = np.concatenate([br] * parts)
+        lb2, ubx2 = pool.eval(P, lo2, hi2, br2)
+        nbox += parts * n
+        mask = np.ones(len(LB), bool)
+        mask[sel] = False
+        ok = np.isfinite(lb2)
+        LO = np.concatenate([LO[mask], lo2[ok]])
+        HI = np.concatenate([HI[mask], hi2[ok]])
+        BR = np.concatenate([BR[mask], br2[ok]])
+        LB = np.concatenate([LB[mask], lb2[ok]])
+        UBX = np.concatenate([UBX[mask], ubx2[ok]])
+        update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
+        last_round = time.monotonic() - round_t0
+        if last_round > 0.5 and batch > 32:  # keep rounds short so that a limit is met closely
+            batch //= 2
+    if best is None:
+        src = getattr(mech, "source", mech.name)
+        if not len(LB):
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox)}", obj=mech)
+            err.proved = True
+        else:
+            err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox, proved=False, stop=stop)}", obj=mech)
+            err.proved = False
+        raise err
+    glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
+    q, bi = best
+    if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
+        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
+    res_gap = (ub - glb) / abs(ub) if ub > 0 else (0.0 if glb >= ub else math.inf)
+    certified = certified or res_gap <= gap  # the polish may close the gap
+    if certified:
+        stop = "gap reached"
+    pos = _final_positions(P, q, P.branch_sets[bi])
+    res = Result(mech, P, q, P.branch_sets[bi], ub * P.wscale, glb * P.wscale, res_gap, certified, pos, nbox,
+                 time.perf_counter() - t0, stop=stop)
+    if all_optima:
+        res.optima = _clusters(LO, HI, UBX, ub, gap, P.wscale)
+    return res
+
+
+def search_symmetries(P: Problem) -> list:
+    """Exact symmetries of the objective and of the feasible set that let the search cover less.
+
+    * "half-turn": uniform field, every region centrally symmetric: each M = R_j (+) (-R_i) is (M = -M), so
+      D_min and D_max at -d equal those at d; turning the whole mechanism by pi changes no variability and
+      no constraint (angles, spacings and the bed extent are invariant): psi in [0, pi] suffices.
+    * "mirror": uniform field, every region symmetric about the machine's x axis, every link binary (its
+      mirror image is the same link), the branch free and no working range: the mirror image of a pose
+      about the x axis is a pose (all dyad signs flipped) with the same variabilities and constraint
+      values, so the branch sets whose first dyad sign is -1 need no search (a full-turn working range is
+      its own mirror image; a partial one is not, and keeps every branch).
+    Single links keep the whole circle (every optimal orientation is listed)."""
+    if not P.uniform or P.m == 0:
+        return []
+    cs, ms = zip(*(region_symmetries(P.mech.regions[j]) for j in P.joints))
+    out = []
+    if all(cs):
+        out.append("half-turn")
+    binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
+    if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
+            and (getattr(P, "motion_range_deg", None) is None
+                 or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
+        out.append("mirror")
+    return out
+
+
+def circuit_domains(P: Problem, n: int = 1440):
+    """Per branch set, the pose-variable box whose input interval is the circuit that carries the spec's
+    working range (``motion.range_deg``), or None when that branch set cannot reach it (kinematic branch
+    safety: a closed chain built on another circuit cannot reach its working poses without
+    disassembly). Without a range, or with several inputs, every branch set keeps the whole domain."""
+    full = [(P.dlo.copy(), P.dhi.copy()) for _ in P.branch_sets]
+    P.motion_link, P.motion_range_deg = None, None
+    mo = getattr(P.mech, "motion", None)
+    rng = getattr(mo, "range_deg", None) if mo is not None else None
+    if rng is None or P.m != 1 or P.lk.inputs[0].link != getattr(mo, "input", None):
+        return full
+    P.motion_link, P.motion_range_deg = mo.input, list(rng)
+    r0, r1 = np.radians(rng[0]), np.radians(rng[1])
+    th = np.arange(n) * (TWO_PI / n)
+    out = []
+    for bi, br in enumerate(P.branch_sets):
+        ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
+        if ok.all():
+            out.append(full[bi])
+            continue
+        if r1 - r0 >= TWO_PI - 1e-9 or not ok.any():
+            out.append(None)
+            continue
+        # closing runs, rotated so that index 0 is a non-closing sample
+        s0 = int(np.flatnonzero(~ok)[0])
+        okr = np.roll(ok, -s0)
+        dom = None
+        k = 0
+        while k < n:
+            if okr[k]:
+                j = k
+                while j < n and okr[j]:
+                    j += 1
+                a = (s0 + k - 1) * TWO_PI / n  # neighbouring non-closing samples bound the run
+                b = (s0 + j) * TWO_PI / n
+                for shift in (-TWO_PI, 0.0, TWO_PI, 2 * TWO_PI):
+                    if a <= r0 + shift and r1 + shift <= b:
+                        dom = (a, b)
+                k = j
+            else:
+                k += 1
+        if dom is None:
+            out.append(None)
+        else:
+            lo, hi = P.dlo.copy(), P.dhi.copy()
+            lo[1], hi[1] = dom
+            out.append((lo, hi))
+    return out
+
+
+def _polish(P: Problem, q, br, value, step, iters: int = 16):
+    """Pattern search from the incumbent: only ever improves the (feasible) value."""
+    q = np.array(q, float)
+    D = len(q)
+    eye = np.eye(D)
+    floor = 1e-9 * step
+    for _ in range(iters):
+        cand = np.concatenate([q + eye * step, q - eye * step])
+        cand = np.clip(cand, P.dlo, P.dhi)
+        v = P.evaluate_points(cand, br, internal=True)
+        k = int(np.argmin(v))
+        if v[k] < value:
+            q, value = cand[k], float(v[k])
+        else:
+            step = step / 4
+            if np.all(step < floor):
+                break
+    return q, value
+
+
+def parametrization(mech, Linkage):
+    """The linkage with inputs chosen for the search: for a Grashof four-bar, a link that fully rotates
+    (its input angle then has no toggle, where the angles' Lipschitz constants blow up)."""
+    lk = Linkage.from_mechanism(mech)
+    g = lk.grashof() if lk.n_inputs == 1 else None
+    if g is not None and g.cranks and getattr(mech, "branch", None) is None and lk.inputs[0].link not in g.cranks:
+        lk = Linkage.from_mechanism(mech, prefer_inputs=[g.cranks[0]])
+    return lk
+
+
+def _eval(P: Problem, LO, HI, BR):
+    """Lower bound (inf when surely infeasible) and centre value (inf when infeasible) of boxes."""
+    LB = np.full(len(LO), np.inf)
+    UBX = np.full(len(LO), np.inf)
+    for bi, br in enumerate(P.branch_sets):
+        idx = np.flatnonzero(BR == bi)
+        if not len(idx):
+            continue
+        lb, bad, good, ubx = P.evaluate_boxes(LO[idx], HI[idx], br)
+        lb = np.where(bad, np.inf, lb)
+        LB[idx] = lb
+        live = idx[~bad]
+        if ubx is not None:
+            UBX[live] = ubx[~bad]
+        elif len(live):
+            UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br, internal=True)
+    return LB, UBX
+
+
+def _clusters(LO, HI, UBX, ub, gap, wscale=1.0):
+    """Every optimal orientation of a single link: clusters of surviving psi intervals."""
+    order = np.argsort(LO[:, 0])
+    lo, hi, val = LO[order, 0], HI[order, 0], UBX[order]
+    groups: list[list[int]] = []
+    for k in range(len(lo)):
+        if groups and lo[k] <= hi[groups[-1][-1]] + 1e-12:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    # wrap-around: merge last and first if they touch at 2 pi
+    if len(groups) > 1 and abs(hi[groups[-1][-1]] - TWO_PI) < 1e-12 and abs(lo[groups[0][0]]) < 1e-12:
+        groups[0] = groups.pop() + groups[0]
+    out = []
+    for g in groups:
+        k = g[int(np.argmin(val[g]))]
+        if val[k] <= ub + gap * abs(ub):
+            out.append({
+                "angle_deg": float(np.degrees(0.5 * (lo[k] + hi[k])) % 360.0),
+                "from_deg": float(np.degrees(lo[g[0]])), "to_deg": float(np.degrees(hi[g[-1]])),
+                "value": float(val[k]) * wscale,
+            })
+    return out
+
+
+def _final_positions(P: Problem, q, br) -> dict:
+    pos, ok = P.poses(q[None, :], br)
+    pos = pos[0]
+    if P.uniform:
+        centre = 0.5 * (pos.min(0) + pos.max(0))
+        pos = pos - centre + 0.5 * np.array(P.bed)
+    return {j: (float(pos[k, 0]), float(pos[k, 1])) for k, j in enumerate(P.joints)}
+
+
+def _infeasibility_message(P: Problem, boxes: int = 0, proved: bool = True, stop: str = "") -> str:
+    """Which constraint no pose meets, how close the best sampled pose comes, and whether infeasibility is
+    proved (the search showed every one of its ``boxes`` surely infeasible) or not (a limit stopped it)."""
+    how = (f" (proved: all {boxes} boxes of the search are infeasible)" if proved else
+           f" (NOT proved infeasible: {stop or 'the search stopped'} after {boxes} boxes without a feasible pose)")
+    reason = _infeasibility_reason(P)
+    if not proved and reason.startswith("constraints: no feasible pose: the constraints cannot be met together"):
+        reason = "constraints: no feasible pose found"  # nothing proved: claim nothing
+    return reason + how
+
+
+def _infeasibility_reason(P: Problem) -> str:
+    """Which constraint no pose meets, and how close the best sampled pose comes."""
+    rng = np.random.default_rng(1)
+    K = 20000
+    best: dict = {}
+    any_closed = False
+    for br in P.branch_sets:
+        q = np.column_stack([rng.uniform(P.dlo[k], P.dhi[k], K) for k in range(P.D)])
+        pos, ok = P.poses(q, br)
+        if not ok.any():
+            continue
+        any_closed = True
+        ev = P.cons.evaluate(pos[ok], P.lk.link_angles(pos[ok]), P.uniform)
+        for name, (val, lim, sense, sat) in ev.items():
+            b = float(np.max(val)) if sense == ">=" else float(np.min(val))
+            if name not in best:
+                best[name] = (b, lim, sense)
+            else:
+                o = best[name][0]
+                best[name] = ((max(o, b) if sense == ">=" else min(o, b)), lim, sense)
+    if not any_closed:
+        return "links: no pose closes the mechanism"
+    worst = [(n, f"{n} (best sampled {v:.4g} vs limit {s} {lim:.4g})") for n, (v, lim, s) in best.items()
+             if (s == ">=" and v < lim) or (s == "<=" and v > lim)]
+    if worst:
+        return f"{SPEC_FIELD.get(worst[0][0], 'constraints')}: no feasible pose: cannot meet " + ", ".join(w for _, w in worst)
+    return "constraints: no feasible pose: the constraints cannot be met together (each alone can)"
