@@ -198,7 +198,19 @@ def test_every_part_printed_at_its_heights(gallery, name):
 def test_every_section_is_covered_by_its_part(gallery, name):
     res = _slice(gallery, name)
     assert res["checks"]["coverage"] and res["checks"]["stray"], res["failures"]
-    assert all(p["min_coverage"] >= 0.95 for p in res["parts"].values())
+    plan = json.loads((gallery / name / "plan.json").read_text())
+    supports = {p["name"] for p in plan["parts"] if p.get("kind") == "support"}
+    assert all(p["min_coverage"] >= 0.95 for n, p in res["parts"].items() if n not in supports)
+
+
+@pytest.mark.parametrize("name", FDM)
+def test_nothing_printed_over_air(gallery, name):
+    """With the designed supports in place, every line of every part (supports included) has printed
+    material within half the bridge limit under it: the round trip passes as a whole."""
+    res = _slice(gallery, name)
+    assert res["checks"]["air"], res["failures"]
+    assert all(not p["air"]["over_limit"] for p in res["parts"].values() if "air" in p)
+    assert res["verdict"] == "pass", res["failures"]
 
 
 @pytest.mark.parametrize("name", FDM)

@@ -12,8 +12,10 @@ volumes of one object, so the slicer does not tell which is which. Then, per par
   overlaps (edge to edge) a line of another part in the layer right below.
 - ``radial``: in one layer, lines of different parts keep at least half their designed gap, edge to edge
   (line width accounted for); designed contacts (inserts in pockets) are exempt.
-- ``air``: no line is farther than half the process's ``max_bridge_mm`` from a line of the layer below
-  (or the bed): a bridge of span L has its middle L/2 from its supports.
+- ``air``: no line is farther than half the process's ``max_bridge_mm`` from a line printed under it
+  (or the bed): in the layer below, or a few layers lower where the design leaves empty layers on
+  purpose (its as-built axial gaps between stacked links, a support's contact gap; see
+  :func:`_support_lookback`). A bridge of span L has its middle L/2 from its supports.
 - ``stray``: no line lies farther than one line width from every part.
 
 Segment distances (``stacking``, ``radial``) are exact, segment to segment; the candidates come from a
@@ -28,6 +30,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from ..supports import is_support
 
 from .gcode import NON_PART_TYPES, Gcode
 
@@ -178,6 +182,16 @@ def _designed_gap(asm, a: str, b: str) -> float | None:
     return min(radial) if radial else asm.clearance
 
 
+def _support_lookback(asm: Any, layer: float) -> int:
+    """How many layers below a line may hold what carries it: the layer under it, plus the empty
+    layers the design leaves on purpose under a part that rests on another (its as-built axial gaps,
+    and the supports' one-layer contact gap). A line with nothing printed that close under it (within
+    half the bridge limit) is over air."""
+    gaps = [float(c.axial) for c in asm.clearance_pairs if c.axial is not None]
+    empty = max([round(g / layer) for g in gaps] + [1])
+    return 1 + empty
+
+
 def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None, step: float = 0.2,
                 min_coverage: float = 0.95) -> dict:
     """Check the G-code ``g`` of the plan ``asm`` sliced with ``settings``
@@ -191,6 +205,7 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
     zt, h = np.round(g.z[keep], 4), np.round(g.height[keep], 4)
     xy, w = g.xy[keep], g.width[keep]
     names = [p.name for p in asm.parts]
+    support = {k for k, p in enumerate(asm.parts) if is_support(p)}  # removed after printing
     owner = np.full(len(zt), -1)
     dist = np.full(len(zt), np.inf)
     layers = sorted(set(zip(zt.tolist(), h.tolist())))
@@ -238,6 +253,8 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
         zb = ztop - hh
         in_layer = (zt == ztop) & (h == hh)
         for k, p in enumerate(asm.parts):
+            if k in support:  # thin breakaway bodies: printed (heights, air), their outline is not traced
+                continue
             full = [q for q in p.prisms if q.z0 <= zb + EPS and q.z1 >= ztop - EPS]
             if not full:
                 continue
@@ -264,6 +281,8 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
     air: dict[str, dict] = {}
     wmax = float(w.max()) if len(w) else 0.0
     prev = None
+    back = _support_lookback(asm, layer)
+    history: list[tuple[float, np.ndarray]] = []  # the last ``back`` printed layers (z top, lines)
     for ztop, hh in layers:
         zb = ztop - hh
         cur = np.nonzero((zt == ztop) & (h == hh) & (owner >= 0))[0]
@@ -271,6 +290,8 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
         for ia, a in enumerate(parts_here):
             la = cur[owner[cur] == a]
             for b in parts_here[ia + 1:]:
+                if a in support and b in support:
+                    continue  # supports may touch each other: all of them are removed
                 gap = _designed_gap(asm, names[a], names[b])
                 if gap is None:
                     continue
@@ -289,6 +310,8 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
             for a in parts_here:
                 la = cur[owner[cur] == a]
                 for b in sorted(set(owner[lb_all].tolist()) - {a}):
+                    if a in support and b in support:
+                        continue
                     lb = lb_all[owner[lb_all] == b]
                     got = _min_edge_gap(xy[la], w[la], xy[lb], w[lb], wmax, step)
                     if got is not None and got[0] < -EPS:
@@ -296,8 +319,10 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
                                          "overlap": round(-got[0], 4), "at": got[1]})
         if not on_bed and bridge is not None and len(cur):
             sp, sr = _samples(xy[cur], step)
-            if below is not None and len(below[1]):
-                bp, _ = _samples(xy[below[1]], step)
+            held = [c for zc, c in history if zb - zc <= back * layer + 1e-3]
+            held = np.concatenate(held) if held else np.zeros(0, int)
+            if len(held):
+                bp, _ = _samples(xy[held], step)
                 dd, _ = cKDTree(bp).query(sp)
             else:
                 dd = np.full(len(sp), np.inf)
@@ -317,6 +342,7 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
                     rec["over_limit"] = True
                     rec.setdefault("first_over_z", ztop)
         prev = (ztop, cur)
+        history = [(zc, c) for zc, c in history if ztop - zc <= back * layer + 1e-3] + [(ztop, cur)]
     for s in stacking[:20]:
         failures.append(f"stacking: {s['part']} printed directly on {s['on']} at z {s['z']:g} "
                         f"(lines overlap by {s['overlap']:.3g} mm at {s['at']})")
