@@ -112,6 +112,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     from .layers import same_layer_pairs
     from .optimizer import optimize
     from .parts import plan_parts
+    from .slicer.roundtrip import write_details
     from .supports import add_supports
 
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
@@ -149,7 +150,8 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 
     mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
     result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
-    result["slice"] = steps.run("slice", _slice, tmp, asm)
+    sliced = steps.run("slice", _slice, tmp, asm)
+    result["slice"] = write_details(tmp, sliced)  # slice.json: the slicer's figures, not reproducible
     write_checks(tmp, result)
     _handoff_and_report(tmp, steps, mech, pose, asm, fab)
     jsonio.add_timings(tmp, "pose.json", search_times)
@@ -159,7 +161,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     slot.commit(rejected=not (ok or allow_interference))
     out = Path(slot.shown)
     final = out if ok or allow_interference else out.with_name(out.name + ".rejected")
-    text = _summary(mech, pose, result, final, manifest, asm)
+    text = _summary(mech, pose, dict(result, slice=sliced), final, manifest, asm)
     if not (ok or allow_interference):
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)

@@ -92,7 +92,8 @@ def _search_options(p: argparse.ArgumentParser) -> None:
                    help=f"exit {EXIT_NOT_CERTIFIED} (and write no output) unless the optimum is certified")
 
 
-#: When this command started: ``--time-limit`` counts from here, so it covers the whole command.
+#: When this command started (set by :func:`main`): ``--time-limit`` counts from here, so it covers the
+#: whole command.
 _STARTED = time.monotonic()
 
 
@@ -208,7 +209,7 @@ def cmd_slice(args) -> int:
     from .export import manifest
     from .outputs import read_json
     from .report import write_report
-    from .slicer.roundtrip import slice_output, summary_line
+    from .slicer.roundtrip import SLICE_FILE, slice_output, summary_line, write_details
 
     d = args.dir
     if not (d / "plan.json").is_file():
@@ -218,8 +219,8 @@ def cmd_slice(args) -> int:
     old = read_json(ck) if ck.is_file() else {}
     if not isinstance(old, dict):
         raise PipelineError(f"{ck}: cannot read as a JSON object", str(ck))
-    write_checks(d, dict(old, slice=res))
-    manifest.refresh(d, ["checks.json"])  # keep manifest.json true for the file rewritten
+    write_checks(d, dict(old, slice=write_details(d, res)))
+    manifest.refresh(d, ["checks.json", SLICE_FILE])  # keep manifest.json true for the files rewritten
     if (d / "report.html").is_file():
         write_report(d)
     if not args.quiet:
@@ -318,6 +319,8 @@ def _silence_stdout() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; every failure is one line on stderr (see the exit statuses above)."""
+    global _STARTED
+    _STARTED = time.monotonic()  # --time-limit counts from here
     interrupted = []
     try:
         import signal

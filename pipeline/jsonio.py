@@ -24,7 +24,7 @@ SIGNIFICANT = 15
 RELATIVE = 0.5 * 10.0 ** (1 - SIGNIFICANT)
 """The largest relative change :func:`clean` makes to a float (5e-15)."""
 TIMINGS_FILE = "timings.json"
-_TIME_KEYS = ("seconds",)
+_TIME_KEYS = ("seconds", "slicer_seconds")
 
 
 def _float(x: float) -> float:

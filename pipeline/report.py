@@ -547,6 +547,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
 
     # ------------------------------------------------------------------ 7b. slicer round trip
     S = Section("slicer", "The slicer round trip (the 3MF sliced, the G-code read back)")
+    # checks.json's entry only (verdict and checks): the slicer's own figures vary a little from run to
+    # run and are in slice.json, so that the report stays reproducible
     _slicer_section(S, N, (checks or {}).get("slice"))
     sections.append(S)
 
@@ -663,6 +665,9 @@ def _slicer_section(S: Section, N: _Numbers, res: dict | None) -> None:
                                 _t(_fmt(g["z"], 3))] for g in gaps[:8]]))
     if res.get("failures"):
         S.blocks.append(list(res["failures"][:12]))
+    if res.get("details"):
+        S.blocks.append(f"{res.get('failed', 0)} checks failed. Per part and per layer figures, print time and "
+                        f"filament: {res['details']} (PrusaSlicer's output varies a little from run to run).")
 
 
 def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, d: Path, draw: bool, name: str):

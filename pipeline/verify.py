@@ -393,6 +393,9 @@ def pair_requirements(asm: Any) -> tuple[dict, set, float]:
         k = frozenset((c.a, c.b))
         g = min(c.radial, c.axial if c.axial is not None else c.radial)
         req[k] = min(req.get(k, g), g)
+    from .supports import support_mesh_requirements
+
+    req.update(support_mesh_requirements(asm))  # supports: the contact gap (the same rule as the checks)
     return req, {frozenset((c.a, c.b)) for c in asm.contacts}, float(min(asm.clearance, axial))
 
 
@@ -436,7 +439,8 @@ def _manifest_check(out: Output, c: _Check) -> None:
                f"{[p.name for p in out.asm.parts]}")
     if out.manifest["spec_hash"] != out.mech.spec_hash or out.pose.get("spec_hash", out.mech.spec_hash) != out.mech.spec_hash:
         c.fail("spec.yaml: its sha256 is not the spec hash recorded in manifest.json/pose.json")
-    listed = set(files) | {"manifest.json"}
+    unhashed = out.manifest.get("unhashed") if isinstance(out.manifest.get("unhashed"), dict) else {}
+    listed = set(files) | {"manifest.json"} | set(unhashed)  # unhashed: run times, named not hashed
     extra = sorted(p.relative_to(d).as_posix() for p in d.rglob("*")
                    if p.is_file() and p.relative_to(d).as_posix() not in listed and not p.name.endswith(".tmp"))
     if extra:
@@ -497,6 +501,7 @@ def _replan_check(out: Output, c: _Check, tol: float) -> None:
     """plan.json re-derived from spec.yaml, the pose and the layers (bundled templates only)."""
     from .fabrication import resolve
     from .parts import plan_parts
+    from .supports import add_supports
 
     tpl = out.pose.get("templates") or []
     if tpl:
@@ -508,8 +513,9 @@ def _replan_check(out: Output, c: _Check, tol: float) -> None:
         c.fail("pose.json: layers: missing, cannot re-derive the plan")
         return
     try:
-        again = plan_parts(out.mech, {j: tuple(v) for j, v in out.pose["joints"].items()}, layers,
-                           resolve(out.mech))
+        fab = resolve(out.mech)
+        again = plan_parts(out.mech, {j: tuple(v) for j, v in out.pose["joints"].items()}, layers, fab)
+        again = add_supports(again, fab.process)  # the build's supports step
     except (PipelineError, KeyError, ValueError, TypeError) as e:
         c.fail(f"plan.json: cannot be re-derived from spec.yaml and pose.json ({e})")
         return
@@ -571,8 +577,14 @@ def _step_check(out: Output, c: _Check, tol: float) -> None:
     except CheckError as e:
         c.fail(f"{f.name}: {e}")
         return
+    from .supports import is_support
+
+    supports = {p.name for p in out.asm.parts if is_support(p)}
     for q in pairs:
         k = frozenset((q["a"], q["b"]))
+        if k <= supports:  # two breakaway supports may touch or merge: both are removed
+            q["required"], q["ok"] = None, True
+            continue
         q["required"] = 0.0 if k in contacts else req.get(k, default)
         q["ok"] = q["common_volume"] <= q["volume_tolerance"] and q["min_distance"] >= q["required"] - tol
         if q["common_volume"] > q["volume_tolerance"]:

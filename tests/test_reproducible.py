@@ -1,6 +1,7 @@
 """Two builds of one spec are byte-identical, whatever PYTHONHASHSEED; run times live in timings.json.
 
-Every file of an output directory except ``timings.json`` is compared, the report pages and the
+Every file of an output directory except the unhashed ones (``timings.json``, ``slice.json``: the slicer
+varies) is compared, the report pages and the
 pictures included. The JSON encoder (:mod:`pipeline.jsonio`) and the STEP canonicalisation
 (:func:`pipeline.cad.step.canonical_presentation`) are tested on their own too.
 """

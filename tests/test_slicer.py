@@ -25,7 +25,7 @@ from pipeline.export.threemf import MODEL_CONFIG_FILE, PRINT_CONFIG_FILE, threem
 from pipeline.parts import Assembly, Prism
 from pipeline.slicer import prusa
 from pipeline.slicer.gcode import parse_gcode
-from pipeline.slicer.roundtrip import check_sliced, not_run, slice_step, summary_line
+from pipeline.slicer.roundtrip import check_sliced, not_run, read_details, slice_step, summary_line
 from pipeline.slicer.settings import slice_settings
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -125,9 +125,9 @@ def _seeded(out: str, asm_json: dict, parts: list, layout: str) -> dict:
 
 @pytest.fixture(scope="module")
 def seeded(gallery, tmp_path_factory):
-    """Three broken prints made from the four-bar: its parts as separate objects; the coupler's bottom
-    face moved to a non-layer height less than a layer above the links under it; the coupler lifted
-    5 mm above the ground with nothing under it (supports off: only ground and coupler)."""
+    """Three broken prints made from the four-bar: its parts as separate objects; the top link's
+    bottom face moved to a non-layer height less than a layer above the links under it; a link lifted
+    5 mm above the bed link with nothing under it (supports off: only those two links)."""
     d = gallery / "fourbar"
     plan = json.loads((d / "plan.json").read_text())
     asm = Assembly.from_json(plan)
@@ -135,35 +135,41 @@ def seeded(gallery, tmp_path_factory):
     base = tmp_path_factory.mktemp("seeded")
     jobs = {}
     jobs["objects"] = (plan, vols, "objects")
-    # a face at a non-layer height: the coupler's bottom 0.05 mm above the top of the links it joins
-    cp = asm.part("coupler")
-    mates = {c.a for c in asm.clearance_pairs if c.b == "coupler"} | \
-        {c.b for c in asm.clearance_pairs if c.a == "coupler"}
+    # a face at a non-layer height: the top link's bottom 0.05 mm above the top of the links it joins
+    links = [p for p in asm.parts if p.kind == "link"]
+    cp = max(links, key=lambda p: p.z_span[0])  # the link printed highest (which one: the layer tie-break)
+    top = cp.name
+    mates = {c.a for c in asm.clearance_pairs if c.b == top} | \
+        {c.b for c in asm.clearance_pairs if c.a == top}
     under = max(q.z1 for p in asm.parts if p.name in mates for q in p.prisms if q.z1 <= cp.z_span[0] + 1e-9)
     dz = under + 0.05 - cp.z_span[0]
-    low = dataclasses.replace(asm, parts=[_shift(p, dz) if p.name == "coupler" else p for p in asm.parts])
-    jobs["offgrid"] = (low.to_json(), [(n, v + ([0, 0, dz] if n == "coupler" else 0), f) for n, v, f in vols],
+    low = dataclasses.replace(asm, parts=[_shift(p, dz) if p.name == top else p for p in asm.parts])
+    jobs["offgrid"] = (low.to_json(), [(n, v + ([0, 0, dz] if n == top else 0), f) for n, v, f in vols],
                        "assembly")
-    # a floating link: only the ground and the coupler, the coupler 5 mm above the ground's top
-    g = asm.part("ground")
-    lift = g.z_span[1] + 5.0 - cp.z_span[0]
-    keep = ["ground", "coupler"]
-    fl = dataclasses.replace(asm, parts=[g, _shift(cp, lift)],
+    # a floating link: only the bed link and a link it joins, that one 5 mm above the bed link's top
+    g = min(links, key=lambda p: p.z_span[0])
+    mate = next(p for p in links if p.name != g.name and any({c.a, c.b} == {p.name, g.name}
+                                                               for c in asm.clearance_pairs))
+    lift = g.z_span[1] + 5.0 - mate.z_span[0]
+    keep = [g.name, mate.name]
+    fl = dataclasses.replace(asm, parts=[g, _shift(mate, lift)],
                              clearance_pairs=[c for c in asm.clearance_pairs if c.a in keep and c.b in keep])
-    jobs["floating"] = (fl.to_json(), [(n, v + ([0, 0, lift] if n == "coupler" else 0), f)
+    jobs["floating"] = (fl.to_json(), [(n, v + ([0, 0, lift] if n == mate.name else 0), f)
                                        for n, v, f in vols if n in keep], "assembly")
     with _pool() as pool:
         futs = {k: pool.submit(_seeded, str(base / k), *a) for k, a in jobs.items()}
         out = {k: f.result() for k, f in futs.items()}
     out["dirs"] = {k: base / k for k in jobs}
+    out["top"], out["bed_link"], out["floating_link"] = top, g.name, mate.name
     out["dz"] = dz
     return out
 
 
 def _slice(gallery, name) -> dict:
     ck = json.loads((gallery / name / "checks.json").read_text())
-    res = ck["slice"]
-    assert res["status"] == "run", res
+    assert ck["slice"]["status"] == "run", ck["slice"]
+    res = read_details(gallery / name, ck["slice"])  # the figures are in slice.json
+    assert res["verdict"] == ck["slice"]["verdict"] and res["checks"] == ck["slice"]["checks"]
     return res
 
 
@@ -253,23 +259,25 @@ def test_separate_objects_drop_to_the_bed(seeded):
 def test_face_at_a_non_layer_height_prints_on_the_part_below(seeded):
     res = seeded["offgrid"]
     assert res["verdict"] == "fail" and not res["checks"]["stacking"]
-    assert any(s["part"] == "coupler" or s["on"] == "coupler" for s in res["stacking"])
-    assert res["checks"]["heights"]  # still printed at its (wrong) heights
+    top = seeded["top"]
+    assert any(s["part"] == top or s["on"] == top for s in res["stacking"])
+    assert res["parts"][top]["z_error"] <= res["layer_height"] + 1e-6  # still printed at its (wrong) heights
 
 
 def test_floating_link_is_printed_over_air(seeded):
     res = seeded["floating"]
     assert res["verdict"] == "fail" and not res["checks"]["air"]
-    assert res["parts"]["coupler"]["air"]["over_limit"]
-    assert not res["parts"]["ground"]["air"]["over_limit"]
-    assert any(f.startswith("air: coupler") for f in res["failures"])
+    up, bed = seeded["floating_link"], seeded["bed_link"]
+    assert res["parts"][up]["air"]["over_limit"]
+    assert "air" not in res["parts"][bed] or not res["parts"][bed]["air"]["over_limit"]
+    assert any(f.startswith(f"air: {up}") for f in res["failures"])
 
 
 def test_cli_slice_exit_status_and_checks_json(seeded):
     d = seeded["dirs"]["floating"]
     p = subprocess.run([sys.executable, "-m", "pipeline", "slice", str(d)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 1, p.stderr
-    assert "air: coupler" in p.stdout
+    assert f"air: {seeded['floating_link']}" in p.stdout
     assert json.loads((d / "checks.json").read_text())["slice"]["verdict"] == "fail"
     empty = d.parent / "empty"
     empty.mkdir()

@@ -95,9 +95,13 @@ def test_untampered_output_passes_and_says_what_it_verified(out, capsys):
     assert set(v) == {"manifest", "pose", "plan", "step", "meshes", "clearance"}
     assert all(c["ok"] for c in v.values())
     assert v["manifest"]["files_checked"] == len(json.loads((out / "manifest.json").read_text())["files"])
-    assert v["step"]["on"] == [f"{NAME}.step"] and v["step"]["solids"] == 4 and len(v["step"]["pairs"]) == 6
+    parts = [p["name"] for p in json.loads((out / "plan.json").read_text())["parts"]]  # links and supports
+    assert {"ground", "crank", "coupler", "rocker"} < set(parts)
+    n = len(parts)
+    assert v["step"]["on"] == [f"{NAME}.step"] and v["step"]["solids"] == n
+    assert len(v["step"]["pairs"]) == n * (n - 1) // 2
     assert set(v["meshes"]["files"]) == {f"{NAME}.stl", f"{NAME}.3mf", f"{NAME}.glb"} | {
-        f"parts/{p}.stl" for p in ("ground", "crank", "coupler", "rocker")}
+        f"parts/{p}.stl" for p in parts}
     for k in v:  # the text says each check and what it ran on
         assert f"  {k}: ok" in text
     assert f"{NAME}.glb" in text and "parts/crank.stl" in text
@@ -296,13 +300,17 @@ def test_step_mode_finds_the_overlapping_links(foreign_step, capsys):
     assert len([x for x in text.splitlines() if x.startswith("  ")]) == 6  # every pair reported
 
 
-def test_step_mode_on_our_build_passes_at_its_clearance(built, capsys):
+def test_step_mode_on_our_build_finds_exactly_the_support_contacts(built, capsys):
+    """Any-STEP mode knows nothing of our plan: on our own build at the joints' 0.3 mm clearance, the
+    links' pairs all pass and the only pairs below it are the breakaway supports (one layer, 0.2 mm,
+    from the parts they hold; touching each other), which are removed after printing."""
     step = built / f"{NAME}.step"
-    assert cli.main(["check", str(step), "--clearance", "0.3"]) == 0
+    assert cli.main(["check", str(step), "--clearance", "0.3"]) == 1
     text = capsys.readouterr().out
-    assert ": pass" in text and "OVERLAP" not in text
-    assert cli.main(["check", str(step), "--clearance", "0.31"]) == 1  # its gaps are 0.3 mm
-    capsys.readouterr()
+    bad = [l for l in text.splitlines() if l.startswith("  ") and not l.endswith(": ok")]
+    assert bad and all("support_" in l.split(":")[0] for l in bad), bad
+    links = [l for l in text.splitlines() if l.startswith("  ") and "support_" not in l.split(":")[0]]
+    assert len(links) == 6 and all(l.endswith(": ok") for l in links)  # the four links' pairs
 
 
 @pytest.mark.parametrize("args,expect", [
@@ -323,6 +331,11 @@ def test_step_mode_junk_file_is_exit_2(tmp_path, capsys):
     assert len(err) == 1 and "junk.step" in err[0] and "not a STEP file" in err[0]
 
 
+def _part_names(out: Path) -> list[str]:
+    """Every part of the plan: the links and the designed supports."""
+    return [p["name"] for p in json.loads((out / "plan.json").read_text())["parts"]]
+
+
 def _slicer_3mf(out: Path, path: Path, shift=(10.0, -5.0, 0.0), transform: bool = True) -> None:
     """The slicer layout: one object holding every part's triangles, each part a volume (triangle range
     and name in Metadata/Slic3r_PE_model.config), placed by the build item's transform (``shift``;
@@ -333,7 +346,7 @@ def _slicer_3mf(out: Path, path: Path, shift=(10.0, -5.0, 0.0), transform: bool 
     import trimesh
 
     vs, fs, vols, base, t0 = [], [], [], 0, 0
-    for p in ("ground", "crank", "coupler", "rocker"):
+    for p in _part_names(out):
         m = trimesh.load_mesh(out / "parts" / f"{p}.stl", process=False)
         vs.append(np.asarray(m.vertices) - shift)
         fs.append(np.asarray(m.faces) + base)
@@ -362,11 +375,11 @@ def test_3mf_as_one_object_with_volumes_is_verified_per_part(out, capsys):
 
     p = out / f"{NAME}.3mf"
     _slicer_3mf(out, p)
-    assert sorted(m.name for m in read_meshes(p)) == ["coupler", "crank", "ground", "rocker"]
+    assert sorted(m.name for m in read_meshes(p)) == sorted(_part_names(out))
     rehash(out, f"{NAME}.3mf")
     rc, text, ck = check(out, capsys)
     assert rc == 0, text
-    assert ck["verified"]["meshes"]["files"][f"{NAME}.3mf"]["per_part"] == ["coupler", "crank", "ground", "rocker"]
+    assert ck["verified"]["meshes"]["files"][f"{NAME}.3mf"]["per_part"] == sorted(_part_names(out))
     # the same file with the item's transform dropped: every part is 10 mm off the plan
     _slicer_3mf(out, p, transform=False)
     rehash(out, f"{NAME}.3mf")

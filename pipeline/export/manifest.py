@@ -20,17 +20,20 @@ SCHEMA_VERSION = 1
 PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimesh", "numpy", "scipy")
 
 
-UNHASHED = {jsonio.TIMINGS_FILE: "run times; the only file that differs between two builds of one spec"}
+UNHASHED = {jsonio.TIMINGS_FILE: "run times; differs between two builds of one spec",
+            "slice.json": "PrusaSlicer's G-code read back: the slicer's output varies a little from run to run "
+                          "(checks.json keeps the verdict)"}
 """Files of an output directory the manifest names but does not hash (they are not reproducible)."""
 
 
 def listed(root: Path) -> list[Path]:
     """The files a finished output's manifest lists with their sha256: every file under ``root``
-    except ``manifest.json`` itself, the ``UNHASHED`` ones and temporary files."""
+    except ``manifest.json`` itself, the ``UNHASHED`` ones, temporary files and hidden ones (the build's
+    marker, :data:`pipeline.outdir.MARKER`)."""
     root = Path(root)
     return sorted(p for p in root.rglob("*") if p.is_file() and p.name != "manifest.json"
                   and p.relative_to(root).as_posix() not in UNHASHED
-                  and not p.name.endswith((".tmp", ".part")))
+                  and not p.name.endswith((".tmp", ".part")) and not p.name.startswith("."))  # build marker
 
 
 def versions() -> dict[str, str | None]:
@@ -99,7 +102,10 @@ def refresh(out_dir: Path | str, rels) -> dict | None:
     entries = man["files"]
     for rel in rels:
         f = root / rel
-        if f.is_file():
+        if rel in UNHASHED:  # named, not hashed
+            if f.is_file():
+                man.setdefault("unhashed", {})[rel] = UNHASHED[rel]
+        elif f.is_file():
             entries[rel] = {"sha256": sha256(f), "bytes": f.stat().st_size}
     man["files"] = dict(sorted(entries.items()))
     write(man, FileSet(root))

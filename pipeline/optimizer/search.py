@@ -177,7 +177,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     LB = np.full(len(LO), -np.inf)
     UBX = np.full(len(LO), np.inf)
     for s0 in range(0, len(LO), 1024):
-        if time.monotonic() > stop_at:
+        if s0 and time.monotonic() > stop_at:  # the first chunk always: a pose to report, however short
             break
         k = slice(s0, s0 + 1024)
         LB[k], UBX[k] = pool.eval(P, LO[k], HI[k], BR[k])

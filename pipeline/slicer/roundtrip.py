@@ -466,6 +466,38 @@ def slice_step(out_dir: Any, process: str, *, timeout: float = 600.0) -> dict:
         return {"status": "run", "verdict": "fail", "failures": [f"slicer: {err}"], "checks": {}}
 
 
+SLICE_FILE = "slice.json"
+"""The full round trip of a build (per part, per layer figures): PrusaSlicer's G-code varies a little from
+run to run, so these figures live in their own file, named but not hashed by the manifest; checks.json
+keeps the verdict and the checks that passed or failed."""
+
+
+def write_details(out_dir: Any, res: dict) -> dict:
+    """Write the full result ``res`` to ``<out_dir>/slice.json`` (when the round trip ran) and return
+    the entry ``checks.json`` keeps (status, verdict, the checks, the slicer, where the details are)."""
+    from pathlib import Path
+
+    from .. import jsonio
+
+    if res.get("status") != "run":
+        return res
+    jsonio.write_json(Path(out_dir) / SLICE_FILE, res)
+    return {k: res[k] for k in ("status", "verdict", "checks", "slicer", "file") if k in res} | {
+        "failed": len(res.get("failures") or []), "details": SLICE_FILE}
+
+
+def read_details(out_dir: Any, entry: dict | None) -> dict | None:
+    """The full round trip behind a ``checks.json`` entry (the entry itself when it holds no details)."""
+    from pathlib import Path
+
+    from ..outputs import read_json
+
+    if not entry or not entry.get("details"):
+        return entry
+    full = read_json(Path(out_dir) / entry["details"])
+    return full if isinstance(full, dict) else dict(entry, failures=[f"{entry['details']}: missing or unreadable"])
+
+
 def summary_line(res: dict | None) -> str:
     """One line for the build summary and the CLI."""
     if not res:
