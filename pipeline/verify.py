@@ -519,8 +519,15 @@ def _replan_check(out: Output, c: _Check, tol: float) -> None:
     except (PipelineError, KeyError, ValueError, TypeError) as e:
         c.fail(f"plan.json: cannot be re-derived from spec.yaml and pose.json ({e})")
         return
-    # ``source`` is the spec path as given at build time: informative, not geometry
-    diff = _json_diff(dict(again.to_json(), source=out.plan.get("source")), out.plan, tol, "")
+    # ``source`` is the spec path as given at build time: informative, not geometry. The designed
+    # supports are laid out from the pose's exact floats: a re-derivation from pose.json's printed
+    # digits may lay out a row differently, so they are compared by the checks instead (over air,
+    # contact gaps: ``supports``, ``static``), and every other part must re-derive exactly.
+    def links_only(plan: dict) -> dict:
+        return dict(plan, parts=[q for q in plan.get("parts", []) if q.get("kind") != "support"],
+                    supports=None, source=None)
+
+    diff = _json_diff(links_only(again.to_json()), links_only(out.plan), tol, "")
     if diff:
         c.fail(f"plan.json: {diff}")
 
@@ -645,7 +652,7 @@ def verify_output(out: Output, result: dict, *, mesh_source: str, tol: float = L
         "manifest": _Check("manifest", ["manifest.json"], "every listed file's sha256 and size; every deliverable listed"),
         "pose": _Check("pose", ["pose.json", "spec.yaml", "plan.json"],
                        "joints and link lengths against the spec, plan joints, constraints, objective"),
-        "plan": _Check("plan", ["plan.json", "spec.yaml", "pose.json"], "plan re-derived from the spec, pose and layers"),
+        "plan": _Check("plan", ["plan.json", "spec.yaml", "pose.json"], "plan re-derived from the spec, pose and layers (links exactly; supports by the checks)"),
         "step": _Check("step", [f"{n}.step"], "solids, names, volumes and bounds vs the plan; every pair: "
                        "common volume and minimum distance (OCCT)"),
         "meshes": _Check("meshes", [f"{n}.stl", f"{n}.3mf", f"{n}.glb"] + [f"parts/{p.name}.stl" for p in out.asm.parts],
