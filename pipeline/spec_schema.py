@@ -9,7 +9,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from typing import Annotated, Any, Callable, Literal, Optional, Union
+from typing import Annotated, Any, Callable, ClassVar, Literal, Optional, Union
 
 from pydantic import (
     BaseModel,
@@ -277,11 +277,27 @@ def _exactly_one(model: BaseModel, kinds: tuple[str, ...]) -> str:
     return given[0]
 
 
+class _OneKind(_Strict):
+    """A mapping with exactly one of the keys ``KINDS`` (a region, a field): ``to_obj`` is the YAML
+    value its maker (``make_region``, ``make_field``) takes."""
+
+    KINDS: ClassVar[tuple[str, ...]] = ()
+
+    @model_validator(mode="after")
+    def _one(self):
+        _exactly_one(self, self.KINDS)
+        return self
+
+    def to_obj(self) -> dict[str, Any]:
+        kind = _exactly_one(self, self.KINDS)
+        return {kind: getattr(self, kind)}
+
+
 # ----------------------------------------------------------------------------------------------
 # The spec file, as written (validated structure; its JSON Schema is the spec's schema)
 # ----------------------------------------------------------------------------------------------
 
-class RegionSpec(_Strict):
+class RegionSpec(_OneKind):
     """A tolerance region relative to the joint's nominal point, in machine axes: exactly one key."""
 
     box: Annotated[Any, _region_schema("[hx, hy] or {hx, hy, angle_deg}: the +-hx, +-hy rectangle")] = None
@@ -290,18 +306,10 @@ class RegionSpec(_Strict):
     polygon: Annotated[Any, _region_schema("[[x, y], ...]: simple, containing the nominal point")] = None
     points: Annotated[Any, _region_schema("[[x, y], ...]: a measured discrete set")] = None
 
-    @model_validator(mode="after")
-    def _one(self) -> "RegionSpec":
-        _exactly_one(self, REGION_KINDS)
-        return self
-
-    def to_obj(self) -> dict[str, Any]:
-        """The YAML value, as :func:`pipeline.regions.make_region` takes it."""
-        kind = _exactly_one(self, REGION_KINDS)
-        return {kind: getattr(self, kind)}
+    KINDS: ClassVar[tuple[str, ...]] = REGION_KINDS
 
 
-class FieldSpec(_Strict):
+class FieldSpec(_OneKind):
     """How regions scale with the joint's position on the bed: exactly one key (default uniform)."""
 
     uniform: Annotated[Any, _region_schema("{} or null: the same region everywhere")] = None
@@ -314,15 +322,7 @@ class FieldSpec(_Strict):
     def _uniform_word(cls, data: Any) -> Any:
         return {"uniform": None} if data == "uniform" else data
 
-    @model_validator(mode="after")
-    def _one(self) -> "FieldSpec":
-        _exactly_one(self, FIELD_KINDS)
-        return self
-
-    def to_obj(self) -> dict[str, Any]:
-        """The YAML value, as :func:`pipeline.fields.make_field` takes it."""
-        kind = _exactly_one(self, FIELD_KINDS)
-        return {kind: getattr(self, kind)}
+    KINDS: ClassVar[tuple[str, ...]] = FIELD_KINDS
 
 
 class ProcessSpec(_Strict):
