@@ -112,7 +112,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     from .layers import same_layer_pairs
     from .optimizer import optimize
     from .parts import plan_parts
-    from .slicer.roundtrip import write_details
+    from .slicer.roundtrip import slice_step, write_details
     from .supports import add_supports
 
     # every outline must lie inside the bed: joints at least the largest outline radius from the edges
@@ -150,7 +150,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 
     mani = {k: to_manifold(v[0], v[1], k) for k, v in meshes.items()}
     result = steps.run("checks", check_assembly, mech, linkage, asm, meshes=mani)
-    sliced = steps.run("slice", _slice, tmp, asm)
+    sliced = steps.run("slice", slice_step, tmp, asm.process)  # "not run" without a slicer
     result["slice"] = write_details(tmp, sliced)  # slice.json: the slicer's figures, not reproducible
     write_checks(tmp, result)
     _handoff_and_report(tmp, steps, mech, pose, asm, fab)
@@ -166,13 +166,6 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
-
-
-def _slice(d: Path, asm) -> dict:
-    """The slicer round trip of the finished 3MF (``checks.json["slice"]``; "not run" without a slicer)."""
-    from .slicer.roundtrip import slice_step
-
-    return slice_step(d, asm.process)
 
 
 def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:
@@ -196,13 +189,9 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     return man
 
 
-def _slice_summary(res) -> str:
+def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     from .slicer.roundtrip import summary_line
 
-    return summary_line(res)
-
-
-def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     o = pose["objective"]
     st = (checks.get("static") or {}).get("worst") or {}
     sw = (checks.get("swept") or {}).get("worst") or {}
@@ -224,7 +213,7 @@ def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
         *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
                                          "certifying the optimum; the pose is the best found, not proved optimal"]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
-        f"  {_slice_summary(checks.get('slice'))}",
+        f"  {summary_line(checks.get('slice'))}",
         f"  files: {', '.join(top)}",
     ]
     from .supports import support_summary

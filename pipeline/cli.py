@@ -205,11 +205,11 @@ def _check_step(args) -> int:
 
 
 def cmd_slice(args) -> int:
-    from .checks import write_checks
     from .export import manifest
     from .outputs import read_json
     from .report import write_report
     from .slicer.roundtrip import SLICE_FILE, slice_output, summary_line, write_details
+    from .verify import write_result
 
     d = args.dir
     if not (d / "plan.json").is_file():
@@ -219,8 +219,8 @@ def cmd_slice(args) -> int:
     old = read_json(ck) if ck.is_file() else {}
     if not isinstance(old, dict):
         raise PipelineError(f"{ck}: cannot read as a JSON object", str(ck))
-    write_checks(d, dict(old, slice=write_details(d, res)))
-    manifest.refresh(d, ["checks.json", SLICE_FILE])  # keep manifest.json true for the files rewritten
+    write_result(d, dict(old, slice=write_details(d, res)))  # checks.json, re-hashed in the manifest
+    manifest.refresh(d, [SLICE_FILE])  # named there, not hashed
     if (d / "report.html").is_file():
         write_report(d)
     if not args.quiet:
