@@ -6,7 +6,6 @@ checks fail (without ``--allow-interference``) is kept aside as ``<out>.rejected
 """
 from __future__ import annotations
 
-import errno
 import shutil
 import sys
 import time
@@ -14,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import jsonio
-from .errors import CheckError, NotCertifiedError
-from .outdir import MARKER, Output, OutputError
+from .errors import WRITE_ERRNOS, CheckError, NotCertifiedError
+from .outdir import Output, OutputError
 
 __all__ = ["build", "BuildSummary", "StepTimer"]
 
@@ -88,7 +87,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         return _build_into(slot, tmp, steps, spec_path, mech, fab, gap, templates, allow_interference,
                            deadline, require_certified)
     except OSError as e:
-        if e.errno not in _WRITE_ERRORS:
+        if e.errno not in WRITE_ERRNOS:
             raise
         raise OutputError(f"--out: {out}: cannot write {e.filename or tmp} ({e.strerror or e}); "
                           "previous output left as it was", str(out)) from e
@@ -96,9 +95,6 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         slot.discard()
 
 
-#: Failures of the output's file system (full, read-only, quota, ...): one line, exit 2.
-_WRITE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
-                 errno.EFBIG, errno.ENAMETOOLONG}
 
 
 def _note(msg: str) -> None:
@@ -183,7 +179,7 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
     from .export.files import FileSet
 
     fs = FileSet(d)
-    fs.written = [p for p in mf.listed(d) if p.name != MARKER]
+    fs.written = mf.listed(d)  # hidden files (the build marker) are not listed
     man = mf.build_manifest(asm, fs, name)
     mf.write(man, fs)
     return man

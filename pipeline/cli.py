@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from . import jsonio
-from .errors import PipelineError
+from .errors import WRITE_ERRNOS, PipelineError
 
 __all__ = ["main"]
 
@@ -168,7 +168,7 @@ def cmd_build(args) -> int:
 
     summary = build(args.spec, out=args.out, gap=_gap(args.gap), templates=args.templates,
                     allow_interference=args.allow_interference, quiet=args.quiet, verbose=args.verbose,
-                    deadline=_deadline(args.time_limit), require_certified=args.require_certified)
+                    time_limit=None, deadline=_deadline(args.time_limit), require_certified=args.require_certified)
     if not args.quiet:
         print(summary.text)
     return summary.exit_code
@@ -353,7 +353,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(err, BrokenPipeError):  # the reader went away (| head): not an error of ours
             _silence_stdout()
             return 0
-        if isinstance(err, OSError) and err.errno in _ENV_ERRORS:  # full or read-only disk, stdout on /dev/full
+        if isinstance(err, OSError) and err.errno in WRITE_ERRNOS:  # full or read-only disk, stdout on /dev/full
             where = err.filename or ("stdout" if err.errno == errno.ENOSPC else "")
             _silence_stdout()
             print(f"error: {where + ': ' if where else ''}{err.strerror or err}", file=sys.stderr)
@@ -366,9 +366,6 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, default)
 
 
-#: Failures of the environment (disk full, read-only, no permission): one line, exit 2.
-_ENV_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
-               errno.EFBIG, errno.ENAMETOOLONG}
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,9 +5,12 @@ any :class:`PipelineError` into a one-line message (exit status 2, or 1 for :cla
 """
 from __future__ import annotations
 
+import errno
+
 from typing import Any
 
 __all__ = [
+    "WRITE_ERRNOS",
     "PipelineError",
     "SpecError",
     "RegionError",
@@ -71,3 +74,9 @@ class NotCertifiedError(PipelineError):
     """The search stopped before certifying the optimum and a certified one was required (exit 3)."""
 
     exit_code = 3
+
+
+#: Failures of the environment rather than of the input (disk full, read-only, no permission, quota,
+#: name too long): the CLI and the build turn them into one line, exit 2.
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO,
+                          errno.EFBIG, errno.ENAMETOOLONG})

@@ -36,7 +36,9 @@ def optimize_variant(mech, gap: float, time_limit: float = 120.0):
     from ..layers import same_layer_pairs
     from ..optimizer import optimize
 
-    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech), time_limit=time_limit)
+    # workers=1: the sweep runs the variants in parallel already (one process per core); the
+    # optimizer's own box pool would multiply the processes
+    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech), time_limit=time_limit, workers=1)
 
 
 def _one_line(err: BaseException) -> str:
@@ -49,8 +51,7 @@ def evaluate(task: Task) -> dict[str, Any]:
     from .spec import resolve_evaluator
 
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"objective": None, "lower_bound": None, "certified": None, "gap": None,
-                           "boxes": None, "error": ""}
+    row: dict[str, Any] = {**dict.fromkeys(METRICS), "error": ""}
     try:
         mech = load_spec_data(task.data, task.source, file=task.label)
         res = optimize_variant(mech, task.gap, task.time_limit)

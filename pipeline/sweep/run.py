@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from ..errors import PipelineError
-from .evaluate import Task, evaluate
+from .evaluate import METRICS, Task, evaluate
 from .results import ResultStore
 from .spec import Sweep, load_sweep
 from .variants import variants
@@ -34,8 +34,7 @@ __all__ = ["Sequential", "Pool", "Dask", "run_sweep", "SweepSummary", "make_back
 
 
 def _failed_row(task: Task, what: str) -> dict:
-    return {"objective": None, "lower_bound": None, "certified": None, "gap": None, "boxes": None,
-            "error": f"{task.label}: {what}", "seconds": None}
+    return {**dict.fromkeys(METRICS), "error": f"{task.label}: {what}"}
 
 
 def _exc_text(exc: BaseException) -> str:
@@ -312,11 +311,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backe
         store.close()
     n_err = sum(1 for e in table.column("error").to_pylist() if e) if "error" in table.column_names else 0
     summary = SweepSummary(out, total, ran, n_err, seconds, f"{backend.name} ({backend.workers} workers)", table)
-    if report:
-        from .report import write_sweep_report
-
-        summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)
-    if build_best:
+    if build_best:  # before the report, which links the builds
         from .report import build_best as _build, numeric_column
 
         col = by or sweep.best_by
@@ -324,6 +319,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path | None = None, *, backe
             raise PipelineError(f"--by: '{col}' is not a numeric result column (the results are written; columns: "
                                 f"{', '.join(table.column_names)})")
         summary.builds = _build(sweep, table, out, build_best, col, quiet=quiet)
-        if report:
-            summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)  # now with the builds' links
+    if report:
+        from .report import write_sweep_report
+
+        summary.report = write_sweep_report(out, sweep=sweep, table=table, by=by)
     return summary

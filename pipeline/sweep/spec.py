@@ -33,13 +33,13 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import SpecError
+from ..spec_schema import _NAME_RE, NAME_MAX_CHARS, _short
 
 __all__ = ["Sweep", "Axis", "load_sweep", "parse_path", "resolve_evaluator", "KEYS"]
 
 KEYS = ("name", "base", "grid", "samples", "csv", "gap", "time_limit", "evaluators", "pareto", "best")
 SAMPLE_KEYS = ("n", "seed", "method", "ranges")
 METHODS = ("random", "lhs")
-_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_\-]*$")
 _SEG_RE = re.compile(r"([^.\[\]]+)((?:\[\d+\])*)")
 
 
@@ -256,11 +256,6 @@ def _exists(data: Any, keys: tuple) -> bool:
     return True
 
 
-def _short(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 40 else s[:37] + "..."
-
-
 def _file(check: _Check, where: str, v: Any, folder: Path) -> Path:
     if not isinstance(v, str) or not v:
         check.fail(where, f"expected a file path (got {_short(v)})")
@@ -370,16 +365,14 @@ def resolve_evaluator(ref: str) -> Callable:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate the sweep file at ``path`` (and its base spec); raises one-line SpecErrors."""
-    from ..spec import _parse, load_spec
+    from ..spec import _parse, _read_bounded, load_spec
 
     source = Path(path)
     file = str(path)
     check = _Check(file)
+    data = _read_bounded(source, file)  # the spec's bounds: a regular file, at most MAX_SPEC_BYTES
     try:
-        data = source.read_bytes()
         text = data.decode("utf-8")
-    except OSError as e:
-        raise SpecError(file, "", f"cannot read: {e.strerror or e}") from e
     except UnicodeDecodeError as e:
         raise SpecError(file, "", f"not UTF-8 text (byte {e.start})") from e
     raw = _parse(file, text)
@@ -388,9 +381,9 @@ def load_sweep(path: str | Path) -> Sweep:
     check.keys("", raw, KEYS)
     digest = hashlib.sha256(data)
     name = raw.get("name", source.stem)
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        check.fail("name", f"{_short(name)} is not a safe name (letters, digits, '_' and '-' only)"
-                   + ("" if "name" in raw else "; give name:"))
+    if not isinstance(name, str) or not _NAME_RE.match(name) or len(name) > NAME_MAX_CHARS:
+        check.fail("name", f"{_short(name)} is not a safe name of at most {NAME_MAX_CHARS} characters "
+                   "(letters, digits, '_' and '-' only)" + ("" if "name" in raw else "; give name:"))
     if "base" not in raw:
         check.fail("base", "required but missing (the base spec, relative to this file)")
     base = _file(check, "base", raw["base"], source.parent)
