@@ -18,12 +18,13 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-__all__ = ["SIGNIFICANT", "RELATIVE", "difference", "TIMINGS_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
+__all__ = ["SIGNIFICANT", "RELATIVE", "difference", "TIMINGS_FILE", "SLICE_FILE", "clean", "dumps", "write_json", "pop_timings", "add_timings"]
 
 SIGNIFICANT = 15
 RELATIVE = 0.5 * 10.0 ** (1 - SIGNIFICANT)
 """The largest relative change :func:`clean` makes to a float (5e-15)."""
 TIMINGS_FILE = "timings.json"
+SLICE_FILE = "slice.json"  # the slicer round trip's figures (pipeline.slicer.roundtrip)
 _TIME_KEYS = ("seconds", "slicer_seconds")
 
 

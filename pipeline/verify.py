@@ -383,22 +383,6 @@ def _plan_part(p) -> tuple[float, np.ndarray]:
     return p.volume(), np.concatenate([lo, hi])
 
 
-def pair_requirements(asm: Any) -> tuple[dict, set, float]:
-    """Smallest designed gap of each pair of parts (``{frozenset: gap}``), the designed contacts
-    and the gap of every other pair: the smallest of its in-plane and axial requirements."""
-    axs = [c.axial for c in asm.clearance_pairs if c.axial is not None]
-    axial = min(axs) if axs else (asm.axial_gap or asm.clearance)
-    req: dict = {}
-    for c in asm.clearance_pairs:
-        k = frozenset((c.a, c.b))
-        g = min(c.radial, c.axial if c.axial is not None else c.radial)
-        req[k] = min(req.get(k, g), g)
-    from .supports import support_mesh_requirements
-
-    req.update(support_mesh_requirements(asm))  # supports: the contact gap (the same rule as the checks)
-    return req, {frozenset((c.a, c.b)) for c in asm.contacts}, float(min(asm.clearance, axial))
-
-
 # ======================================================================================= checks
 class _Check:
     """One verification: what it read, what it did, what failed."""
@@ -439,10 +423,10 @@ def _manifest_check(out: Output, c: _Check) -> None:
                f"{[p.name for p in out.asm.parts]}")
     if out.manifest["spec_hash"] != out.mech.spec_hash or out.pose.get("spec_hash", out.mech.spec_hash) != out.mech.spec_hash:
         c.fail("spec.yaml: its sha256 is not the spec hash recorded in manifest.json/pose.json")
-    unhashed = out.manifest.get("unhashed") if isinstance(out.manifest.get("unhashed"), dict) else {}
-    listed = set(files) | {"manifest.json"} | set(unhashed)  # unhashed: run times, named not hashed
-    extra = sorted(p.relative_to(d).as_posix() for p in d.rglob("*")
-                   if p.is_file() and p.relative_to(d).as_posix() not in listed and not p.name.endswith(".tmp"))
+    from .export.manifest import listed
+
+    # what a build would hash (manifest.listed: not the unhashed run-time files, temporary or hidden ones)
+    extra = sorted(r for r in (p.relative_to(d).as_posix() for p in listed(d)) if r not in files)
     if extra:
         c.notes.append("not listed (not checked): " + ", ".join(extra))
     c.detail["files_checked"] = len(files)
@@ -578,23 +562,20 @@ def _step_check(out: Output, c: _Check, tol: float) -> None:
         db = float(np.abs(np.asarray(s.bbox) - box).max())
         if db > tol * max(1.0, float(np.abs(box).max())):
             c.fail(f"{f.name}: {n}: bounding box off the plan's by {db:.6g} mm")
-    req, contacts, default = pair_requirements(out.asm)
+    from .checks import mesh_requirements
+
+    req, contacts = mesh_requirements(out.asm)  # the same gaps as the mesh check
+    touching = {frozenset((k.a, k.b)) if hasattr(k, "a") else frozenset(k) for k in contacts}
     try:
         pairs = pair_measures(solids, tol)
     except CheckError as e:
         c.fail(f"{f.name}: {e}")
         return
-    from .supports import is_support
-
-    supports = {p.name for p in out.asm.parts if is_support(p)}
     for q in pairs:
         k = frozenset((q["a"], q["b"]))
-        if k <= supports:  # two breakaway supports may touch or merge: both are removed
-            q["required"], q["ok"] = None, True
-            continue
-        q["required"] = 0.0 if k in contacts else req.get(k, default)
-        q["ok"] = q["common_volume"] <= q["volume_tolerance"] and q["min_distance"] >= q["required"] - tol
-        if q["common_volume"] > q["volume_tolerance"]:
+        q["required"] = 0.0 if k in touching else req.get(k, req["default"])
+        q["ok"] = not q["overlap"] and q["min_distance"] >= q["required"] - tol
+        if q["overlap"]:
             c.fail(f"{f.name}: {q['a']} and {q['b']} overlap ({q['common_volume']:.6g} mm^3 in common)")
         elif not q["ok"]:
             c.fail(f"{f.name}: {q['a']}-{q['b']} gap {q['min_distance']:.6g} mm < required {q['required']:.6g}")

@@ -108,8 +108,8 @@ def read_step_solids(path: str | Path) -> list[StepSolid]:
 
 
 def pair_measures(solids: Sequence[StepSolid], tol: float = STEP_TOL) -> list[dict]:
-    """Every pair of solids: common volume (boolean), its tolerance, and minimum distance (0 when
-    they touch or overlap)."""
+    """Every pair of solids: common volume (boolean), its tolerance, ``overlap`` (the common volume above
+    it), and minimum distance (0 when they touch or overlap)."""
     out = []
     for i in range(len(solids)):
         for j in range(i + 1, len(solids)):
@@ -118,8 +118,9 @@ def pair_measures(solids: Sequence[StepSolid], tol: float = STEP_TOL) -> list[di
                 common, dist = max(0.0, brep_common_volume(a.shape, b.shape)), brep_distance(a.shape, b.shape)
             except RuntimeError as e:  # the kernel could not measure this pair: not a pass
                 raise CheckError(f"{a.name}-{b.name}: {e}", (a.name, b.name)) from e
-            out.append({"a": a.name, "b": b.name, "common_volume": round(common, 9),
-                        "volume_tolerance": tol * min(a.area, b.area), "min_distance": round(dist, 9)})
+            vtol = tol * min(a.area, b.area)
+            out.append({"a": a.name, "b": b.name, "common_volume": round(common, 9), "volume_tolerance": vtol,
+                        "overlap": common > vtol, "min_distance": round(dist, 9)})
     return out
 
 
@@ -131,7 +132,6 @@ def check_step_file(path: str | Path, clearance: float, tol: float = STEP_TOL) -
     solids = read_step_solids(path)
     pairs = pair_measures(solids, tol)
     for p in pairs:
-        p["overlap"] = p["common_volume"] > p["volume_tolerance"]
         p["ok"] = not p["overlap"] and p["min_distance"] >= clearance - tol
     return {"file": str(path), "units": "mm", "clearance": clearance, "tolerance": tol,
             "solids": [s.to_json() for s in solids], "pairs": pairs,

@@ -30,7 +30,7 @@ from .bodies import TOL, Body, bodies_of
 from .circuits import CircuitResult, circuit_check, motion_range
 from .mesh import MeshResult, mesh_check, plan_meshes
 from .motion_layers import motion_aware_layers, swept_columns, swept_conflicts
-from .run import benchmark, check_assembly, checks_json, write_checks
+from .run import benchmark, check_assembly, checks_json, mesh_requirements, write_checks
 from .static import PairCheck, StaticResult, static_check
 from .swept import SweptResult, swept_check, swept_gap_curve
 
@@ -55,6 +55,7 @@ __all__ = [
     "motion_aware_layers",
     "checks_json",
     "write_checks",
+    "mesh_requirements",
     "benchmark",
     "check_assembly",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 from .. import jsonio
 from .. import supports as sup
 from ..layergrid import as_sliced_gaps
-from ..errors import CheckError, PipelineError
+from ..errors import CheckError
 from .bodies import _Rules
 from .circuits import CircuitResult, circuit_check
 from .mesh import mesh_check
@@ -23,7 +23,7 @@ from .motion_layers import motion_aware_layers
 from .static import static_check
 from .swept import swept_check
 
-__all__ = ["check_assembly", "checks_json", "write_checks", "RunResult", "run_checks", "benchmark"]
+__all__ = ["check_assembly", "checks_json", "write_checks", "mesh_requirements", "benchmark"]
 
 
 def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None = None,
@@ -50,13 +50,8 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     ok = ok and all(g["ok"] for g in out["static"]["as_sliced"])
     ok = ok and (out["supports"] is None or out["supports"]["ok"])
     if meshes is not None:
-        rules = _Rules.of(asm)
-        req = {"default": min(rules.clearance, rules.axial)}
-        for key, cs in rules.designed.items():
-            req[key] = min(min(float(c.radial), float(c.axial or c.radial))
-                           for c in cs)
-        req.update(sup.support_mesh_requirements(asm))
-        ms = mesh_check(meshes, float(asm.chord_error), req, list(asm.contacts) + sup.support_contacts(asm))
+        req, contacts = mesh_requirements(asm)
+        ms = mesh_check(meshes, float(asm.chord_error), req, contacts)
         out["mesh"] = ms.to_json()
         ok = ok and ms.verdict
     out["verdict"] = "pass" if ok else "fail"
@@ -67,6 +62,19 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     fails += [f"{f['part']} (over air)" for f in (out["supports"] or {}).get("faces", []) if not f["ok"]]
     out["offending_pairs"] = sorted(set(fails))
     return out
+
+
+def mesh_requirements(asm: Any) -> tuple[dict, list]:
+    """The 3D gap each pair of parts must keep on a deliverable (meshes, the STEP's solids):
+    ``({frozenset(a, b): gap, "default": gap}, contacts)``: a designed pair its smallest radial or axial
+    gap, a support its contact gap, any other pair the process clearance; ``contacts`` (designed
+    contacts, supports with each other) may touch."""
+    rules = _Rules.of(asm)
+    req: dict = {"default": min(rules.clearance, rules.axial)}
+    for key, cs in rules.designed.items():
+        req[key] = min(min(float(c.radial), float(c.axial or c.radial)) for c in cs)
+    req.update(sup.support_mesh_requirements(asm))
+    return req, list(asm.contacts) + sup.support_contacts(asm)
 
 
 def checks_json(result: Mapping) -> str:

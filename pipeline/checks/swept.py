@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import clearance as cl
 from ..errors import CheckError
-from .bodies import TOL, Body, _r, _Rules, _scale, bodies_of, contacts_summary, moving_bodies, worst_gap
+from .bodies import TOL, Body, _r, _Rules, _scale, contacts_summary, moving_bodies, worst_gap
 from .circuits import motion_range
 from .kinematic import _Kin, _Mover, _movers, _place
 

@@ -21,7 +21,7 @@ PACKAGES = ("pipeline", "build123d", "cadquery-ocp-novtk", "manifold3d", "trimes
 
 
 UNHASHED = {jsonio.TIMINGS_FILE: "run times; differs between two builds of one spec",
-            "slice.json": "PrusaSlicer's G-code read back: the slicer's output varies a little from run to run "
+            jsonio.SLICE_FILE: "PrusaSlicer's G-code read back: the slicer's output varies a little from run to run "
                           "(checks.json keeps the verdict)"}
 """Files of an output directory the manifest names but does not hash (they are not reproducible)."""
 

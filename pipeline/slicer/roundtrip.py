@@ -31,55 +31,23 @@ from typing import Any
 
 import numpy as np
 
-from ..supports import is_support
+from .. import jsonio
+from ..clearance import hull_sd, segment_segment_distance
+from ..supports import is_support, support_contacts
 
 from .gcode import NON_PART_TYPES, Gcode
 
-__all__ = ["check_gcode", "seg_seg_distance", "section_distance"]
+__all__ = ["check_gcode", "section_distance"]
 
 EPS = 1e-6
 
 
-# ---- geometry (vectorized) -------------------------------------------------------------------------
-def _point_seg(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    t = np.where(den > 0, np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0), 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    return np.hypot(*(p - (a + t[:, None] * ab)).T)
-
-
-def seg_seg_distance(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
-    """Exact distances between segments a0-a1 and b0-b1 (row-wise, (n, 2) arrays)."""
-    d = np.minimum.reduce([_point_seg(a0, b0, b1), _point_seg(a1, b0, b1),
-                           _point_seg(b0, a0, a1), _point_seg(b1, a0, a1)])
-
-    def cross(o, p, q):
-        return (p[:, 0] - o[:, 0]) * (q[:, 1] - o[:, 1]) - (p[:, 1] - o[:, 1]) * (q[:, 0] - o[:, 0])
-
-    d1, d2 = cross(b0, b1, a0), cross(b0, b1, a1)
-    d3, d4 = cross(a0, a1, b0), cross(a0, a1, b1)
-    hit = (d1 * d2 < 0) & (d3 * d4 < 0)
-    return np.where(hit, 0.0, d)
-
-
+# ---- geometry (vectorized, exact: pipeline.clearance) --------------------------------------------
 def _profile_distance(p: np.ndarray, prof: Any) -> np.ndarray:
-    """Exact distance from points (n, 2) to a Disc or HullOfDiscs region (0 inside)."""
+    """Exact distance from points (n, 2) to a Disc or HullOfDiscs region (0 inside): a point is a disc
+    of radius 0 for :func:`pipeline.clearance.hull_sd`."""
     hull = prof.as_hull()
-    c, r = hull.centers, hull.radii
-    disc = np.min(np.hypot(p[:, None, 0] - c[None, :, 0], p[:, None, 1] - c[None, :, 1]) - r[None, :], axis=1)
-    d = np.maximum(disc, 0.0)
-    poly = hull.tangent_polygon()
-    if len(poly) >= 3:
-        a, b = poly, np.roll(poly, -1, axis=0)
-        e = b - a
-        # CCW polygon: inside when left of every edge
-        side = e[None, :, 0] * (p[:, None, 1] - a[None, :, 1]) - e[None, :, 1] * (p[:, None, 0] - a[None, :, 0])
-        inside = np.all(side >= -1e-12, axis=1)
-        dp = np.min(np.stack([_point_seg(p, np.repeat(a[k:k + 1], len(p), 0), np.repeat(b[k:k + 1], len(p), 0))
-                              for k in range(len(a))]), axis=0)
-        d = np.minimum(d, np.where(inside, 0.0, dp))
-    return d
+    return np.maximum(hull_sd(p[:, None, :], np.zeros(1), hull.centers, hull.radii), 0.0)
 
 
 def section_distance(p: np.ndarray, prisms) -> np.ndarray:
@@ -166,7 +134,7 @@ def _min_edge_gap(xa, wa, xb, wb, radius: float, step: float):
     i, j = _close_pairs(xa, xb, radius, step)
     if len(i) == 0:
         return None
-    d = seg_seg_distance(xa[i, :2], xa[i, 2:], xb[j, :2], xb[j, 2:]) - 0.5 * (wa[i] + wb[j])
+    d = segment_segment_distance(xa[i, :2], xa[i, 2:], xb[j, :2], xb[j, 2:]) - 0.5 * (wa[i] + wb[j])
     k = int(np.argmin(d))
     mid = 0.5 * (xa[i[k], :2] + xa[i[k], 2:])
     return float(d[k]), [round(float(mid[0]), 3), round(float(mid[1]), 3)]
@@ -174,10 +142,10 @@ def _min_edge_gap(xa, wa, xb, wb, radius: float, step: float):
 
 # ---- the check -------------------------------------------------------------------------------------
 def _designed_gap(asm, a: str, b: str) -> float | None:
-    """Designed in-plane gap between parts a and b; None for a designed contact."""
-    for c in asm.contacts:
-        if {c.a, c.b} == {a, b}:
-            return None
+    """Designed in-plane gap between parts a and b; None where they may touch (a designed contact,
+    two supports: :func:`pipeline.supports.support_contacts`)."""
+    if {a, b} in [{c.a, c.b} for c in asm.contacts] + [set(c) for c in support_contacts(asm)]:
+        return None
     radial = [c.radial for c in asm.clearance_pairs if {c.a, c.b} == {a, b}]
     return min(radial) if radial else asm.clearance
 
@@ -290,8 +258,6 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
         for ia, a in enumerate(parts_here):
             la = cur[owner[cur] == a]
             for b in parts_here[ia + 1:]:
-                if a in support and b in support:
-                    continue  # supports may touch each other: all of them are removed
                 gap = _designed_gap(asm, names[a], names[b])
                 if gap is None:
                     continue
@@ -310,8 +276,8 @@ def check_gcode(asm: Any, g: Gcode, settings: Any, *, z_tol: float | None = None
             for a in parts_here:
                 la = cur[owner[cur] == a]
                 for b in sorted(set(owner[lb_all].tolist()) - {a}):
-                    if a in support and b in support:
-                        continue
+                    if _designed_gap(asm, names[a], names[b]) is None:
+                        continue  # parts that may touch may also rest on each other
                     lb = lb_all[owner[lb_all] == b]
                     got = _min_edge_gap(xy[la], w[la], xy[lb], w[lb], wmax, step)
                     if got is not None and got[0] < -EPS:
@@ -466,7 +432,7 @@ def slice_step(out_dir: Any, process: str, *, timeout: float = 600.0) -> dict:
         return {"status": "run", "verdict": "fail", "failures": [f"slicer: {err}"], "checks": {}}
 
 
-SLICE_FILE = "slice.json"
+SLICE_FILE = jsonio.SLICE_FILE
 """The full round trip of a build (per part, per layer figures): PrusaSlicer's G-code varies a little from
 run to run, so these figures live in their own file, named but not hashed by the manifest; checks.json
 keeps the verdict and the checks that passed or failed."""
@@ -476,8 +442,6 @@ def write_details(out_dir: Any, res: dict) -> dict:
     """Write the full result ``res`` to ``<out_dir>/slice.json`` (when the round trip ran) and return
     the entry ``checks.json`` keeps (status, verdict, the checks, the slicer, where the details are)."""
     from pathlib import Path
-
-    from .. import jsonio
 
     if res.get("status") != "run":
         return res
