@@ -360,3 +360,29 @@ def test_full_or_read_only_disk_in_check_and_report_is_one_line(tmp_path, capsys
     monkeypatch.setitem(cli.COMMANDS, cmd, fails)
     code, _, err = run([cmd, tmp_path / "out"], capsys)
     one_line_error(code, err, "report.html", text)
+
+
+@pytest.mark.parametrize("command", ["optimize", "build"])
+def test_time_limit_is_the_users_for_the_whole_command(tmp_path, capsys, monkeypatch, command):
+    """--time-limit 3600 reaches the search as a deadline about 3600 s after the command started, in
+    build as in optimize (build's own default once cut it to 600 s)."""
+    import time
+
+    import pipeline.optimizer as opt
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def spy(*a, deadline=None, time_limit=None, **kw):
+        seen.update(deadline=deadline, time_limit=time_limit, now=time.monotonic())
+        raise Stop
+
+    monkeypatch.setattr(opt, "optimize", spy)
+    argv = [command, ROOT / "models/fourbar.yaml", "--time-limit", "3600"]
+    with pytest.raises(Stop):
+        main([str(a) for a in argv] + (["--out", str(tmp_path / "o")] if command == "build" else []))
+    capsys.readouterr()
+    assert seen["time_limit"] is None
+    assert 3590 < seen["deadline"] - seen["now"] <= 3600
