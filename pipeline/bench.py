@@ -485,14 +485,16 @@ def fabrication_benchmarks():
     print("\n== support analysis (nothing over air): design + verification vs the static check of the bare plan ==")
     import dataclasses
 
+    from .fabrication import resolve
     from .supports import add_supports, analyse, is_support
 
     for name, (mech, res, asm) in plans.items():
+        process = resolve(mech).process
         bare = dataclasses.replace(asm, parts=[p for p in asm.parts if not is_support(p)])
         bare.supports = {}
         t_static, _ = _time(lambda: static_check(bare), repeat=3)
-        t_an, _ = _time(lambda: analyse(bare), repeat=3)
-        t_add, sup = _time(lambda: add_supports(bare), repeat=3)
+        t_an, _ = _time(lambda: analyse(bare, process), repeat=3)
+        t_add, sup = _time(lambda: add_supports(bare, process), repeat=3)
         info = sup.supports
         print(f"{name:>14}: analysis {t_an * 1e3:.0f} ms, with supports designed and verified {t_add * 1e3:.0f} ms "
               f"(target < 200 ms) vs static check {t_static * 1e3:.0f} ms (ratio {t_add / t_static:.1f}x); "

@@ -27,8 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from ._access import get as _get
-
 __all__ = ["LayerGrid", "as_sliced_gap", "as_sliced_gaps", "plan_grid", "NM"]
 
 NM = 1_000_000_000
@@ -78,9 +76,6 @@ class LayerGrid:
             return 0
         n = 1 + round((zn - self.f_nm) / self.h_nm)
         return n if n >= 1 and abs(self.z_nm(n) - zn) <= tol * NM else None
-
-    def on_grid(self, z: float, tol: float = 1e-6) -> bool:
-        return self.index(z, tol) is not None
 
     def span(self, base: int, n: int) -> float:
         """Thickness (mm) of ``n`` layers stacked on boundary ``base``."""
@@ -157,10 +152,10 @@ def as_sliced_gap(grid: LayerGrid, lower: tuple[float, float], upper: tuple[floa
 
 def plan_grid(asm: Any) -> LayerGrid:
     """The grid a plan was made on (``asm.layer_grid``; a plan without one is refused, not guessed)."""
-    g = _get(asm, "layer_grid")
+    g = asm.layer_grid
     if g:
         return LayerGrid(g["layer_height"], g["first_layer_height"])
-    h = _get(asm, "layer_height")
+    h = asm.layer_height
     if h:  # a plan that records its layer height only
         return LayerGrid(h, h)
     from .errors import PipelineError
@@ -182,12 +177,12 @@ def as_sliced_gaps(asm: Any, grid: LayerGrid | None = None, tol: float = 1e-9) -
     grid = grid or plan_grid(asm)
     parts = {p.name: p for p in asm.parts}
     out = []
-    for c in _get(asm, "clearance_pairs", []) or []:
-        if _get(c, "axial") is None:
+    for c in asm.clearance_pairs:
+        if c.axial is None:
             continue
-        a, b = _get(c, "a"), _get(c, "b")
-        rec = {"a": a, "b": b, "joint": _get(c, "joint"), "designed": _get(c, "axial_designed"),
-               "as_built": _get(c, "axial"), "faces": []}
+        a, b = c.a, c.b
+        rec = {"a": a, "b": b, "joint": c.joint, "designed": c.axial_designed,
+               "as_built": c.axial, "faces": []}
         for lo_name, hi_name in ((a, b), (b, a)):
             best = None
             for pl in parts[lo_name].prisms:

@@ -52,7 +52,6 @@ __all__ = [
     "plan_parts",
     "link_frames",
     "link_outlines",
-    "layer_heights",
     "layer_indices",
     "profile_distance",
     "point_profile_distance",
@@ -618,15 +617,6 @@ def layer_indices(
         i += max(grid.material_layers(thickness[l], i, floor) for l in here)
     return {l: (base[layers[l]], base[layers[l]] + grid.material_layers(thickness[l], base[layers[l]], floor))
             for l in layers}
-
-
-def layer_heights(
-    layers: dict[str, int], thickness: dict[str, float], gap: float, grid: LayerGrid,
-    floor: float = 0.0,
-) -> dict[str, tuple[float, float]]:
-    """z range (mm, on the grid) of each link: :func:`layer_indices` converted by ``grid.z``."""
-    return {l: (grid.z(a), grid.z(b)) for l, (a, b) in
-            layer_indices(layers, thickness, gap, grid, floor).items()}
 
 
 def plan_parts(

@@ -40,11 +40,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from ._access import get as _get
 from .layergrid import LayerGrid, plan_grid
 
 __all__ = [
@@ -112,24 +111,29 @@ class SupportRules:
 
 
 def rules_for(asm: Any, process: Any = None) -> SupportRules:
-    """The support rules of a plan: its process data (``process``, a ``fabrication.Process``;
-    default: looked up by ``asm.process``), its grid and clearance."""
+    """The support rules of a plan: its process data (``process``, a ``fabrication.Process``), its grid
+    and clearance. Without ``process``, the rules the plan recorded when its supports were designed
+    (``asm.supports``: the build's own process data, ``--templates`` included), never a guess."""
     if process is None:
-        from .fabrication import load_processes
+        i = asm.supports
+        if not i or "kind" not in i:
+            from .errors import PipelineError
 
-        process = load_processes()[_get(asm, "process", "fdm")]
+            raise PipelineError("the plan records no support rules (made by an older version): rebuild it", asm)
+        return SupportRules(i["process"], i["kind"], plan_grid(asm), int(i["contact_layers"]), float(asm.clearance),
+                            i["max_overhang_deg"], i["max_bridge_mm"], i["material"], int(i["clearance_layers"]))
     kind = ("none" if not process.needs_support
             else "sacrificial" if process.support_contact_layers == 0 else "designed")
     k_c = int(process.support_contact_layers)
-    gap = ((_get(asm, "as_built") or {}).get("layer_gap") or {}).get("layers", k_c)
+    gap = (asm.as_built.get("layer_gap") or {}).get("layers", k_c)
     return SupportRules(process.name, kind, plan_grid(asm), k_c,
-                        float(_get(asm, "clearance", 0.0) or process.radial_clearance),
+                        float(asm.clearance or process.radial_clearance),
                         process.max_overhang_deg, process.max_bridge_mm, process.support_material,
                         max(k_c, int(gap)))
 
 
 def is_support(part: Any) -> bool:
-    return _get(part, "kind") == "support"
+    return part.kind == "support"
 
 
 def support_volume(part: Any) -> float:
@@ -307,12 +311,6 @@ def _groups(rects: Sequence[Sequence[float]]) -> list[list[int]]:
     return list(out.values())
 
 
-def _join():
-    import manifold3d as m3
-
-    return m3.JoinType.Miter
-
-
 # -------------------------------------------------------------------------------------- analysis
 @dataclass
 class Face:
@@ -426,7 +424,7 @@ def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = Tru
         if a is None or b is None:
             from .errors import FabricationError
 
-            raise FabricationError(str(_get(asm, "source") or asm.name), f"parts.{p.name}",
+            raise FabricationError(str(asm.source or asm.name), f"parts.{p.name}",
                                    f"prism {i} at z {q.z0:g}..{q.z1:g} is not on the layer grid "
                                    f"{g.layer_height:g} mm (first {g.first_layer_height:g} mm)")
         idx[(p.name, i)] = (a, b)
@@ -541,7 +539,7 @@ def analyse(asm: Any, process: Any = None, eps: float = 0.01, design: bool = Tru
     return Analysis(rules, faces, supports, holds, eps)
 
 
-def add_supports(asm: Any, process: Any = None, eps: float = 0.01) -> Any:
+def add_supports(asm: Any, process: Any, eps: float = 0.01) -> Any:
     """``asm`` with its designed supports appended as parts (kind ``support``) and the analysis in
     ``asm.supports`` (``Analysis.to_json``, verified with the supports in place)."""
     import dataclasses
@@ -549,7 +547,6 @@ def add_supports(asm: Any, process: Any = None, eps: float = 0.01) -> Any:
     an = analyse(asm, process, eps)
     parts = [p for p in asm.parts if not is_support(p)] + list(an.supports)
     out = dataclasses.replace(asm, parts=parts)
-    out.supports = {"contact_gap": an.rules.contact_gap}  # read by the verification below
     ver = analyse(out, process, eps, design=False).to_json()
     first = an.to_json()
     ver["remove_after_printing"] = first["remove_after_printing"]
@@ -586,7 +583,7 @@ def support_score(mech: Any, positions: Any, fab: Any):
 def support_check(asm: Any, process: Any = None) -> dict | None:
     """For ``checks.json``: the plan's bottom faces verified against its parts and supports (None
     for a plan that carries no support analysis, e.g. one not made by ``pipeline build``)."""
-    info = _get(asm, "supports") or {}
+    info = asm.supports or {}
     if not info:
         return None
     ver = analyse(asm, process, float(info.get("eps", 0.01)), design=False).to_json()
@@ -607,10 +604,10 @@ def support_requirement(asm: Any, a: str, b: str, zsep: bool) -> tuple[float, st
         return None
     if sa and sb:
         return 0.0, "contact"
-    info = _get(asm, "supports") or {}
+    info = asm.supports or {}
     if zsep:
         return float(info.get("contact_gap") or 0.0), "support"
-    return float(_get(asm, "clearance", 0.0)), "support"
+    return float(asm.clearance), "support"
 
 
 def support_contacts(asm: Any) -> list[tuple[str, str]]:
@@ -623,8 +620,8 @@ def support_mesh_requirements(asm: Any) -> dict:
     """Per pair involving a support: the gap the mesh check requires (see support_requirement)."""
     names = [p.name for p in asm.parts]
     sup = {p.name for p in asm.parts if is_support(p)}
-    info = _get(asm, "supports") or {}
-    gap = min(float(info.get("contact_gap") or 0.0), float(_get(asm, "clearance", 0.0)))
+    info = asm.supports or {}
+    gap = min(float(info.get("contact_gap") or 0.0), float(asm.clearance))
     out = {}
     for s in sup:
         for n in names:
@@ -635,7 +632,7 @@ def support_mesh_requirements(asm: Any) -> dict:
 
 def support_summary(asm: Any) -> str | None:
     """One line for the build summary and the report (None: nothing to say)."""
-    info = _get(asm, "supports") or {}
+    info = asm.supports or {}
     if not info:
         return None
     if info.get("kind") == "none":

@@ -60,8 +60,9 @@ def test_nothing_left_over_air_beyond_the_bridge_limit(supported, name):
     limit = 0.5 * fab.process.max_bridge_mm
     for f in info["faces"]:
         assert f["residual"] == 0 or f["reach"] <= limit, f
-    # and the verification is independent: analysing the supported plan gives the same answer
-    again = support_check(supported[name], fab.process)
+    # the checks re-verify a plan from the rules it recorded (the build's process data, --templates
+    # included), not from the bundled processes.yaml: the same answer
+    again = support_check(supported[name])
     assert again["ok"] and again["residual_area"] == pytest.approx(info["residual_area"])
 
 
@@ -91,7 +92,7 @@ def test_supports_keep_their_clearance(supported, name):
 
 
 def test_static_check_catches_a_support_touching_a_joint():
-    asm = add_supports(plan("fourbar")[2])
+    asm = add_supports(plan("fourbar")[2], plan("fourbar")[1].process)
     s = next(p for p in asm.parts if is_support(p) and p.z_span[0] == 0.0)  # from the bed
     q = s.prisms[0]
     # grow one support rectangle into everything around it (the parts on the bed, their joints)
