@@ -33,8 +33,8 @@ def closure_error(res):
 # (family, seed, grid cells per pose variable): a few of each family, the fields covered by fourbar_field's
 # cycle (seed % 3: linear, radial, grid); fourbar seed 3 has its optimum on the minimum link angle (the
 # Lagrangian term of the bound), seed 4 is weighted
-CASES = [("fourbar", 1, 400), ("fourbar", 3, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14), ("fourbar_field", 2, 14),
-         ("watt", 0, 150), ("stephenson", 1, 150)]
+CASES = [("fourbar", 1, 400), ("fourbar", 3, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14),
+         ("fourbar_field", 1, 14), ("fourbar_field", 2, 14), ("watt", 0, 150), ("stephenson", 1, 150)]
 
 
 @pytest.mark.parametrize("family,seed,n", CASES)
@@ -57,6 +57,11 @@ def test_random_spec_never_worse_than_grid_and_bound_holds(tmp_path, family, see
         assert res.gap <= 1e-6
     else:
         assert res.stop != "gap reached" and res.to_json()["objective"]["certified"] is False
+    if (family, seed) == ("fourbar", 3):  # the case whose optimum lies on its minimum link angle
+        c = js["constraints"]["min_link_angle"]
+        assert c["value"] == pytest.approx(c["limit"], abs=1e-5)
+    if family == "fourbar_field":  # the cycle covers every field kind: linear, radial, grid by seed % 3
+        assert ("linear", "radial", "grid")[seed % 3] in random_spec(family, seed)["process"]["field"]
 
 
 def fourbar_raw():
@@ -125,10 +130,11 @@ def test_a_stop_before_the_gap_is_reported(tmp_path):
     assert res.certified is False and js["certified"] is False
     assert js["stop"].startswith("box limit")
     assert js["gap"] > 1e-6 and js["lower_bound"] <= js["value"]
-    # no time at all: nothing was searched, so nothing is claimed (not proved infeasible either)
-    with pytest.raises(InfeasibleError) as e:
-        optimize(mech, time_limit=0.0)
-    assert e.value.proved is False and "NOT proved infeasible" in str(e.value)
+    # no time at all: the first chunk of the initial grid is still evaluated, so there is a pose to
+    # report, and nothing more is claimed
+    res = optimize(mech, time_limit=0.0)
+    js = res.to_json()["objective"]
+    assert res.certified is False and js["stop"].startswith("time limit") and js["lower_bound"] <= js["value"]
 
 
 

@@ -77,7 +77,7 @@ def pose_json(res) -> dict:
         "constraints": ev["constraints"],
         "pose": pose,
         "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets),
-                   "symmetries": list(getattr(P, "symmetries", [])), "stop": res.stop},
+                   "symmetries": list(P.symmetries), "stop": res.stop},
     }
     if res.optima:
         out["optimal_orientations"] = res.optima

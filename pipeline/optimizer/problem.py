@@ -38,6 +38,7 @@ class Problem:
                  eliminate_offset: bool = True):
         self.mech = mech
         self.lk = linkage
+        self.symmetries: list[str] = []  # the exact symmetries the search uses (set by optimize)
         self.joints = list(linkage.joints)
         self.jindex = {j: k for k, j in enumerate(self.joints)}
         self.links = list(mech.links)
@@ -116,6 +117,19 @@ class Problem:
             for p in self.pairs:
                 per_link[0, p.link_index] += p.global_lb
             self.check_scale(float(self._combine(per_link)[0]))
+
+    @property
+    def motion_range_deg(self) -> list[float] | None:
+        """The spec's working range of its one input (``motion.range_deg``), or None: no range, several
+        inputs, or a motion link that is not the search's input."""
+        mo = self.mech.motion
+        if mo is None or mo.range_deg is None or self.m != 1 or self.lk.inputs[0].link != mo.input:
+            return None
+        return list(mo.range_deg)
+
+    @property
+    def motion_link(self) -> str | None:
+        return self.mech.motion.input if self.motion_range_deg is not None else None
 
     def check_scale(self, value: float) -> None:
         """Refuse (ScaleError, naming the field) when the rounding budget exceeds ``SCALE_SHARE`` of the

@@ -311,8 +311,7 @@ def search_symmetries(P: Problem) -> list:
         out.append("half-turn")
     binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
     if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
-            and (getattr(P, "motion_range_deg", None) is None
-                 or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
+            and (P.motion_range_deg is None or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
         out.append("mirror")
     return out
 
@@ -323,12 +322,9 @@ def circuit_domains(P: Problem, n: int = 1440):
     safety: a closed chain built on another circuit cannot reach its working poses without
     disassembly). Without a range, or with several inputs, every branch set keeps the whole domain."""
     full = [(P.dlo.copy(), P.dhi.copy()) for _ in P.branch_sets]
-    P.motion_link, P.motion_range_deg = None, None
-    mo = getattr(P.mech, "motion", None)
-    rng = getattr(mo, "range_deg", None) if mo is not None else None
-    if rng is None or P.m != 1 or P.lk.inputs[0].link != getattr(mo, "input", None):
+    rng = P.motion_range_deg
+    if rng is None:
         return full
-    P.motion_link, P.motion_range_deg = mo.input, list(rng)
     r0, r1 = np.radians(rng[0]), np.radians(rng[1])
     th = np.arange(n) * (TWO_PI / n)
     out = []
