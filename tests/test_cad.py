@@ -302,7 +302,7 @@ def test_3mf_colours_per_part_and_settings(built):
         assert got == {str(k)}, name
         k0 += len(f)
     lines = cfg.splitlines()
-    assert not lines[0].startswith("; layer")  # PrusaSlicer never reads the first line
+    assert lines[0].startswith("; ") and " = " not in lines[0]  # a header: PrusaSlicer never reads the first line
     kv = dict(line[2:].split(" = ", 1) for line in lines[1:])
     assert float(kv["layer_height"]) == float(kv["first_layer_height"]) == 0.2
     assert kv["support_material"] == "0" and kv["thick_bridges"] == "0"

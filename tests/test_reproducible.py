@@ -68,7 +68,8 @@ def test_manifest_names_timings_json_and_leaves_it_unhashed(two_builds):
     a, _ = two_builds
     man = json.loads((a / "manifest.json").read_text())
     assert "timings.json" in man["unhashed"] and "timings.json" not in man["files"]
-    on_disk = {k for k in _digests(a) if k not in ("manifest.json", "timings.json")}
+    assert set(man["unhashed"]) <= {"timings.json", "slice.json"}  # run times, and the slicer's own run
+    on_disk = {k for k in _digests(a) if k != "manifest.json" and k not in man["unhashed"]}
     assert set(man["files"]) == on_disk
     for rel, ent in man["files"].items():
         assert ent["sha256"] == hashlib.sha256((a / rel).read_bytes()).hexdigest(), rel

@@ -24,7 +24,7 @@ import yaml
 from pipeline.export.threemf import MODEL_CONFIG_FILE, PRINT_CONFIG_FILE, threemf_bytes
 from pipeline.parts import Assembly, Prism
 from pipeline.slicer import prusa
-from pipeline.slicer.gcode import parse_gcode
+from pipeline.slicer.gcode import GcodeError, parse_gcode
 from pipeline.slicer.roundtrip import check_sliced, not_run, read_details, slice_step, summary_line
 from pipeline.slicer.settings import slice_settings
 
@@ -322,5 +322,5 @@ def test_gcode_reader_segments_types_and_footer():
     assert g.e.tolist() == pytest.approx([1.0, 1.0, 0.5, 0.3, 0.1])
     assert g.xy[3].tolist() == [0, 0, 5, 5]
     assert g.print_time_s() == 3723 and g.filament_mm() == 3.9 and g.slicer_version() == "PrusaSlicer 2.5.0"
-    with pytest.raises(Exception, match="G2"):
+    with pytest.raises(GcodeError, match=r"line \d+: G2"):
         parse_gcode(";Z:0.2\n;HEIGHT:0.2\n;WIDTH:0.4\nG2 X1 Y1 I1 J0 E1")

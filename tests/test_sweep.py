@@ -276,12 +276,17 @@ def test_a_pool_worker_killed_mid_sweep_loses_and_duplicates_no_row(tmp_path):
 
 
 # -------------------------------------------------------------------------------------- resume
-def test_resume_after_the_sweep_is_killed(tmp_path):
+def test_resume_after_the_sweep_is_killed(tmp_path, monkeypatch):
+    # Each variant is held 0.1 s by an evaluator, so the 80 take 8 s and the first part
+    # (flushed every 2 s) is written well before the end however fast the machine is.
+    (tmp_path / "slow_eval.py").write_text(
+        "import time\n\ndef hold(mech, result):\n    time.sleep(0.1)\n    return {'held': 1}\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))}
     lengths = [float(x) for x in np.linspace(30, 70, 80)]
-    path = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": lengths}})
+    path = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": lengths}, "evaluators": ["slow_eval:hold"]})
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "pipeline", "sweep", str(path), "--out", str(out), "--workers", "1", "--quiet"]
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     parts = out / ".parts"
     deadline = time.monotonic() + 300
     while not list(parts.glob("part-*.parquet")) and p.poll() is None and time.monotonic() < deadline:
@@ -291,12 +296,13 @@ def test_resume_after_the_sweep_is_killed(tmp_path):
     assert p.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     recorded = sum(pq.read_metadata(f).num_rows for f in parts.glob("part-*.parquet"))
     assert 0 < recorded < 80 and not (out / "results.parquet").exists()
-    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "--resume" in again.stderr and again.stderr.count("\n") == 1
-    done = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(cmd + ["--resume"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["ran"] == 80 - recorded
+    monkeypatch.syspath_prepend(str(tmp_path))
     ref = run_sweep(path, tmp_path / "ref", backend=Sequential(), report=False)
     got = pq.read_table(out / "results.parquet")
     assert got.column("variant").to_pylist() == list(range(80))
