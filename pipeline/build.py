@@ -127,6 +127,12 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     positions = res.positions
     linkage = res.problem.lk
     branches = list(res.branches)
+    if mech.input_link is not None and mech.input_link not in (i.link for i in linkage.inputs):
+        # the search drove a fully rotating link instead (no toggle in its angle); the motion the
+        # checks sweep is the spec's input, on the branch the pose is built on
+        from .kinematics import Linkage
+
+        linkage, branches = Linkage.from_mechanism(mech), None
     layers = steps.run("layers", motion_aware_layers, mech, positions, fab, linkage=linkage, branches=branches)
     fabrication.validate(mech, fab, layers)
     pose["layers"] = layers

@@ -415,6 +415,11 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
         rows.append([_t("checks verdict"), _t(str(checks.get("verdict", "-")).upper())])
     if manifest and manifest.get("spec_hash") and manifest["spec_hash"] != mech.spec_hash:
         rows.append([_t("warning"), _t("the spec changed since the build (hash differs from the manifest)")])
+    if not obj.get("certified"):
+        S.blocks.append(f"NOT certified: the search stopped at relative gap {_fmt(obj.get('gap'), 3)} before it proved "
+                        f"this pose optimal. Its objective {_fmt(obj.get('value'), 8)} mm may exceed the optimum, which "
+                        f"is at least {_fmt(obj.get('lower_bound'), 8)} mm; give the search more time "
+                        "(--time-limit) or a looser --gap.")
     S.blocks.append(Table(["item", "value"], rows))
     S.blocks.append(_why(mech, pose, curves, naive))
     sections.append(S)

@@ -386,3 +386,30 @@ def test_time_limit_is_the_users_for_the_whole_command(tmp_path, capsys, monkeyp
     capsys.readouterr()
     assert seen["time_limit"] is None
     assert 3590 < seen["deadline"] - seen["now"] <= 3600
+
+
+def test_a_rocker_input_with_a_reachable_range_builds_and_checks(tmp_path, capsys):
+    """``motion.input: rocker`` over part of its swing: the search drives the fully rotating crank
+    (no toggle in its angle), the checks sweep the rocker the spec names. The optimum of this spec
+    sits at the rocker's limit (crank and coupler in line), a toggle of the rocker's dyad, where a
+    re-solve of the pose's printed digits would move the pins 1e-6 mm off their bores."""
+    spec = tmp_path / "rocker.yaml"
+    spec.write_text(_sub("motion: {input: crank, range_deg: [0, 360]}", "motion: {input: rocker, range_deg: [100, 120]}"))
+    out = tmp_path / "out"
+    code, text, err = run(["build", spec, "--out", out], capsys)
+    assert code == 0, err
+    checks = yaml.safe_load((out / "checks.json").read_text())
+    assert checks["swept"]["range_deg"] == [100.0, 120.0] and checks["swept"]["range_source"] == "spec"
+    assert checks["verdict"] == "pass"
+    code, text, err = run(["check", out], capsys)
+    assert code == 0 and "FAIL" not in text, text + err
+
+
+def test_an_uncertified_build_says_so_in_its_summary_and_the_reports_first_lines(tmp_path, capsys):
+    out = tmp_path / "o"
+    code, text, err = run(["build", ROOT / "models/fourbar.yaml", "--time-limit", "0.01", "--out", out], capsys)
+    assert code == 0, err
+    assert any(l.strip().startswith("NOT certified: ") for l in text.splitlines()), text
+    head = (out / "report.md").read_text().splitlines()[:12]
+    assert any(l.startswith("NOT certified: the search stopped at relative gap") for l in head), head
+    assert "NOT certified: " in (out / "report.html").read_text()[:6000]

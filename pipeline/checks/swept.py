@@ -96,7 +96,9 @@ class _Sweeper:
     def __init__(self, kin: _Kin, movers: list[_Mover], pairs: list[_SPair], signs: np.ndarray,
                  tol: float):
         self.kin, self.mv, self.pairs, self.signs, self.tol = kin, movers, pairs, signs, tol
-        self.ang_b = kin.L.solve(kin.full([kin.theta_b]), signs).ang[0]
+        # the pose's own link angles: a re-solve at the build input would carry the pose's last-digit
+        # rounding magnified by the square root at a toggle (a pose built at a rocker's limit)
+        self.ang_b = kin.L.link_angles(kin.pos_b[None])[0]
         self.samples = 0
 
     def _solve(self, theta: np.ndarray):
