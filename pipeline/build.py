@@ -16,7 +16,7 @@ from . import jsonio
 from .errors import WRITE_ERRNOS, CheckError, NotCertifiedError
 from .outdir import Output, OutputError
 
-__all__ = ["build", "BuildSummary", "StepTimer"]
+__all__ = ["build", "BuildSummary", "StepTimer", "search_pose"]
 
 
 @dataclass
@@ -105,18 +105,18 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
                 templates, allow_interference: bool, deadline: float | None, require_certified: bool) -> BuildSummary:
     from . import fabrication
     from .checks import check_assembly, motion_aware_layers, write_checks
-    from .layers import same_layer_pairs
-    from .optimizer import optimize
     from .parts import plan_parts
     from .slicer.roundtrip import slice_step, write_details
     from .supports import add_supports
 
-    # every outline must lie inside the bed: joints at least the largest outline radius from the edges
-    outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
-    res = steps.run("optimize", optimize, mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab),
-                    time_limit=None, deadline=deadline, progress=steps.progress("optimize"))
+    res, outline_r = steps.run("optimize", search_pose, mech, fab, gap, deadline, steps.progress("optimize"))
     pose = res.to_json()
     search_times = jsonio.pop_timings(pose)
+    if mech.accuracy is not None:
+        from .accuracy import BUILD_SAMPLES, accuracy_json, analyse
+
+        pose["accuracy"] = steps.run("accuracy", lambda: accuracy_json(analyse(mech, res.positions, fab,
+                                                                                samples=BUILD_SAMPLES, seed=0)))
     if require_certified and not res.certified:
         raise NotCertifiedError(f"{spec_path}: the search stopped at gap {res.gap:.2e} before certifying "
                                 f"the optimum (gap {gap:g} asked); no output written (--require-certified)", res)
@@ -168,6 +168,18 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         raise CheckError(f"{spec_path}: clearance checks failed for {', '.join(result['offending_pairs']) or 'some pairs'}; "
                          f"previous output left as it was, this build kept in {final}", result)
     return BuildSummary(final, 0 if ok else 1, text, steps.timings, result, pose)
+
+
+def search_pose(mech, fab, gap: float, deadline: float | None, progress=None):
+    """``(Result, outline radius)``: the build's pose search; every outline must lie inside the bed, so
+    the joints keep at least the largest outline radius from the edges."""
+    from .layers import same_layer_pairs
+    from .optimizer import optimize
+
+    outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
+    res = optimize(mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab), time_limit=None,
+                   deadline=deadline, progress=progress)
+    return res, outline_r
 
 
 def _handoff_and_report(d: Path, steps: StepTimer, mech, pose, asm, fab) -> None:

@@ -1,4 +1,4 @@
-"""Command line: ``pipeline build | optimize | check | slice | report | list | schema | sweep``.
+"""Command line: ``pipeline build | optimize | accuracy | check | slice | report | list | schema | sweep``.
 
 Exit codes: 0 ok, 1 a check failed, 2 bad input (one line on stderr, no traceback), 3 the search was
 not certified and ``--require-certified`` was given, 130 interrupted (Ctrl-C, one line).
@@ -50,6 +50,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--templates", type=Path, action="append", default=[], help="extra templates directory")
     p.add_argument("--allow-interference", action="store_true",
                    help="write the output even if checks fail (still reported, and the exit status is still 1)")
+
+    p = sub.add_parser("accuracy", help="how accurately the built mechanism's output point moves: proved worst "
+                       "case and Monte Carlo", epilog=EXIT_CODES)
+    p.add_argument("target", type=Path, metavar="SPEC|DIR", help="a spec with accuracy: (its build pose is searched) "
+                   "or a built output directory (its pose.json and spec.yaml)")
+    p.add_argument("--samples", type=int, default=100_000, help="Monte Carlo samples (default 100000; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    p.add_argument("--gap", type=float, default=1e-6, help="with SPEC: the pose search's gap (default 1e-6)")
+    _search_options(p)
 
     p = sub.add_parser("check", help="verify a built output directory (hashes, STEP, meshes, pose, clearance), "
                        "or any STEP assembly's pairwise clearance", epilog=EXIT_CODES)
@@ -161,6 +171,48 @@ def summary_text(js: dict) -> str:
         lines.append(f"  optimal orientation {k + 1}: {opt['angle_deg']:.6f} deg (value {opt['value']:.6f})")
     lines.append("joints: " + ", ".join(f"{j} ({x:.3f}, {y:.3f})" for j, (x, y) in js["joints"].items()))
     return "\n".join(lines)
+
+
+def cmd_accuracy(args) -> int:
+    from . import fabrication
+    from .accuracy import accuracy_json, accuracy_text, analyse
+    from .errors import SpecError
+    from .spec import load_spec
+
+    if args.samples < 0:
+        raise PipelineError(f"--samples: must be >= 0 (got {args.samples})")
+    if args.target.is_dir():
+        from .outputs import load_output_spec, read_json
+
+        pose = read_json(args.target / "pose.json")
+        if not isinstance(pose, dict) or not isinstance(pose.get("joints"), dict):
+            raise PipelineError(f"{args.target}: no pose.json with joints (not a built output)", str(args.target))
+        mech, src = load_output_spec(args.target, pose, read_json(args.target / "manifest.json"))
+        positions = pose["joints"]
+        if set(positions) != set(mech.joint_names) or not all(
+                isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)
+                for v in positions.values()):
+            raise PipelineError(f"{args.target / 'pose.json'}: joints: expected [x, y] for every joint of {src}",
+                                str(args.target))
+        fab = fabrication.resolve(mech, check=False)
+    else:
+        from .build import search_pose
+
+        mech = load_spec(args.target)
+        if mech.accuracy is None:
+            raise SpecError(args.target, "accuracy", "missing: name the output point "
+                            "(accuracy: {point: {link: L, at: [x, y]}})")
+        fab = fabrication.resolve(mech)
+        res, _ = search_pose(mech, fab, _gap(args.gap), _deadline(args.time_limit))
+        positions = res.positions
+    if mech.accuracy is None:
+        raise SpecError(mech.source, "accuracy", "missing: name the output point (accuracy: {point: {link: L, at: [x, y]}})")
+    js = accuracy_json(analyse(mech, positions, fab, samples=args.samples, seed=args.seed))
+    if args.json:
+        print(jsonio.dumps(js, indent=None))
+    elif not args.quiet:
+        print(accuracy_text(mech.name, js))
+    return 0
 
 
 def cmd_build(args) -> int:
@@ -298,7 +350,7 @@ def cmd_sweep(args) -> int:
     return summary.exit_code
 
 
-COMMANDS = {"optimize": cmd_optimize, "build": cmd_build, "check": cmd_check, "slice": cmd_slice, "report": cmd_report,
+COMMANDS = {"optimize": cmd_optimize, "accuracy": cmd_accuracy, "build": cmd_build, "check": cmd_check, "slice": cmd_slice, "report": cmd_report,
             "list": cmd_list, "schema": cmd_schema, "sweep": cmd_sweep}
 
 

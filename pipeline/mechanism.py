@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict
 
 from pipeline.spec_schema import ConstraintsSpec, FabJoint, FabricationSpec
 
-__all__ = ["Mechanism", "LinkSpec", "Objective", "Motion"]
+__all__ = ["Mechanism", "LinkSpec", "Objective", "Motion", "Accuracy"]
 
 
 def _dist(p: Any, q: Any) -> float:
@@ -74,6 +74,17 @@ class Motion(BaseModel):
         return getattr(self, key)
 
 
+class Accuracy(BaseModel):
+    """The output point (``link``, ``at`` in its shape coordinates) and the input range (None: the
+    motion's, else the build circuit's) whose accuracy is reported (issue 12)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    link: str
+    at: tuple[float, float]
+    range_deg: Optional[tuple[float, float]] = None
+
+
 class Mechanism(BaseModel):
     """A validated mechanism spec (see docs/architecture.md). Built only by :func:`load_spec`.
 
@@ -101,6 +112,7 @@ class Mechanism(BaseModel):
     drawn_pose: Optional[dict[str, tuple[float, float]]]
     joint_fabrication: dict[str, Optional[FabJoint]]  # per-joint overrides as written
     raw: dict[str, Any]
+    accuracy: Optional[Accuracy] = None
 
     @property
     def input_link(self) -> Optional[str]:

@@ -29,6 +29,8 @@ Defaults (documented, never silent guesses):
   a weight weighs 1. :attr:`Objective.weights` always holds every link (all 1 for sum and max).
 - ``motion.relative_to``: the ground link; ``motion.joint``: the joint the input link shares with
   it (which must then be unique); ``motion.range_deg``: None (decided later from the kinematics).
+- ``accuracy``: absent means no accuracy report; ``accuracy.point.at`` is in the link's ``shape``
+  coordinates; ``accuracy.range_deg``: ``motion.range_deg``, else the build circuit's whole range.
 - ``fabrication``: absent means every default of the ``fdm`` process. Optional values that are None
   are taken from the process data later (the fabrication module also does the process checks).
 - Per-link fabrication overrides are ``links.<l>.template`` and ``links.<l>.params``; per-joint
@@ -70,7 +72,7 @@ from pydantic import ValidationError
 from pipeline import mechanism as _mechanism, spec_schema as _schema
 from pipeline.errors import RegionError, SpecError
 from pipeline.fields import make_field
-from pipeline.mechanism import LinkSpec, Mechanism, Motion, Objective, _dist
+from pipeline.mechanism import Accuracy, LinkSpec, Mechanism, Motion, Objective, _dist
 from pipeline.regions import make_region
 from pipeline.spec_schema import (
     FIELD_KINDS,
@@ -427,6 +429,14 @@ class _Builder:
         rng = None if m.range_deg is None else (float(m.range_deg[0]), float(m.range_deg[1]))
         return Motion(input=m.input, range_deg=rng, joint=joint, relative_to=ref)
 
+    def accuracy(self, links: dict[str, LinkSpec]) -> Optional[Accuracy]:
+        a = self.spec.accuracy
+        if a is None:
+            return None
+        self.known("accuracy.point.link", "link", a.point.link, list(links))
+        rng = None if a.range_deg is None else (float(a.range_deg[0]), float(a.range_deg[1]))
+        return Accuracy(link=a.point.link, at=(float(a.point.at[0]), float(a.point.at[1])), range_deg=rng)
+
     def pose(self, joint_names: list[str], links: dict[str, LinkSpec]) -> Any:
         p = self.spec.pose
         if p is None:
@@ -516,6 +526,7 @@ class _Builder:
         objective = self.objective(links)
         branch = self.branch(joint_names)
         motion = self.motion(links, ground)
+        accuracy = self.accuracy(links)
         pose = self.pose(joint_names, links)
         fab = self.fabrication(links)
         fld = self.field(bed)
@@ -526,7 +537,7 @@ class _Builder:
             joint_names=joint_names, regions=regions, links=links, ground=ground,
             constraints=s.constraints, objective=objective, branch=branch, motion=motion,
             fabrication=fab, drawn_pose=pose,
-            joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw)
+            joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw, accuracy=accuracy)
 
 
 def _reduce_point_sets(regions: dict, links: dict, fld: Any, bed: tuple[float, float]) -> dict:

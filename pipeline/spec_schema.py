@@ -31,6 +31,8 @@ __all__ = [
     "ConstraintsSpec",
     "ObjectiveSpec",
     "MotionSpec",
+    "AccuracySpec",
+    "AccuracyPointSpec",
     "FabricationSpec",
     "FabLink",
     "FabJoint",
@@ -470,22 +472,51 @@ def _branch(v: Any) -> Any:
     return v
 
 
+RangeDeg = Annotated[tuple[AngleNum, AngleNum], BeforeValidator(_pair)]
+
+
 class MotionSpec(_Strict):
     """The working motion: the input link's angle relative to ``relative_to`` about ``joint``."""
 
     input: Str = Field(description="the input link")
-    range_deg: Optional[Annotated[tuple[AngleNum, AngleNum], BeforeValidator(_pair)]] = Field(None, description="[lo, hi] in degrees; default from kinematics")
+    range_deg: Optional[RangeDeg] = Field(None, description="[lo, hi] in degrees; default from kinematics")
     joint: Optional[Str] = Field(None, description="default: the joint input shares with relative_to")
     relative_to: Optional[Str] = Field(None, description="default: the ground link")
 
     @model_validator(mode="after")
     def _range(self) -> "MotionSpec":
-        if self.range_deg is not None:
-            lo, hi = self.range_deg
-            if not lo < hi:
-                raise _err(f"expected lo < hi (got [{_num(lo)}, {_num(hi)}])", "range_deg")
-            if hi - lo > 360:
-                raise _err(f"spans more than 360 degrees (got [{_num(lo)}, {_num(hi)}])", "range_deg")
+        _check_range(self.range_deg)
+        return self
+
+
+def _check_range(rng: Any) -> None:
+    """An input range ``[lo, hi]`` (degrees): lo < hi, at most one turn."""
+    if rng is not None:
+        lo, hi = rng
+        if not lo < hi:
+            raise _err(f"expected lo < hi (got [{_num(lo)}, {_num(hi)}])", "range_deg")
+        if hi - lo > 360:
+            raise _err(f"spans more than 360 degrees (got [{_num(lo)}, {_num(hi)}])", "range_deg")
+
+
+class AccuracyPointSpec(_Strict):
+    """The output point: ``at`` in the link's own frame (its ``shape`` coordinates; for a binary link
+    of length L the joints are at (0, 0) and (L, 0))."""
+
+    link: Str = Field(description="the link carrying the point")
+    at: Vec2 = Field(description="[x, y] in the link's shape coordinates, mm")
+
+
+class AccuracySpec(_Strict):
+    """How accurately the built mechanism moves (issue 12): the output point and the input range."""
+
+    point: AccuracyPointSpec
+    range_deg: Optional[RangeDeg] = Field(
+        None, description="[lo, hi] of the input, degrees; default motion.range_deg, else the build circuit")
+
+    @model_validator(mode="after")
+    def _range(self) -> "AccuracySpec":
+        _check_range(self.range_deg)
         return self
 
 
@@ -510,6 +541,7 @@ class SpecFile(_Strict):
                                BeforeValidator(_branch)]] = Field(
         None, description="'open' | 'crossed' (four-bar) or {joint: +1 | -1} per closing joint")
     motion: Optional[MotionSpec] = None
+    accuracy: Optional[AccuracySpec] = Field(None, description="the output point whose accuracy is reported")
     pose: Optional[Annotated[dict[str, Vec2], BeforeValidator(_mapping)]] = Field(
         None, description="a pose drawn by the designer: {joint: [x, y]} for every joint")
     fabrication: FabricationSpec = Field(default_factory=FabricationSpec)

@@ -260,7 +260,7 @@ def m_set(path: str, value: Any) -> Callable[[dict], None]:
     return mutate
 
 
-TOP_KEYS = "name, units, process, joints, links, ground, constraints, objective, branch, motion, pose, fabrication"
+TOP_KEYS = "name, units, process, joints, links, ground, constraints, objective, branch, motion, accuracy, pose, fabrication"
 BAD = [
     # keys and near misses, at every level
     ("top-unknown", m_set("nmae", "x"), f"unknown key 'nmae' (valid: {TOP_KEYS}); did you mean 'name'?"),

@@ -1,0 +1,736 @@
+"""How accurately the built mechanism moves (issue 12): the output point's deviation from its nominal
+path, from joint placement errors and joint clearance, as a proved worst case and by Monte Carlo.
+
+The model (README "Accuracy"):
+
+* **As built.** Each joint's centre is its nominal position ``W_j`` in the build pose (machine frame,
+  on the bed) plus an error ``e_j`` in its tolerance region scaled by the field at ``W_j``. Every link
+  is then rigid with the geometry it was built with: in the link's nominal build frame its joints sit at
+  ``s_l[j] + R(-Phi_l) e_j`` (``Phi_l`` the link's angle in the build pose); the output point, link
+  material and no joint, keeps its local coordinates ``at`` in that frame (so relative to the built
+  joints it moves).
+* **In use.** At a joint where links ``a`` (the ground if it carries the joint, else the first link in
+  spec order: the reference) and ``b`` meet, ``b``'s copy of the joint sits at ``a``'s plus an offset
+  ``delta`` with ``|delta| <= c``, the joint's radial clearance (``fabrication.joint.radial_clearance``
+  for pins, the insert fit of the process data for SDM), expressed in the ground frame.
+* **Input.** The angle ``theta`` of the input link relative to the ground link is the angle between
+  their built first-joint-to-second-joint lines, as designed (``theta`` plus the designed angle between
+  those lines; for binary links simply the angle between them).
+* **Deviation** at ``theta``: ``|Y'(theta) - Y(theta)|`` with ``Y`` the point in the ground link's frame
+  (origin at its first joint, x towards its second), built (``Y'``, the built ground's joints) and as
+  designed (``Y``), on the build pose's circuit (the dyad branch signs of the build pose).
+
+**Worst case** (:meth:`AccuracyModel.worst_case`): the range is cut into cells of width ``h``. At each
+cell centre the loop-closure equations ``G(q, p, theta) = 0`` (``q``: every moving link's angle and
+origin, ``p``: every placement error and clearance offset) are differentiated exactly (implicit
+differentiation); the first-order deviation ``J p`` is maximised over the admissible errors by support
+functions, ``max_u sum_j h_Rj(J_j^T u) + sum_k c_k |J_k^T u|``, over ``n_dirs`` directions ``u``, divided
+by ``cos(pi / n_dirs)`` (a support function sampled every ``2 pi / n_dirs`` is within that factor of its
+maximum). The remainder is bounded rigorously for every ``theta`` of the cell and every admissible error:
+the second-order terms of each constraint (``|R(x + d) - R(x) - R'(x) d| <= d^2 / 2``,
+``|R(x + d) - R(x)| <= |d|``, the Hessian of ``atan2`` at distance ``r`` has norm ``1 / r^2``) are pushed
+through ``|G_q^-1|`` to a fixed point of the link-angle bounds (a contraction, checked; a cell that is
+not, near a toggle, is refused naming the angle), then through the output map. No sampling in ``theta``
+is trusted: the linearisation at the cell centre covers the whole cell (the ``theta`` cross terms are in
+the remainder). ``lower_bound_mm`` solves the built linkage exactly with the extreme errors of the
+first-order maximiser at every cell centre: an admissible error, so a true lower bound.
+
+**Monte Carlo** (:meth:`AccuracyModel.monte_carlo`): placement errors uniform in their scaled regions
+(area-uniform; a measured point set's points equiprobable), each clearance offset uniform in its disc,
+**one draw per sample held fixed in the ground frame for the whole motion** (a load of constant
+direction); every sample's built linkage is solved exactly at every angle of a grid over the range; the
+statistics are of each sample's largest deviation over the grid.
+
+numpy only; errors are :class:`AccuracyError` (a :class:`~pipeline.errors.PipelineError`)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .errors import PipelineError
+
+__all__ = ["AccuracyError", "AccuracyModel", "WorstCase", "MonteCarlo", "Analysis", "model_for", "analyse",
+           "sample_region", "accuracy_json", "accuracy_text", "BUILD_SAMPLES"]
+
+#: Monte Carlo samples of the ``accuracy`` section a build writes into ``pose.json`` (seed 0).
+BUILD_SAMPLES = 10_000
+
+
+class AccuracyError(PipelineError):
+    """The accuracy of this mechanism cannot be computed or certified (``obj``: what and where)."""
+
+
+def _rot(c, s, v):
+    """Rotate vectors v (..., 2) by angles given as cos c, sin s (broadcasting)."""
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
+
+
+def _R(phi: float) -> np.ndarray:
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s], [s, c]])
+
+
+def _perp(v):
+    """J v: v turned by +90 degrees (..., 2)."""
+    return np.stack([-v[..., 1], v[..., 0]], -1)
+
+
+def sample_region(region: Any, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points (n, 2) uniform in ``region`` (area-uniform; a point set's points equiprobable)."""
+    from .regions import BoxRegion, EllipseRegion, PointsRegion
+
+    if isinstance(region, BoxRegion):
+        p = rng.uniform(-1.0, 1.0, (n, 2)) * np.array([region.hx, region.hy])
+        return p @ _R(region.angle).T if region.angle else p
+    if isinstance(region, EllipseRegion):
+        r, t = np.sqrt(rng.uniform(0.0, 1.0, n)), rng.uniform(0.0, 2 * math.pi, n)
+        p = np.stack([region.a * r * np.cos(t), region.b * r * np.sin(t)], -1)
+        return p @ _R(region.angle).T if region.angle else p
+    if isinstance(region, PointsRegion):
+        h = np.asarray(region.points if hasattr(region, "points") else region.hull(), float)
+        return h[rng.integers(0, len(h), n)]
+    tris = []
+    for piece in region.convex_pieces():
+        piece = np.asarray(piece, float)
+        tris += [(piece[0], piece[i], piece[i + 1]) for i in range(1, len(piece) - 1)]
+    T = np.array(tris)  # (m, 3, 2)
+    area = 0.5 * np.abs(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
+    k = rng.choice(len(T), n, p=area / area.sum())
+    a, b = rng.uniform(0.0, 1.0, (2, n))
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    return T[k, 0] + a[:, None] * (T[k, 1] - T[k, 0]) + b[:, None] * (T[k, 2] - T[k, 0])
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """A proved upper bound of the deviation over the range and every admissible error (mm).
+
+    ``bound_mm`` = max over cells of ``first_order + remainder``; ``worst_at_deg`` the centre of the
+    cell attaining it; per cell: ``theta_deg`` (centres), ``first_order``, ``remainder``; ``n_dirs``,
+    ``cell_deg`` the discretisation (both inside the bound, not beside it)."""
+
+    bound_mm: float
+    worst_at_deg: float
+    first_order_mm: float
+    remainder_mm: float
+    theta_deg: np.ndarray
+    first_order: np.ndarray
+    remainder: np.ndarray
+    directions: np.ndarray  # (K, 2) maximising direction of the first-order deviation per cell
+    n_dirs: int
+    cell_deg: float
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """Per-sample largest deviation over ``theta_deg`` (``per_sample`` (N,) mm) and its statistics."""
+
+    samples: int
+    seed: int
+    theta_deg: np.ndarray
+    per_sample: np.ndarray
+    curves: dict = field(default_factory=dict)  # p50 / p95 / p997 / max of the deviation per angle
+
+    def quantile(self, q: float) -> float:
+        return float(np.quantile(self.per_sample, q))
+
+
+class AccuracyModel:
+    """The built mechanism's perturbation model at one build pose.
+
+    ``lk``: the nominal :class:`~pipeline.kinematics.Linkage` (one input, driven relative to the
+    ground); ``branches``: the build pose's dyad signs; ``positions``: the build pose on the bed
+    ``{joint: (x, y)}``; ``regions``: each joint's tolerance region already scaled by the field at its
+    build position; ``clearance``: each joint's radial clearance (mm); ``link``, ``at``: the output
+    point in the link's ``shape`` coordinates; ``range_deg``: the input range."""
+
+    def __init__(self, lk: Any, branches: Sequence[int], positions: Mapping[str, Sequence[float]],
+                 regions: Mapping[str, Any], clearance: Mapping[str, float], link: str,
+                 at: Sequence[float], range_deg: Sequence[float]):
+        if lk.n_inputs != 1:
+            raise AccuracyError(f"accuracy needs one input (this linkage has {lk.n_inputs})",
+                                [i.link for i in lk.inputs])
+        if link not in lk.link_names:
+            raise AccuracyError(f"accuracy.point.link: unknown link {link!r}", link)
+        self.lk, self.br = lk, lk.as_branches(branches)
+        self.ground, self.inp = lk.ground, lk.inputs[0].link
+        self.out, self.at = link, np.asarray(at, float).reshape(2)
+        self.range_deg = (float(range_deg[0]), float(range_deg[1]))
+        self.joints = list(lk.joints)
+        self.ji = {j: i for i, j in enumerate(self.joints)}
+        self.shape = {l: {j: np.asarray(v, float) for j, v in lk.shape[l].items()} for l in lk.link_names}
+        self.regions = {j: regions[j] for j in self.joints}
+        self.rho = np.array([float(regions[j].circumradius) for j in self.joints])
+        W = {j: np.asarray(positions[j], float) for j in self.joints}
+        self.Phi, self.first2, self.alpha = {}, {}, {}
+        for l in lk.link_names:
+            js = list(self.shape[l])
+            if len(js) < 2:
+                raise AccuracyError(f"link {l} has one joint: its frame is undefined", l)
+            vs = self.shape[l][js[1]] - self.shape[l][js[0]]
+            vw = W[js[1]] - W[js[0]]
+            self.first2[l] = (js[0], js[1])
+            self.alpha[l] = math.atan2(vs[1], vs[0])
+            self.Phi[l] = math.atan2(vw[1], vw[0]) - self.alpha[l]
+        # clearance offsets: at each joint, every link but the reference (ground first, else spec order)
+        self.ref, self.offsets = {}, []
+        for j in self.joints:
+            ls = list(lk.joint_links[j])
+            if self.ground in ls:
+                ls = [self.ground] + [l for l in ls if l != self.ground]
+            self.ref[j] = ls[0]
+            self.offsets += [(j, ls[0], b, float(clearance.get(j, 0.0))) for b in ls[1:]]
+        self.oi = {(j, b): k for k, (j, _, b, _) in enumerate(self.offsets)}
+        self.c = np.array([o[3] for o in self.offsets])
+        self.moving = [l for l in lk.link_names if l != self.ground]
+        self.mi = {l: k for k, l in enumerate(self.moving)}
+        self.n = 3 * len(self.moving)
+        self.P = 2 * len(self.joints) + 2 * len(self.offsets)
+        if 2 * len(self.offsets) + 1 != self.n:
+            raise AccuracyError("the loop-closure equations are not square (mobility is not 1)", lk.link_names)
+
+    # -- exact solve of built linkages ------------------------------------------------------------
+    def built_shapes(self, e: np.ndarray) -> dict:
+        """{link: {joint: (N, 2)}} the built links' local joint coordinates for placement errors e (N, J, 2)."""
+        out = {}
+        for l, sh in self.shape.items():
+            Rt = _R(-self.Phi[l]).T
+            out[l] = {j: v + e[:, self.ji[j]] @ Rt for j, v in sh.items()}
+        return out
+
+    def point(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
+        """The output point (N, K, 2) in the built ground link's frame, solved exactly, for input angles
+        theta (K,) rad, placement errors e (N, J, 2) (machine frame) and clearance offsets d (N, O, 2)
+        (ground frame). NaN where the built linkage does not close on the build's branch."""
+        N = 1 if e is None else e.shape[0]
+        if e is None:
+            e = np.zeros((N, len(self.joints), 2))
+        if d is None:
+            d = np.zeros((N, len(self.offsets), 2))
+        sp = self.built_shapes(e)
+        th = np.asarray(theta, float)[None, :]
+        zero = np.zeros((N, 1, 2))
+
+        def off(j, l):
+            k = self.oi.get((j, l))
+            return zero if k is None else d[:, None, k]
+
+        def ang(l):
+            j0, j1 = self.first2[l]
+            v = sp[l][j1] - sp[l][j0]
+            return np.arctan2(v[:, 1], v[:, 0])
+
+        X: dict[str, np.ndarray] = {}
+        rot: dict[str, tuple] = {}
+        g = self.ground
+        for j, v in sp[g].items():
+            X[j] = v[:, None, :]
+        rot[g] = (np.ones((N, 1)), np.zeros((N, 1)))
+        for st in self.lk.steps:
+            if st.kind == "input":
+                o = (self.alpha[st.link] - self.alpha[g]) - (ang(st.link) - ang(g))
+                co, so = np.cos(o)[:, None], np.sin(o)[:, None]
+                ct, stt = np.cos(th), np.sin(th)
+                rot[st.link] = (ct * co - stt * so, stt * co + ct * so)
+            elif st.kind == "dyad":
+                i = self.lk.dyads.index(st)
+                la, lb, jc = st.link_a, st.link_b, st.joint
+                va, vb = sp[la][jc] - sp[la][st.p], sp[lb][jc] - sp[lb][st.q]
+                a, b = np.hypot(va[:, 0], va[:, 1])[:, None], np.hypot(vb[:, 0], vb[:, 1])[:, None]
+                P = X[st.p] + off(st.p, la) - off(jc, la)
+                Q = X[st.q] + off(st.q, lb) - off(jc, lb)
+                D = Q - P
+                dd = np.hypot(D[..., 0], D[..., 1])
+                u = D / dd[..., None]
+                x = (a * a - b * b + dd * dd) / (2 * dd)
+                with np.errstate(invalid="ignore"):
+                    h = np.sqrt(a * a - x * x)  # NaN where the built dyad does not close
+                C = P + x[..., None] * u + (self.br[i] * h)[..., None] * _perp(u)
+                X[jc] = C
+                for l, pj, v, r in ((la, st.p, va, a), (lb, st.q, vb, b)):
+                    w = (C - P) if l == la else (C - Q)  # copy-to-copy vector on link l
+                    us = v / r  # (N, 2) unit, local
+                    wl = w / r[..., None]
+                    cs = us[:, None, 0] * wl[..., 0] + us[:, None, 1] * wl[..., 1]
+                    sn = us[:, None, 0] * wl[..., 1] - us[:, None, 1] * wl[..., 0]
+                    rot[l] = (cs, sn)
+            else:
+                c_, s_ = rot[st.link]
+                jb = st.base[0]
+                base = X[jb] + off(jb, st.link)
+                for jt in st.joints:
+                    v = (sp[st.link][jt] - sp[st.link][jb])[:, None, :]
+                    X[jt] = base + _rot(c_, s_, v) - off(jt, st.link)
+        o = self.out
+        j0 = self.first2[o][0]
+        c_, s_ = rot[o]
+        Xo = X[j0] + off(j0, o) + _rot(c_, s_, (self.at - sp[o][j0])[:, None, :])
+        g0, _ = self.first2[g]
+        ag = ang(g)[:, None]
+        return _rot(np.cos(ag), -np.sin(ag), Xo - sp[g][g0][:, None, :])
+
+    def deviation(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None,
+                  nominal: np.ndarray | None = None) -> np.ndarray:
+        """|built - designed| (N, K) mm at theta (K,) rad; ``nominal`` = :meth:`point` with no error."""
+        Y0 = self.point(theta) if nominal is None else nominal
+        Y = self.point(theta, e, d)
+        return np.hypot(Y[..., 0] - Y0[..., 0], Y[..., 1] - Y0[..., 1])
+
+    # -- exact first-order sensitivities ---------------------------------------------------------
+    def linearize(self, theta: np.ndarray) -> dict:
+        """At input angles theta (K,) rad: the loop-closure Jacobians (``Gq`` (K, n, n), ``Gp`` (K, n, P),
+        ``Gth`` (K, n)), ``Ginv``, the sensitivities of the point in the ground frame ``Jp`` (K, 2, P)
+        and ``Jth`` (K, 2), of the point before the ground frame's rotation ``JZ``, ``JZth``, the
+        lever ``Z`` (K, 2), the nominal link angles; exact (implicit differentiation)."""
+        lk, K = self.lk, len(theta)
+        sol = lk.solve(np.asarray(theta, float)[:, None], self.br)
+        if not np.all(sol.ok):
+            bad = float(np.degrees(np.asarray(theta)[~np.asarray(sol.ok)][0]))
+            raise AccuracyError(f"the linkage does not close at input {bad:.6g} deg on the build's branch",
+                                self.range_deg)
+        ang = sol.ang
+        phi = {l: ang[:, lk.lidx[l]] for l in lk.link_names}
+        n, P, J = self.n, self.P, len(self.joints)
+        Gq, Gp, Gth = np.zeros((K, n, n)), np.zeros((K, n, P)), np.zeros((K, n))
+        I2 = np.eye(2)
+        r = 0
+        for k, (j, a, b, _) in enumerate(self.offsets):
+            jj = 2 * self.ji[j]
+            for l, sg in ((b, 1.0), (a, -1.0)):
+                cs, sn = np.cos(phi[l]), np.sin(phi[l])
+                if l != self.ground:
+                    m = 3 * self.mi[l]
+                    Rs = _rot(cs, sn, self.shape[l][j])
+                    Gq[:, r:r + 2, m] += sg * _perp(Rs)
+                    Gq[:, r:r + 2, m + 1:m + 3] += sg * I2
+                dphi = phi[l] - self.Phi[l]
+                c2, s2 = np.cos(dphi), np.sin(dphi)
+                Gp[:, r:r + 2, jj:jj + 2] += sg * np.stack([np.stack([c2, -s2], -1), np.stack([s2, c2], -1)], -2)
+            Gp[:, r:r + 2, 2 * J + 2 * k:2 * J + 2 * k + 2] -= I2
+            r += 2
+        Gq[:, r, 3 * self.mi[self.inp]] = 1.0
+        Gth[:, r] = -1.0
+        for l, sg in ((self.inp, 1.0), (self.ground, -1.0)):
+            row, j0, j1 = self._angle_row(l)
+            Gp[:, r, 2 * self.ji[j1]:2 * self.ji[j1] + 2] += sg * row
+            Gp[:, r, 2 * self.ji[j0]:2 * self.ji[j0] + 2] -= sg * row
+        try:
+            Ginv = np.linalg.inv(Gq)
+        except np.linalg.LinAlgError:
+            raise AccuracyError("the loop-closure Jacobian is singular (a toggle) in the range",
+                                self.range_deg) from None
+        M, Mth = -Ginv @ Gp, -(Ginv @ Gth[..., None])[..., 0]
+        # the point: Z = X - O_g in the nominal ground frame; Y = R(-alpha'_g) Z
+        o, g = self.out, self.ground
+        g0, _ = self.first2[g]
+        Zq, Zp = np.zeros((K, 2, n)), np.zeros((K, 2, P))
+        if o != g:
+            m = 3 * self.mi[o]
+            Rat = _rot(np.cos(phi[o]), np.sin(phi[o]), self.at)
+            Zq[:, :, m] = _perp(Rat)
+            Zq[:, :, m + 1:m + 3] = I2
+            X = Rat + self._origin(sol, o, phi[o])
+        else:
+            X = np.broadcast_to(self.at, (K, 2))
+            jo = self.first2[o][0]  # on the ground the point keeps its place relative to the frame
+        Zp[:, :, 2 * self.ji[g0]:2 * self.ji[g0] + 2] -= _R(-self.Phi[g])
+        Z = X - self.shape[g][g0]
+        JZ, JZth = Zq @ M + Zp, np.einsum("kan,kn->ka", Zq, Mth)
+        Rg = _R(-self.alpha[g])
+        row, gj0, gj1 = self._angle_row(g)
+        dal = np.zeros(P)
+        dal[2 * self.ji[gj1]:2 * self.ji[gj1] + 2] += row
+        dal[2 * self.ji[gj0]:2 * self.ji[gj0] + 2] -= row
+        RZ = Z @ Rg.T
+        Jp = np.einsum("ab,kbp->kap", Rg, JZ) - _perp(RZ)[:, :, None] * dal[None, None, :]
+        Jth = JZth @ Rg.T
+        return dict(Gq=Gq, Gp=Gp, Gth=Gth, Ginv=Ginv, M=M, Mth=Mth, Jp=Jp, Jth=Jth, JZ=JZ, JZth=JZth, Zq=Zq,
+                    Z=Z, phi=phi, dal=dal)
+
+    def _origin(self, sol, l, phi_l):
+        j0 = self.first2[l][0]
+        p0 = sol.pos[:, self.lk.jidx[j0]]
+        return p0 - _rot(np.cos(phi_l), np.sin(phi_l), self.shape[l][j0])
+
+    def _angle_row(self, l):
+        """d alpha'_l / d e_{j1} (2,) (minus that for e_{j0}): the built first-to-second-joint angle."""
+        j0, j1 = self.first2[l]
+        v = self.shape[l][j1] - self.shape[l][j0]
+        grad = np.array([-v[1], v[0]]) / float(v @ v)
+        return grad @ _R(-self.Phi[l]), j0, j1
+
+    def _atan_rem(self, l, rho):
+        """Bound on the second-order remainder of link l's built angle alpha'_l (rad)."""
+        j0, j1 = self.first2[l]
+        v = self.shape[l][j1] - self.shape[l][j0]
+        w, L = rho[self.ji[j0]] + rho[self.ji[j1]], float(np.hypot(*v))
+        return 0.0 if w == 0 else (0.5 * w * w / (L - w) ** 2 if w < L else math.inf)
+
+    # -- the proved worst case -------------------------------------------------------------------
+    def _sym_support(self, j, V):
+        """max(h_Rj(v), h_Rj(-v)) for v (..., 2): the largest |<e, v>| over the region."""
+        R = self.regions[j]
+        return np.maximum(R.support(V), R.support(-V))
+
+    def first_order(self, Jp: np.ndarray, use_e: bool, use_c: bool, n_dirs: int):
+        """Max over admissible errors of |Jp p| (K,), certified over the direction sampling, and the
+        maximising direction (K, 2)."""
+        t = (np.arange(n_dirs) + 0.5) * (2 * math.pi / n_dirs)
+        U = np.stack([np.cos(t), np.sin(t)], -1)  # (M, 2)
+        K = Jp.shape[0]
+        tot = np.zeros((K, n_dirs))
+        J = len(self.joints)
+        if use_e:
+            for j in self.joints:
+                A = Jp[:, :, 2 * self.ji[j]:2 * self.ji[j] + 2]  # (K, 2, 2)
+                tot += self.regions[j].support(np.einsum("kab,ma->kmb", A, U))
+        if use_c:
+            for k, c in enumerate(self.c):
+                if c > 0:
+                    B = Jp[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
+                    V = np.einsum("kab,ma->kmb", B, U)
+                    tot += c * np.hypot(V[..., 0], V[..., 1])
+        best = np.argmax(tot, 1)
+        return tot[np.arange(K), best] / math.cos(math.pi / n_dirs), U[best]
+
+    def remainder(self, lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int = 200) -> np.ndarray:
+        """Proved bound (K,) on |D - Jp p| over every admissible error and |theta - centre| <= half (rad):
+        the built configuration's remainder plus the nominal's (see the module doc)."""
+        r1 = self._rem(lin, half, use_e, use_c, max_iter)
+        r0 = self._rem(lin, half, False, False, max_iter) if (use_e or use_c) else r1
+        return r1 + r0
+
+    def _rem(self, lin, half, use_e, use_c, max_iter):
+        K, n, J = lin["Gq"].shape[0], self.n, len(self.joints)
+        rho = self.rho if use_e else np.zeros(J)
+        c = self.c if use_c else np.zeros(len(self.c))
+        M, Mth, Ginv = lin["M"], lin["Mth"], lin["Ginv"]
+        Bl = np.abs(Mth) * half  # (K, n) linear bound of |dq|
+        if use_e:
+            for j in self.joints:
+                jj = 2 * self.ji[j]
+                Bl += self._sym_support(j, M[:, :, jj:jj + 2])
+        if use_c:
+            for k in range(len(c)):
+                V = M[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
+                Bl += c[k] * np.hypot(V[..., 0], V[..., 1])
+        npair = len(self.offsets)
+        phi = lin["phi"]
+        ang_idx = [3 * self.mi[l] for l in self.moving]
+        # Per pair p (joint j, links a, b) and moving link l on it, the second-order residual of the
+        # closure is sg_l [(cos dphi - 1) R_l s + (sin dphi - dphi) J R_l s + (R(dphi) - I) R_l e~]:
+        # along the known directions R_l s_l[j] and J R_l s_l[j] with |cos - 1| <= 1 - cos B,
+        # |sin - dphi| <= B - sin B, and of norm <= B rho_j.
+        terms = []  # (pair, moving index, radial dir (K, 2), rho_j)
+        for p_, (j, a_, b_, _) in enumerate(self.offsets):
+            for l in (a_, b_):
+                if l != self.ground:
+                    Rs = _rot(np.cos(phi[l]), np.sin(phi[l]), self.shape[l][j])
+                    terms.append((p_, self.mi[l], Rs, rho[self.ji[j]]))
+        rin = self._atan_rem(self.inp, rho) + self._atan_rem(self.ground, rho)
+        if not math.isfinite(rin):
+            raise AccuracyError("a placement region is as large as a link: no first-order model", self.joints)
+
+        def spread(Mx):
+            """For a map Mx (K, r, n) of the residuals: per term the gains (K, r) along R s, along
+            J R s and in norm; and the gain of the input row's residual."""
+            out = []
+            for (p_, mi, Rs, rj) in terms:
+                blk = Mx[:, :, 2 * p_:2 * p_ + 2]
+                out.append((mi, np.abs(np.einsum("krc,kc->kr", blk, Rs)),
+                            np.abs(np.einsum("krc,kc->kr", blk, _perp(Rs))),
+                            np.sqrt((blk ** 2).sum(-1)), rj))
+            return out, np.abs(Mx[:, :, n - 1])
+
+        def apply(gains, gin, B):
+            """Bound (K, r) of |Mx rho| for link-angle bounds B (K, nm), and its derivative in B."""
+            tot = gin * rin
+            der = np.zeros(tot.shape + (B.shape[1],))
+            for (mi, gr, gp, gn, rj) in gains:
+                b = B[:, mi][:, None]
+                tot = tot + gr * (1 - np.cos(b)) + gp * (b - np.sin(b)) + gn * b * rj
+                der[:, :, mi] += gr * np.sin(b) + gp * (1 - np.cos(b)) + gn * rj
+            return tot, der
+
+        gq, gqin = spread(Ginv[:, ang_idx, :])
+        B = Bl[:, ang_idx].copy()
+        for it in range(max_iter):
+            Q, _ = apply(gq, gqin, B)
+            Bn = Bl[:, ang_idx] + Q
+            done = np.all(Bn <= B * (1 + 1e-12) + 1e-300)
+            B = np.maximum(B, Bn)
+            if done:
+                break
+        else:
+            raise AccuracyError("the remainder bound does not converge (a toggle in the range?)", self.range_deg)
+        _, der = apply(gq, gqin, B)
+        kappa = der.sum(-1).max(-1)
+        if np.any(kappa >= 1):
+            bad = int(np.argmax(kappa))
+            raise AccuracyError(f"cannot certify the worst case near cell {bad} (contraction {kappa[bad]:.3g} "
+                                ">= 1: a toggle in the range, or errors too large for the links); narrow "
+                                "accuracy.range_deg", self.range_deg)
+        # the output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z; the residuals
+        # reach Z through Zq G_q^-1, and the point's own rotation adds (1 - cos B_o) |at|
+        o = self.out
+        if o != self.ground:
+            gz, gzin = spread(lin["Zq"] @ Ginv)
+            rZ2, _ = apply(gz, gzin, B)  # (K, 2): a bound per component of Z
+            Bo = B[:, self.mi[o]]
+            rZ = np.hypot(rZ2[:, 0], rZ2[:, 1]) + (1 - np.cos(Bo)) * float(np.hypot(*self.at)) \
+                + (Bo - np.sin(Bo)) * float(np.hypot(*self.at))
+        else:
+            rZ = np.zeros(K)
+        JZ = lin["JZ"]
+        dZl = np.hypot(lin["JZth"][:, 0], lin["JZth"][:, 1]) * half
+        fro = np.sqrt((JZ ** 2).sum(1))  # (K, P) column norms
+        if use_e:
+            for j in self.joints:
+                jj = 2 * self.ji[j]
+                dZl += np.hypot(fro[:, jj], fro[:, jj + 1]) * rho[self.ji[j]]
+        if use_c:
+            for k in range(len(c)):
+                q = 2 * J + 2 * k
+                dZl += np.hypot(fro[:, q], fro[:, q + 1]) * c[k]
+        dZ = dZl + rZ
+        dal = lin["dal"]
+        g0, g1 = self.first2[self.ground]
+        ra = self._atan_rem(self.ground, rho)
+        al = np.hypot(*dal[2 * self.ji[g1]:2 * self.ji[g1] + 2]) * (rho[self.ji[g0]] + rho[self.ji[g1]]) + ra
+        Zn = np.hypot(lin["Z"][:, 0], lin["Z"][:, 1])
+        return 0.5 * al ** 2 * Zn + Zn * ra + al * dZ + rZ
+
+    def cells(self, cell_deg: float) -> tuple[np.ndarray, float]:
+        """Cell centres (K,) rad covering the range, and the half width (rad)."""
+        lo, hi = self.range_deg
+        K = max(1, int(math.ceil((hi - lo) / cell_deg - 1e-9)))
+        h = (hi - lo) / K
+        return np.radians(lo + (np.arange(K) + 0.5) * h), math.radians(h / 2)
+
+    def worst_case(self, use_e: bool = True, use_c: bool = True, cell_deg: float = 0.5,
+                   n_dirs: int = 256) -> WorstCase:
+        """Proved upper bound of the deviation over the whole range (placement errors if ``use_e``,
+        clearance if ``use_c``)."""
+        th, half = self.cells(cell_deg)
+        lin = self.linearize(th)
+        f1, U = self.first_order(lin["Jp"], use_e, use_c, n_dirs)
+        rem = self.remainder(lin, half, use_e, use_c)
+        tot = f1 + rem
+        k = int(np.argmax(tot))
+        return WorstCase(float(tot[k]), float(np.degrees(th[k])), float(f1[k]), float(rem[k]),
+                         np.degrees(th), f1, rem, U, n_dirs, float(np.degrees(2 * half)))
+
+    def extreme_errors(self, Jp: np.ndarray, U: np.ndarray, use_e: bool = True, use_c: bool = True):
+        """The admissible errors (K, J, 2), (K, O, 2) maximising <u, Jp p> for each u (K, 2)."""
+        K, J = U.shape[0], len(self.joints)
+        e, d = np.zeros((K, J, 2)), np.zeros((K, len(self.offsets), 2))
+        if use_e:
+            for j in self.joints:
+                jj = 2 * self.ji[j]
+                v = np.einsum("kab,ka->kb", Jp[:, :, jj:jj + 2], U)
+                e[:, self.ji[j]] = self.regions[j].support_point(v)
+        if use_c:
+            for k, c in enumerate(self.c):
+                v = np.einsum("kab,ka->kb", Jp[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2], U)
+                nv = np.hypot(v[:, 0], v[:, 1])
+                d[:, k] = c * v / np.where(nv > 0, nv, 1.0)[:, None]
+        return e, d
+
+    def lower_bound(self, wc: WorstCase, use_e: bool = True, use_c: bool = True) -> tuple[float, float]:
+        """(deviation, angle deg): the exact deviation of the first-order maximiser's extreme errors
+        (and of their opposites), solved at every cell centre; an admissible error, so a lower bound."""
+        th = np.radians(wc.theta_deg)
+        lin = self.linearize(th)
+        best, at = 0.0, float(wc.worst_at_deg)
+        Y0 = self.point(th)[0]
+        for U in (wc.directions, -wc.directions):
+            e, d = self.extreme_errors(lin["Jp"], U, use_e, use_c)
+            dev = np.empty(len(th))
+            for s in range(0, len(th), 256):  # one built linkage per angle: solve each at its own angle
+                sl = slice(s, min(s + 256, len(th)))
+                Y = self.point(th[sl], e[sl], d[sl])  # (k, k, 2): diagonal = each at its angle
+                idx = np.arange(sl.stop - sl.start)
+                dv = Y[idx, idx] - Y0[sl]
+                dev[sl] = np.hypot(dv[:, 0], dv[:, 1])
+            k = int(np.nanargmax(dev))
+            if dev[k] > best:
+                best, at = float(dev[k]), float(np.degrees(th[k]))
+        return best, at
+
+    # -- Monte Carlo -----------------------------------------------------------------------------
+    def draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """n placement errors (n, J, 2) uniform in the regions and clearance offsets (n, O, 2) uniform
+        in their discs (one per sample, held in the ground frame for the whole motion)."""
+        e = np.stack([sample_region(self.regions[j], n, rng) for j in self.joints], 1)
+        r = np.sqrt(rng.uniform(0.0, 1.0, (n, len(self.offsets)))) * self.c
+        t = rng.uniform(0.0, 2 * math.pi, (n, len(self.offsets)))
+        return e, np.stack([r * np.cos(t), r * np.sin(t)], -1)
+
+    def monte_carlo(self, samples: int = 10_000, seed: int = 0, n_angles: int = 360,
+                    chunk_configs: int = 400_000, curves: bool = False) -> MonteCarlo:
+        """Seeded Monte Carlo: each sample's largest deviation over ``n_angles`` angles of the range,
+        every built linkage solved exactly. ``curves``: also the per-angle p50/p95/p99.7/max."""
+        if samples < 1:
+            raise AccuracyError(f"--samples: must be >= 1 (got {samples})", samples)
+        rng = np.random.default_rng(seed)
+        e, d = self.draw(samples, rng)
+        lo, hi = self.range_deg
+        th = np.radians(np.linspace(lo, hi, n_angles))
+        Y0 = self.point(th)
+        step = max(1, chunk_configs // n_angles)
+        per = np.empty(samples)
+        allv = np.empty((samples, n_angles)) if curves else None
+        for s in range(0, samples, step):
+            dev = self.deviation(th, e[s:s + step], d[s:s + step], nominal=Y0)
+            if np.isnan(dev).any():
+                raise AccuracyError("a built sample does not close on the build's branch (a toggle in the range?)",
+                                    self.range_deg)
+            per[s:s + step] = dev.max(1)
+            if curves:
+                allv[s:s + step] = dev
+        cv = {}
+        if curves:
+            cv = {"p50": np.quantile(allv, 0.5, 0), "p95": np.quantile(allv, 0.95, 0),
+                  "p997": np.quantile(allv, 0.997, 0), "max": allv.max(0)}
+        return MonteCarlo(samples, seed, np.degrees(th), per, cv)
+
+
+# ----------------------------------------------------------------------------------------------
+# From a spec and a build pose
+# ----------------------------------------------------------------------------------------------
+
+def _scaled_regions(mech, positions) -> dict:
+    out = {}
+    for j, R in mech.regions.items():
+        if getattr(mech.field, "uniform", False):
+            out[j] = R
+        else:
+            s = mech.field.scale(np.asarray(positions[j], float))
+            out[j] = R.scaled(float(s[0]), float(s[1]))
+    return out
+
+
+def _ground_frame(lk, positions) -> np.ndarray:
+    """Bed positions -> the ground link's shape frame (1, J, 2)."""
+    g = lk.ground
+    js = list(lk.shape[g])
+    s0, s1 = np.asarray(lk.shape[g][js[0]]), np.asarray(lk.shape[g][js[1]])
+    w0, w1 = np.asarray(positions[js[0]], float), np.asarray(positions[js[1]], float)
+    phi = math.atan2(*(w1 - w0)[::-1]) - math.atan2(*(s1 - s0)[::-1])
+    W = np.array([positions[j] for j in lk.joints], float)
+    return ((W - w0) @ _R(phi) + s0)[None]
+
+
+def model_for(mech, positions: Mapping[str, Sequence[float]], fab=None, clearance=None) -> AccuracyModel:
+    """The :class:`AccuracyModel` of ``mech`` (which must have ``accuracy:``) built at ``positions``.
+
+    Clearances from ``fab`` (a :class:`~pipeline.fabrication.Fabrication`; resolved from the spec when
+    None) unless ``clearance`` {joint: mm} is given. Range: ``accuracy.range_deg``, else
+    ``motion.range_deg``, else the whole reachable range of the build's circuit."""
+    from .kinematics import Linkage
+
+    acc = mech.accuracy
+    if acc is None:
+        raise AccuracyError(f"{mech.source}: no accuracy: section (name the output point: "
+                            "accuracy: {point: {link: L, at: [x, y]}})", mech.name)
+    lk = Linkage.from_mechanism(mech)
+    if lk.n_inputs != 1:
+        raise AccuracyError(f"{mech.source}: accuracy: needs a one-input mechanism (this one has {lk.n_inputs})",
+                            mech.name)
+    pos = _ground_frame(lk, positions)
+    br = lk.branch_of(pos)[0] if lk.n_dyads else np.zeros(0, int)
+    theta0 = float(lk.link_angles(pos)[0, lk.lidx[lk.inputs[0].link]])
+    rng = acc.range_deg
+    if rng is None and mech.motion is not None and mech.motion.input == lk.inputs[0].link:
+        rng = mech.motion.range_deg
+    if rng is None:
+        ri = lk.reachable_interval(br, start_theta=theta0)
+        rng = (math.degrees(ri.lo), math.degrees(ri.hi)) if not ri.full else (-180.0, 180.0)
+        if not ri.full:  # a toggle ends the circuit: its sensitivities are unbounded there
+            raise AccuracyError(f"{mech.source}: accuracy: the input does not turn fully on the build's "
+                                f"circuit ({rng[0]:.6g} .. {rng[1]:.6g} deg, toggles at both ends); give "
+                                "accuracy.range_deg inside it", mech.name)
+    if clearance is None:
+        if fab is None:
+            from . import fabrication
+
+            fab = fabrication.resolve(mech, check=False)
+        clearance = {j: float(f.params.radial_clearance) for j, f in fab.joints.items()}
+    return AccuracyModel(lk, br, positions, _scaled_regions(mech, positions), clearance, acc.link, acc.at, rng)
+
+
+@dataclass(frozen=True)
+class Analysis:
+    model: AccuracyModel
+    worst: WorstCase
+    placement: WorstCase
+    clearance: WorstCase
+    lower_bound_mm: float
+    lower_at_deg: float
+    mc: MonteCarlo | None
+
+
+def analyse(mech, positions, fab=None, samples: int = 10_000, seed: int = 0, clearance=None,
+            curves: bool = False) -> Analysis:
+    """Worst case (total, placement only, clearance only), its exact lower bound and the Monte Carlo."""
+    m = model_for(mech, positions, fab, clearance)
+    wc = m.worst_case()
+    pl = m.worst_case(use_c=False) if m.rho.any() else wc
+    cl = m.worst_case(use_e=False)
+    lb, lat = m.lower_bound(wc)
+    mc = m.monte_carlo(samples, seed, curves=curves) if samples else None
+    if mc is not None and float(mc.per_sample.max()) > wc.bound_mm:
+        raise AccuracyError(f"Monte Carlo max {mc.per_sample.max():.9g} mm exceeds the proved worst case "
+                            f"{wc.bound_mm:.9g} mm: the bound is wrong", mech.name)
+    return Analysis(m, wc, pl, cl, lb, lat, mc)
+
+
+def _r(x: float, nd: int = 6) -> float:
+    return float(round(float(x), nd))
+
+
+def accuracy_json(a: Analysis) -> dict:
+    """The ``accuracy`` section of ``pose.json`` (mm and degrees, rounded to 1e-6)."""
+    m = a.model
+    out = {
+        "point": {"link": m.out, "at": [_r(v) for v in m.at]},
+        "range_deg": [_r(v) for v in m.range_deg],
+        "worst_case_mm": _r(a.worst.bound_mm),
+        "placement_mm": _r(a.placement.bound_mm),
+        "clearance_mm": _r(a.clearance.bound_mm),
+        "worst_at_deg": _r(a.worst.worst_at_deg, 3),
+        "lower_bound_mm": _r(a.lower_bound_mm),
+        "first_order_mm": _r(a.worst.first_order_mm),
+        "remainder_mm": _r(a.worst.remainder_mm),
+        "cell_deg": _r(a.worst.cell_deg),
+        "clearance_draw": "one offset per joint and sample, uniform in its disc, held in the ground frame over the motion",
+    }
+    if a.mc is not None:
+        mc = a.mc
+        out["monte_carlo"] = {"samples": mc.samples, "seed": mc.seed, "angles": len(mc.theta_deg),
+                              "p50_mm": _r(mc.quantile(0.5)), "p95_mm": _r(mc.quantile(0.95)),
+                              "p997_mm": _r(mc.quantile(0.997)), "max_mm": _r(mc.per_sample.max())}
+    return out
+
+
+def accuracy_text(name: str, js: dict) -> str:
+    """The human summary of an ``accuracy`` section (:func:`accuracy_json`)."""
+    p = js["point"]
+    lo, hi = js["range_deg"]
+    lines = [f"{name}: output point on {p['link']} at ({p['at'][0]:g}, {p['at'][1]:g}), input {lo:g} .. {hi:g} deg",
+             f"  worst case {js['worst_case_mm']:.4f} mm (proved: first order {js['first_order_mm']:.4f} + "
+             f"remainder {js['remainder_mm']:.4f}) at {js['worst_at_deg']:.2f} deg; placement alone "
+             f"{js['placement_mm']:.4f} mm, clearance alone {js['clearance_mm']:.4f} mm",
+             f"  lower bound {js['lower_bound_mm']:.4f} mm (extreme errors solved exactly; the worst case is "
+             f"{js['worst_case_mm'] / js['lower_bound_mm']:.3f} x it)" if js["lower_bound_mm"] > 0 else
+             "  lower bound 0 mm"]
+    mc = js.get("monte_carlo")
+    if mc:
+        lines.append(f"  Monte Carlo ({mc['samples']} samples, seed {mc['seed']}, {mc['angles']} angles; clearance "
+                     f"held in the ground frame): p50 {mc['p50_mm']:.4f}, p95 {mc['p95_mm']:.4f}, "
+                     f"p99.7 {mc['p997_mm']:.4f}, max {mc['max_mm']:.4f} mm")
+    return "\n".join(lines)
