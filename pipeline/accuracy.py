@@ -97,7 +97,8 @@ def sample_region(region: Any, n: int, rng: np.random.Generator) -> np.ndarray:
         piece = np.asarray(piece, float)
         tris += [(piece[0], piece[i], piece[i + 1]) for i in range(1, len(piece) - 1)]
     T = np.array(tris)  # (m, 3, 2)
-    area = 0.5 * np.abs(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
+    u, v = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+    area = 0.5 * np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
     k = rng.choice(len(T), n, p=area / area.sum())
     a, b = rng.uniform(0.0, 1.0, (2, n))
     flip = a + b > 1
@@ -187,6 +188,7 @@ class AccuracyModel:
         self.oi = {(j, b): k for k, (j, _, b, _) in enumerate(self.offsets)}
         self.c = np.array([o[3] for o in self.offsets])
         self.moving = [l for l in lk.link_names if l != self.ground]
+        self._turned = {self.out} | {st.link for st in lk.steps if st.kind == "rigid"}
         self.mi = {l: k for k, l in enumerate(self.moving)}
         self.n = 3 * len(self.moving)
         self.P = 2 * len(self.joints) + 2 * len(self.offsets)
@@ -204,81 +206,75 @@ class AccuracyModel:
 
     def point(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
         """The output point (N, K, 2) in the built ground link's frame, solved exactly, for input angles
-        theta (K,) rad, placement errors e (N, J, 2) (machine frame) and clearance offsets d (N, O, 2)
-        (ground frame). NaN where the built linkage does not close on the build's branch."""
+        theta (K,) rad (or (N, K): each sample at its own angles), placement errors e (N, J, 2) (machine
+        frame) and clearance offsets d (N, O, 2) (ground frame). NaN where the built linkage does not
+        close on the build's branch."""
+        Y = self._point(theta, e, d)
+        return np.stack([Y.real, Y.imag], -1)
+
+    def _point(self, theta, e=None, d=None) -> np.ndarray:
+        """:meth:`point` as complex numbers (N, K): positions x + iy, rotations unit complex numbers."""
         N = 1 if e is None else e.shape[0]
         if e is None:
             e = np.zeros((N, len(self.joints), 2))
-        if d is None:
-            d = np.zeros((N, len(self.offsets), 2))
-        sp = self.built_shapes(e)
-        th = np.asarray(theta, float)[None, :]
-        zero = np.zeros((N, 1, 2))
+        sp = {l: {j: (v[:, 0] + 1j * v[:, 1])[:, None] for j, v in sh.items()}
+              for l, sh in self.built_shapes(e).items()}
+        dc = None if d is None else (d[..., 0] + 1j * d[..., 1])[:, :, None]  # (N, O, 1)
+        theta = np.asarray(theta, float)
+        th = np.exp(1j * theta) if theta.ndim == 2 else np.exp(1j * theta)[None, :]  # (N, K) or (1, K)
 
         def off(j, l):
             k = self.oi.get((j, l))
-            return zero if k is None else d[:, None, k]
+            return 0.0 if (k is None or dc is None) else dc[:, k]
 
-        def ang(l):
+        def unit(z):
+            return z / np.abs(z)
+
+        def dirn(l):
             j0, j1 = self.first2[l]
-            v = sp[l][j1] - sp[l][j0]
-            return np.arctan2(v[:, 1], v[:, 0])
+            return unit(sp[l][j1] - sp[l][j0])
 
-        X: dict[str, np.ndarray] = {}
-        rot: dict[str, tuple] = {}
         g = self.ground
-        for j, v in sp[g].items():
-            X[j] = v[:, None, :]
-        rot[g] = (np.ones((N, 1)), np.zeros((N, 1)))
+        X = {j: v for j, v in sp[g].items()}
+        rot = {g: 1.0}
         for st in self.lk.steps:
             if st.kind == "input":
-                o = (self.alpha[st.link] - self.alpha[g]) - (ang(st.link) - ang(g))
-                co, so = np.cos(o)[:, None], np.sin(o)[:, None]
-                ct, stt = np.cos(th), np.sin(th)
-                rot[st.link] = (ct * co - stt * so, stt * co + ct * so)
+                # built input-to-ground angle as designed: rot = theta * (designed / built) relative angle
+                o = np.exp(1j * (self.alpha[st.link] - self.alpha[g])) * dirn(g) / dirn(st.link)
+                rot[st.link] = th * o
             elif st.kind == "dyad":
                 i = self.lk.dyads.index(st)
                 la, lb, jc = st.link_a, st.link_b, st.joint
                 va, vb = sp[la][jc] - sp[la][st.p], sp[lb][jc] - sp[lb][st.q]
-                a, b = np.hypot(va[:, 0], va[:, 1])[:, None], np.hypot(vb[:, 0], vb[:, 1])[:, None]
+                a, b = np.abs(va), np.abs(vb)
                 P = X[st.p] + off(st.p, la) - off(jc, la)
                 Q = X[st.q] + off(st.q, lb) - off(jc, lb)
                 D = Q - P
-                dd = np.hypot(D[..., 0], D[..., 1])
-                u = D / dd[..., None]
+                dd = np.abs(D)
                 x = (a * a - b * b + dd * dd) / (2 * dd)
                 with np.errstate(invalid="ignore"):
                     h = np.sqrt(a * a - x * x)  # NaN where the built dyad does not close
-                C = P + x[..., None] * u + (self.br[i] * h)[..., None] * _perp(u)
+                C = P + (D / dd) * (x + (1j * self.br[i]) * h)
                 X[jc] = C
-                for l, pj, v, r in ((la, st.p, va, a), (lb, st.q, vb, b)):
-                    w = (C - P) if l == la else (C - Q)  # copy-to-copy vector on link l
-                    us = v / r  # (N, 2) unit, local
-                    wl = w / r[..., None]
-                    cs = us[:, None, 0] * wl[..., 0] + us[:, None, 1] * wl[..., 1]
-                    sn = us[:, None, 0] * wl[..., 1] - us[:, None, 1] * wl[..., 0]
-                    rot[l] = (cs, sn)
+                for l, base, v, r in ((la, P, va, a), (lb, Q, vb, b)):
+                    if l in self._turned:  # else its angle places nothing later
+                        rot[l] = (C - base) * np.conj(v) / (r * r)
             else:
-                c_, s_ = rot[st.link]
                 jb = st.base[0]
                 base = X[jb] + off(jb, st.link)
                 for jt in st.joints:
-                    v = (sp[st.link][jt] - sp[st.link][jb])[:, None, :]
-                    X[jt] = base + _rot(c_, s_, v) - off(jt, st.link)
+                    X[jt] = base + rot[st.link] * (sp[st.link][jt] - sp[st.link][jb]) - off(jt, st.link)
         o = self.out
         j0 = self.first2[o][0]
-        c_, s_ = rot[o]
-        Xo = X[j0] + off(j0, o) + _rot(c_, s_, (self.at - sp[o][j0])[:, None, :])
+        Xo = X[j0] + off(j0, o) + rot[o] * ((self.at[0] + 1j * self.at[1]) - sp[o][j0])
         g0, _ = self.first2[g]
-        ag = ang(g)[:, None]
-        return _rot(np.cos(ag), -np.sin(ag), Xo - sp[g][g0][:, None, :])
+        return (Xo - sp[g][g0]) * np.conj(dirn(g))
 
     def deviation(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None,
                   nominal: np.ndarray | None = None) -> np.ndarray:
         """|built - designed| (N, K) mm at theta (K,) rad; ``nominal`` = :meth:`point` with no error."""
-        Y0 = self.point(theta) if nominal is None else nominal
-        Y = self.point(theta, e, d)
-        return np.hypot(Y[..., 0] - Y0[..., 0], Y[..., 1] - Y0[..., 1])
+        Y0 = self._point(theta) if nominal is None else nominal[..., 0] + 1j * nominal[..., 1]
+        return np.abs(self._point(theta, e, d) - Y0)
 
     # -- exact first-order sensitivities ---------------------------------------------------------
     def linearize(self, theta: np.ndarray) -> dict:
@@ -512,7 +508,7 @@ class AccuracyModel:
         return np.radians(lo + (np.arange(K) + 0.5) * h), math.radians(h / 2)
 
     def worst_case(self, use_e: bool = True, use_c: bool = True, cell_deg: float = 0.5,
-                   n_dirs: int = 256) -> WorstCase:
+                   n_dirs: int = 128) -> WorstCase:
         """Proved upper bound of the deviation over the whole range (placement errors if ``use_e``,
         clearance if ``use_c``)."""
         th, half = self.cells(cell_deg)
@@ -549,13 +545,8 @@ class AccuracyModel:
         Y0 = self.point(th)[0]
         for U in (wc.directions, -wc.directions):
             e, d = self.extreme_errors(lin["Jp"], U, use_e, use_c)
-            dev = np.empty(len(th))
-            for s in range(0, len(th), 256):  # one built linkage per angle: solve each at its own angle
-                sl = slice(s, min(s + 256, len(th)))
-                Y = self.point(th[sl], e[sl], d[sl])  # (k, k, 2): diagonal = each at its angle
-                idx = np.arange(sl.stop - sl.start)
-                dv = Y[idx, idx] - Y0[sl]
-                dev[sl] = np.hypot(dv[:, 0], dv[:, 1])
+            Y = self.point(th[:, None], e, d)[:, 0]  # each cell's errors at its own angle
+            dev = np.hypot(Y[:, 0] - Y0[:, 0], Y[:, 1] - Y0[:, 1])
             k = int(np.nanargmax(dev))
             if dev[k] > best:
                 best, at = float(dev[k]), float(np.degrees(th[k]))

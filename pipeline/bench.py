@@ -363,13 +363,16 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=30, help="random specs per family (default 30)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="optimizer time limit per spec (s)")
     ap.add_argument("--only-random", action="store_true", help="only the random spec families")
-    ap.add_argument("--only", choices=["sweep"], default=None, help="run only this section")
+    ap.add_argument("--only", choices=["sweep", "accuracy"], default=None, help="run only this section")
     ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200; 0 leaves it out)")
     ap.add_argument("--sweep-big", type=int, default=100_000,
                     help="variants of the memory sweep (100000, after a tenth as baseline; 0 leaves it out)")
     args = ap.parse_args(argv)
     if args.only == "sweep":
         sweep_benchmarks(args.sweep_variants, args.sweep_big)
+        return 0
+    if args.only == "accuracy":
+        accuracy_benchmarks()
         return 0
     fams = [f for f in args.families.split(",") if f]
     if fams:
@@ -406,9 +409,36 @@ def main(argv=None) -> int:
         tail = (f"grid {n}^{res.problem.D} reached it in {t_grid:.2f} s; ratio {t_grid / t_opt:.1f}x" if reached else
                 f"grid up to {n}^{res.problem.D} did NOT reach it in {t_grid:.2f} s (best {gbest:.9f}); ratio > {t_grid / t_opt:.1f}x")
         print(f"{label:>14}: optimum {res.value:.9f} (gap {res.gap:.1e}, {ok}, {res.boxes} boxes) in {t_opt:.3f} s; {tail}")
+    accuracy_benchmarks()
     fabrication_benchmarks()
     sweep_benchmarks(args.sweep_variants, args.sweep_big)
     return 0
+
+
+def accuracy_benchmarks(samples: int = 100_000, angles: int = 360) -> None:
+    """The four-bar's coupler midpoint: the proved worst case over a full rotation (target < 0.1 s) beside
+    its exact lower bound, and Monte Carlo of ``samples`` built linkages over ``angles`` angles (target < 2 s)."""
+    from . import accuracy
+    from .spec import load_spec_data
+
+    print("\n== output-point accuracy (issue 12): four-bar coupler midpoint, full rotation ==")
+    import yaml
+
+    raw = yaml.safe_load((ROOT / "models" / "fourbar.yaml").read_text())
+    raw.setdefault("accuracy", {"point": {"link": "coupler", "at": [27.5, 0]}})
+    mech = load_spec_data(raw, ROOT / "models" / "fourbar.yaml")
+    res = optimize(mech)
+    m = accuracy.model_for(mech, res.positions)
+    t_wc, wc = _time(lambda: m.worst_case(), repeat=3)
+    t_lb, (lb, _) = _time(lambda: m.lower_bound(wc), repeat=1)
+    print(f"{'worst case':>14}: {wc.bound_mm:.4f} mm (first order {wc.first_order_mm:.4f} + remainder "
+          f"{wc.remainder_mm:.4f}, {len(wc.theta_deg)} cells of {wc.cell_deg:g} deg) in {t_wc * 1e3:.0f} ms "
+          f"(target < 100 ms); exact lower bound {lb:.4f} mm in {t_lb * 1e3:.0f} ms; bound/lower {wc.bound_mm / lb:.3f}")
+    t_mc, mc = _time(lambda: m.monte_carlo(samples, seed=0, n_angles=angles), repeat=1)
+    print(f"{'Monte Carlo':>14}: {samples} samples x {angles} angles in {t_mc:.2f} s (target < 2 s; "
+          f"{samples * angles / t_mc / 1e6:.1f} M exact solves/s): p50 {mc.quantile(0.5):.4f}, p95 "
+          f"{mc.quantile(0.95):.4f}, p99.7 {mc.quantile(0.997):.4f}, max {mc.per_sample.max():.4f} mm "
+          f"(<= worst case: {mc.per_sample.max() <= wc.bound_mm})")
 
 
 def _pose_and_plan(name):

@@ -550,6 +550,12 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     tm["clearance"] = time.perf_counter() - t
     sections.append(S)
 
+    # ------------------------------------------------------------------ 7a. output-point accuracy
+    if (pose or {}).get("accuracy"):
+        S = Section("accuracy", "How accurately the output point moves")
+        _accuracy_section(S, N, pose["accuracy"])
+        sections.append(S)
+
     # ------------------------------------------------------------------ 7b. slicer round trip
     S = Section("slicer", "The slicer round trip (the 3MF sliced, the G-code read back)")
     # checks.json's entry only (verdict and checks): the slicer's own figures vary a little from run to
@@ -631,6 +637,32 @@ def _why(mech, pose, curves, naive) -> str:
             parts.append(f"The pose as drawn in the spec gives {nv['objective']:.6f} mm "
                          f"({(nv['objective'] / val - 1) * 100:+.1f} %)" + ("" if nv["feasible"] else ", infeasible") + ".")
     return " ".join(parts)
+
+
+def _accuracy_section(S: Section, N: _Numbers, acc: Mapping) -> None:
+    """pose.json["accuracy"]: the proved worst case beside its exact lower bound, and the Monte Carlo."""
+    p, (lo, hi) = acc["point"], acc["range_deg"]
+    S.blocks.append(f"The point at ({_fmt(p['at'][0], 3)}, {_fmt(p['at'][1], 3)}) on link {p['link']}, input "
+                    f"{_fmt(lo, 2)} .. {_fmt(hi, 2)} deg: its distance from the designed path, in the ground link's "
+                    "frame, with every joint placed anywhere in its tolerance region (the build pose's field scale) "
+                    "and every pin anywhere within its radial clearance. The worst case is proved (first order from "
+                    "the exact sensitivities, plus a rigorous bound on the remainder, over the whole continuous range); "
+                    "the lower bound is an admissible error solved exactly, so the true worst lies between the two.")
+    rows = [[_t("worst case (proved)"), N.cell("accuracy.worst_case_mm", acc["worst_case_mm"], 4, " mm"),
+             _t(f"at {_fmt(acc['worst_at_deg'], 2)} deg; first order {_fmt(acc.get('first_order_mm'), 4)} + remainder "
+                f"{_fmt(acc.get('remainder_mm'), 4)} mm")],
+            [_t("placement errors alone"), N.cell("accuracy.placement_mm", acc["placement_mm"], 4, " mm"), _t("proved")],
+            [_t("clearance alone"), N.cell("accuracy.clearance_mm", acc["clearance_mm"], 4, " mm"), _t("proved")],
+            [_t("lower bound"), N.cell("accuracy.lower_bound_mm", acc["lower_bound_mm"], 4, " mm"),
+             _t("extreme errors of the first-order maximiser, solved exactly")]]
+    mc = acc.get("monte_carlo")
+    if mc:
+        for k, label in (("p50_mm", "median"), ("p95_mm", "95 %"), ("p997_mm", "99.7 %"), ("max_mm", "max")):
+            rows.append([_t(f"Monte Carlo {label}"), N.cell(f"accuracy.monte_carlo.{k}", mc[k], 4, " mm"),
+                         _t(f"{mc['samples']} built samples, seed {mc['seed']}, largest deviation over the range")])
+    S.blocks.append(Table(["figure", "deviation", "how"], rows,
+                          "Monte Carlo: placement errors uniform in their regions, each clearance offset uniform in "
+                          "its disc and held in the ground frame over the motion; every sample solved exactly."))
 
 
 def _slicer_section(S: Section, N: _Numbers, res: dict | None) -> None:
