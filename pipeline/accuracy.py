@@ -29,8 +29,10 @@ by ``cos(pi / n_dirs)`` (a support function sampled every ``2 pi / n_dirs`` is w
 maximum). The remainder is bounded rigorously for every ``theta`` of the cell and every admissible error:
 the second-order terms of each constraint (``|R(x + d) - R(x) - R'(x) d| <= d^2 / 2``,
 ``|R(x + d) - R(x)| <= |d|``, the Hessian of ``atan2`` at distance ``r`` has norm ``1 / r^2``) are pushed
-through ``|G_q^-1|`` to a fixed point of the link-angle bounds (a contraction, checked; a cell that is
-not, near a toggle, is refused naming the angle), then through the output map. No sampling in ``theta``
+through ``|G_q^-1|`` to a box of link-angle bounds that maps into itself (a contraction, checked; a cell
+that is not, near a toggle, is refused), then through the output map as convex sets (segments whose
+sign is known, symmetric segments, discs) whose support functions are added to the first order's
+direction by direction before the maximum over directions. No sampling in ``theta``
 is trusted: the linearisation at the cell centre covers the whole cell (the ``theta`` cross terms are in
 the remainder). ``lower_bound_mm`` solves the built linkage exactly with the extreme errors of the
 first-order maximiser at every cell centre: an admissible error, so a true lower bound.
@@ -138,6 +140,38 @@ class MonteCarlo:
 
     def quantile(self, q: float) -> float:
         return float(np.quantile(self.per_sample, q))
+
+
+@dataclass(frozen=True)
+class _RemSet:
+    """A convex set of 2D vectors per cell: a disc ``radius`` (K,) + segments [0, w] (``seg``, (K, 2)
+    each) + symmetric segments [-w, w] (``sym``) + images ``blk`` (K, 2, 2) of discs of radius r (K,)."""
+
+    radius: np.ndarray
+    seg: list
+    sym: list
+    discs: list
+
+    def support(self, U: np.ndarray) -> np.ndarray:
+        """h(u) (K, M) for directions U (M, 2)."""
+        h = np.repeat(self.radius[:, None], len(U), 1)
+        for w in self.seg:
+            h += np.maximum(w @ U.T, 0.0)
+        for w in self.sym:
+            h += np.abs(w @ U.T)
+        for blk, r in self.discs:
+            V = (U[None] @ blk)
+            h += r[:, None] * np.hypot(V[..., 0], V[..., 1])
+        return h
+
+    def bound(self) -> np.ndarray:
+        """max |z| over the set (K,) (by norms)."""
+        out = self.radius.copy()
+        for w in self.seg + self.sym:
+            out += np.hypot(w[:, 0], w[:, 1])
+        for blk, r in self.discs:
+            out += r * np.sqrt((blk ** 2).sum((1, 2)))
+        return out
 
 
 class AccuracyModel:
@@ -373,8 +407,8 @@ class AccuracyModel:
         return np.maximum(R.support(V), R.support(-V))
 
     def first_order(self, Jp: np.ndarray, use_e: bool, use_c: bool, n_dirs: int):
-        """Max over admissible errors of |Jp p| (K,), certified over the direction sampling, and the
-        maximising direction (K, 2)."""
+        """The support function (K, n_dirs) of the first-order deviations {Jp p} over the admissible
+        errors, at the directions U (n_dirs, 2) (offset half a step from the axes)."""
         t = (np.arange(n_dirs) + 0.5) * (2 * math.pi / n_dirs)
         U = np.stack([np.cos(t), np.sin(t)], -1)  # (M, 2)
         K = Jp.shape[0]
@@ -383,22 +417,23 @@ class AccuracyModel:
         if use_e:
             for j in self.joints:
                 A = Jp[:, :, 2 * self.ji[j]:2 * self.ji[j] + 2]  # (K, 2, 2)
-                tot += self.regions[j].support(np.einsum("kab,ma->kmb", A, U))
+                tot += self.regions[j].support((U[None] @ A))
         if use_c:
             for k, c in enumerate(self.c):
                 if c > 0:
                     B = Jp[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
-                    V = np.einsum("kab,ma->kmb", B, U)
+                    V = (U[None] @ B)
                     tot += c * np.hypot(V[..., 0], V[..., 1])
-        best = np.argmax(tot, 1)
-        return tot[np.arange(K), best] / math.cos(math.pi / n_dirs), U[best]
+        return tot, U
 
-    def remainder(self, lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int = 200) -> np.ndarray:
-        """Proved bound (K,) on |D - Jp p| over every admissible error and |theta - centre| <= half (rad):
-        the built configuration's remainder plus the nominal's (see the module doc)."""
+    def remainder(self, lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int = 200) -> "_RemSet":
+        """Proved enclosure of D - Jp p over every admissible error and |theta - centre| <= half (rad):
+        the built configuration's remainder (as sets) plus the nominal's (in norm; see the module doc)."""
         r1 = self._rem(lin, half, use_e, use_c, max_iter)
-        r0 = self._rem(lin, half, False, False, max_iter) if (use_e or use_c) else r1
-        return r1 + r0
+        if use_e or use_c:
+            r0 = self._rem(lin, half, False, False, max_iter)
+            r1 = _RemSet(r1.radius + r0.bound(), r1.seg, r1.sym, r1.discs)
+        return r1
 
     def _rem(self, lin, half, use_e, use_c, max_iter):
         K, n, J = lin["Gq"].shape[0], self.n, len(self.joints)
@@ -421,12 +456,12 @@ class AccuracyModel:
         # closure is sg_l [(cos dphi - 1) R_l s + (sin dphi - dphi) J R_l s + (R(dphi) - I) R_l e~]:
         # along the known directions R_l s_l[j] and J R_l s_l[j] with |cos - 1| <= 1 - cos B,
         # |sin - dphi| <= B - sin B, and of norm <= B rho_j.
-        terms = []  # (pair, moving index, radial dir (K, 2), rho_j)
+        terms = []  # (pair, moving index, radial dir (K, 2), rho_j, side sign)
         for p_, (j, a_, b_, _) in enumerate(self.offsets):
-            for l in (a_, b_):
+            for l, sg in ((a_, -1.0), (b_, 1.0)):
                 if l != self.ground:
                     Rs = _rot(np.cos(phi[l]), np.sin(phi[l]), self.shape[l][j])
-                    terms.append((p_, self.mi[l], Rs, rho[self.ji[j]]))
+                    terms.append((p_, self.mi[l], Rs, rho[self.ji[j]], sg))
         rin = self._atan_rem(self.inp, rho) + self._atan_rem(self.ground, rho)
         if not math.isfinite(rin):
             raise AccuracyError("a placement region is as large as a link: no first-order model", self.joints)
@@ -435,7 +470,7 @@ class AccuracyModel:
             """For a map Mx (K, r, n) of the residuals: per term the gains (K, r) along R s, along
             J R s and in norm; and the gain of the input row's residual."""
             out = []
-            for (p_, mi, Rs, rj) in terms:
+            for (p_, mi, Rs, rj, _) in terms:
                 blk = Mx[:, :, 2 * p_:2 * p_ + 2]
                 out.append((mi, np.abs(np.einsum("krc,kc->kr", blk, Rs)),
                             np.abs(np.einsum("krc,kc->kr", blk, _perp(Rs))),
@@ -453,14 +488,19 @@ class AccuracyModel:
             return tot, der
 
         gq, gqin = spread(Ginv[:, ang_idx, :])
+        # the box |dphi| <= B must map into itself: iterate B <- Bl + Q(B) (increasing), then inflate
+        # it a little and check that it does (that, not the iteration, is the proof)
         B = Bl[:, ang_idx].copy()
         for it in range(max_iter):
             Q, _ = apply(gq, gqin, B)
             Bn = Bl[:, ang_idx] + Q
-            done = np.all(Bn <= B * (1 + 1e-12) + 1e-300)
+            if np.all(Bn <= B * (1 + 1e-9)):
+                Bt = B + (1e-6 * B.max(1, keepdims=True) + 1e-15)  # a contraction (row sums < 1) keeps it
+                Q, _ = apply(gq, gqin, Bt)
+                if np.all(Bl[:, ang_idx] + Q <= Bt):
+                    B = Bt
+                    break
             B = np.maximum(B, Bn)
-            if done:
-                break
         else:
             raise AccuracyError("the remainder bound does not converge (a toggle in the range?)", self.range_deg)
         _, der = apply(gq, gqin, B)
@@ -470,17 +510,29 @@ class AccuracyModel:
             raise AccuracyError(f"cannot certify the worst case near cell {bad} (contraction {kappa[bad]:.3g} "
                                 ">= 1: a toggle in the range, or errors too large for the links); narrow "
                                 "accuracy.range_deg", self.range_deg)
-        # the output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z; the residuals
-        # reach Z through Zq G_q^-1, and the point's own rotation adds (1 - cos B_o) |at|
+        # The output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z. The residuals
+        # reach Z as -Zq G_q^-1 rho: per term a segment [0, sg (1 - cos B) w] along w = blk R s (the sign
+        # of cos - 1 is known), a symmetric segment (B - sin B) blk J R s, a disc B rho through blk; the
+        # point's own rotation a segment [0, -(1 - cos B_o) R at] and (B_o - sin B_o) J R at. They are
+        # kept as sets (support functions, added to the first order's direction by direction).
+        Rg = _R(-self.alpha[self.ground])  # Z -> Y
+        seg, sym, discs = [], [], []
         o = self.out
+        rZ = np.zeros(K)
         if o != self.ground:
-            gz, gzin = spread(lin["Zq"] @ Ginv)
-            rZ2, _ = apply(gz, gzin, B)  # (K, 2): a bound per component of Z
+            ZG = np.einsum("ab,kbn->kan", Rg, lin["Zq"] @ Ginv)
+            for (p_, mi, Rs, rj, sg) in terms:
+                blk, b = ZG[:, :, 2 * p_:2 * p_ + 2], B[:, mi]
+                seg.append((sg * (1 - np.cos(b)))[:, None] * np.einsum("kac,kc->ka", blk, Rs))
+                sym.append((b - np.sin(b))[:, None] * np.einsum("kac,kc->ka", blk, _perp(Rs)))
+                discs.append((blk, b * rj))
+            sym.append(ZG[:, :, n - 1] * rin)
             Bo = B[:, self.mi[o]]
-            rZ = np.hypot(rZ2[:, 0], rZ2[:, 1]) + (1 - np.cos(Bo)) * float(np.hypot(*self.at)) \
-                + (Bo - np.sin(Bo)) * float(np.hypot(*self.at))
-        else:
-            rZ = np.zeros(K)
+            Rat = _rot(np.cos(phi[o]), np.sin(phi[o]), self.at) @ Rg.T
+            seg.append(-(1 - np.cos(Bo))[:, None] * Rat)
+            sym.append((Bo - np.sin(Bo))[:, None] * _perp(Rat))
+            rZ = sum(np.hypot(w[:, 0], w[:, 1]) for w in seg + sym) + sum(
+                r * np.sqrt((blk ** 2).sum((1, 2))) for blk, r in discs)
         JZ = lin["JZ"]
         dZl = np.hypot(lin["JZth"][:, 0], lin["JZth"][:, 1]) * half
         fro = np.sqrt((JZ ** 2).sum(1))  # (K, P) column norms
@@ -498,7 +550,8 @@ class AccuracyModel:
         ra = self._atan_rem(self.ground, rho)
         al = np.hypot(*dal[2 * self.ji[g1]:2 * self.ji[g1] + 2]) * (rho[self.ji[g0]] + rho[self.ji[g1]]) + ra
         Zn = np.hypot(lin["Z"][:, 0], lin["Z"][:, 1])
-        return 0.5 * al ** 2 * Zn + Zn * ra + al * dZ + rZ
+        # Y's own rotation by the built ground's angle error (norms: second order in the small al)
+        return _RemSet(0.5 * al ** 2 * Zn + Zn * ra + al * dZ, seg, sym, discs)
 
     def cells(self, cell_deg: float) -> tuple[np.ndarray, float]:
         """Cell centres (K,) rad covering the range, and the half width (rad)."""
@@ -513,12 +566,15 @@ class AccuracyModel:
         clearance if ``use_c``)."""
         th, half = self.cells(cell_deg)
         lin = self.linearize(th)
-        f1, U = self.first_order(lin["Jp"], use_e, use_c, n_dirs)
-        rem = self.remainder(lin, half, use_e, use_c)
-        tot = f1 + rem
+        h1, U = self.first_order(lin["Jp"], use_e, use_c, n_dirs)
+        h = h1 + self.remainder(lin, half, use_e, use_c).support(U)
+        # a support function sampled every 2 pi / n_dirs is within cos(pi / n_dirs) of its maximum
+        K, scale = len(th), 1.0 / math.cos(math.pi / n_dirs)
+        best = np.argmax(h, 1)
+        tot, f1 = h[np.arange(K), best] * scale, h1.max(1) * scale
         k = int(np.argmax(tot))
-        return WorstCase(float(tot[k]), float(np.degrees(th[k])), float(f1[k]), float(rem[k]),
-                         np.degrees(th), f1, rem, U, n_dirs, float(np.degrees(2 * half)))
+        return WorstCase(float(tot[k]), float(np.degrees(th[k])), float(f1[k]), float(tot[k] - f1[k]),
+                         np.degrees(th), f1, tot - f1, U[np.argmax(h1, 1)], n_dirs, float(np.degrees(2 * half)))
 
     def extreme_errors(self, Jp: np.ndarray, U: np.ndarray, use_e: bool = True, use_c: bool = True):
         """The admissible errors (K, J, 2), (K, O, 2) maximising <u, Jp p> for each u (K, 2)."""

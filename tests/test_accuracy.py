@@ -86,7 +86,7 @@ def test_placement_worst_case_bounds_every_corner_combination_and_is_close(fourb
     e = _corners(m)  # 256 combinations of the box corners
     brute = _brute(m, e, np.zeros((len(e), len(m.offsets), 2)), th)
     assert brute <= wc.bound_mm
-    ratio = wc.bound_mm / brute  # measured 1.074 (first order 0.1766, exact corners 0.1784)
+    ratio = wc.bound_mm / brute  # measured 1.057 (first order 0.1767, remainder 0.0119, exact corners 0.1784)
     assert ratio < 1.10, ratio
 
 
@@ -108,17 +108,17 @@ def test_worst_case_bounds_corners_with_extreme_clearance_and_is_close(fourbar):
         dv = Y - np.repeat(Y0, n, 0)
         brute = max(brute, float(np.hypot(dv[:, 0], dv[:, 1]).max()))
     assert brute <= wc.bound_mm
-    ratio = wc.bound_mm / brute  # measured 1.157: the remainder bound (0.25 mm) is the slack
-    assert ratio < 1.20, ratio
+    ratio = wc.bound_mm / brute  # measured 1.071: 1.5367 against 1.4346 (first order 1.4115 + remainder 0.1251)
+    assert ratio < 1.10, ratio
     lb, _ = m.lower_bound(wc)
-    assert lb <= wc.bound_mm and wc.bound_mm / lb < 1.20
+    assert brute - 1e-9 <= lb <= wc.bound_mm  # the first-order maximiser's extreme errors find the corners' worst
 
 
 def test_clearance_only_worst_case_bounds_its_lower_bound(fourbar):
     _, _, m = fourbar
     wc = m.worst_case(use_e=False)
     lb, _ = m.lower_bound(wc, use_e=False)
-    assert lb <= wc.bound_mm < 1.15 * lb  # measured 1.12
+    assert lb <= wc.bound_mm < 1.08 * lb  # measured 1.048
 
 
 def test_monte_carlo_is_reproducible_for_a_seed(fourbar):
@@ -170,7 +170,7 @@ def test_gripper_tip_bounds_hold():
     res = optimize(mech)
     a = A.analyse(mech, res.positions, samples=3000, seed=0)
     assert a.mc.per_sample.max() <= a.worst.bound_mm
-    assert a.lower_bound_mm <= a.worst.bound_mm < 1.3 * a.lower_bound_mm
+    assert a.lower_bound_mm <= a.worst.bound_mm < 1.2 * a.lower_bound_mm  # measured 1.112
     js = A.accuracy_json(a)
     assert set(js) >= {"point", "range_deg", "worst_case_mm", "placement_mm", "clearance_mm", "worst_at_deg",
                        "lower_bound_mm", "monte_carlo"}
