@@ -23,6 +23,7 @@ constraints:
   min_joint_spacing: 8
 objective: {kind: sum}
 motion: {input: crank, range_deg: [0, 360]}
+accuracy: {point: {link: coupler, at: [27.5, 0]}}   # the coupler midpoint (issue 12)
 fabrication:
   process: fdm
   link: {template: bar, width: 10, thickness: 4}

@@ -23,6 +23,7 @@ constraints:
   min_joint_spacing: 8
 objective: {kind: weighted, weights: {coupler: 2}}
 motion: {input: crank, range_deg: [0, 360]}
+accuracy: {point: {link: coupler, at: [60, 18]}}    # the fingertip T (issue 12)
 fabrication:
   process: fdm
   link: {template: bar, width: 8, thickness: 3.5}

@@ -15,6 +15,8 @@ Four figures, each a small PNG (dpi ~100) written beside the report:
   field at its joint.
 * :func:`plot_clearance` - minimum gap against the input angle across the working motion, with the
   required clearance and the build pose's input marked.
+* :func:`plot_accuracy` - the output point's deviation against the input angle: the proved worst-case
+  bound per angle cell (and its first-order part) above the Monte Carlo percentiles per angle.
 * :func:`plot_model` - the assembled 3D model rendered from its STL(s): an orthographic, flat-shaded
   projection (painter's algorithm, back faces culled, faces decimated above ``max_faces``).
 
@@ -36,6 +38,7 @@ __all__ = [
     "pose_magnification",
     "gap_curve",
     "plot_clearance",
+    "plot_accuracy",
     "load_meshes",
     "plot_model",
     "DPI",
@@ -447,6 +450,31 @@ def plot_clearance(curve: Mapping, path: Path, *, worst: Mapping | None = None, 
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.85, borderaxespad=0)
     ax.set_title(title or "clearance across the motion", fontsize=10)
     fig.subplots_adjust(left=0.07, right=0.66, bottom=0.13, top=0.91)  # the legend beside the curves
+    return _save(fig, path)
+
+
+# ============================================================================== (c') accuracy
+def plot_accuracy(curve: Mapping, path: Path, title: str = "") -> Path:
+    """Deviation against input angle: ``theta_deg``/``bound``/``first_order`` per worst-case cell,
+    ``mc_deg`` with ``p50``, ``p95``, ``p997``, ``max`` of the Monte Carlo per angle (``samples``)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(11, 3.8))
+    x = np.asarray(curve["theta_deg"], float)
+    ax.plot(x, curve["bound"], color="C3", lw=1.8, label=f"worst case, proved (max {float(np.max(curve['bound'])):.3f} mm)")
+    ax.plot(x, curve["first_order"], color="C3", lw=0.9, ls=(0, (3, 2)), label="its first-order part")
+    m = np.asarray(curve["mc_deg"], float)
+    ax.fill_between(m, 0, curve["p997"], color="C0", alpha=0.15, label="Monte Carlo 99.7 %")
+    ax.plot(m, curve["p95"], color="C0", lw=1.0, label="Monte Carlo 95 %")
+    ax.plot(m, curve["p50"], color="C0", lw=1.6, label="Monte Carlo median")
+    ax.plot(m, curve["max"], color="k", lw=0.7, alpha=0.7, label=f"Monte Carlo max ({curve['samples']} samples)")
+    ax.set_xlim(min(x.min(), m.min()), max(x.max(), m.max()))
+    ax.set_ylim(0, float(np.max(curve["bound"])) * 1.08)
+    ax.set_xlabel("input angle (deg)")
+    ax.set_ylabel("deviation of the output point (mm)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.85, borderaxespad=0)
+    ax.set_title(title or "output-point accuracy across the motion", fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.72, bottom=0.13, top=0.91)
     return _save(fig, path)
 
 

@@ -53,7 +53,7 @@ SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
-          "model": "model.png"}
+          "accuracy": "accuracy.png", "model": "model.png"}
 
 
 # ====================================================================================== document
@@ -553,7 +553,11 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     # ------------------------------------------------------------------ 7a. output-point accuracy
     if (pose or {}).get("accuracy"):
         S = Section("accuracy", "How accurately the output point moves")
+        t = time.perf_counter()
         _accuracy_section(S, N, pose["accuracy"])
+        if mech is not None:
+            _accuracy_plot(S, mech, pose, d, draw, name)
+        tm["accuracy"] = time.perf_counter() - t
         sections.append(S)
 
     # ------------------------------------------------------------------ 7b. slicer round trip
@@ -663,6 +667,29 @@ def _accuracy_section(S: Section, N: _Numbers, acc: Mapping) -> None:
     S.blocks.append(Table(["figure", "deviation", "how"], rows,
                           "Monte Carlo: placement errors uniform in their regions, each clearance offset uniform in "
                           "its disc and held in the ground frame over the motion; every sample solved exactly."))
+
+
+def _accuracy_plot(S: Section, mech, pose: Mapping, d: Path, draw: bool, name: str, samples: int = 2000) -> None:
+    """The deviation against the input angle: the worst case per cell over Monte Carlo percentiles
+    (recomputed from the spec and the pose: seeded, so the picture is reproducible)."""
+    from . import accuracy, plots
+    from .errors import PipelineError
+
+    if not draw:
+        return
+    try:
+        m = accuracy.model_for(mech, pose["joints"])
+        wc = m.worst_case()
+        mc = m.monte_carlo(samples, seed=0, curves=True)
+    except PipelineError as e:
+        S.blocks.append(f"No accuracy plot: {e}")
+        return
+    plots.plot_accuracy({"theta_deg": wc.theta_deg, "bound": wc.first_order + wc.remainder,
+                         "first_order": wc.first_order, "mc_deg": mc.theta_deg, "samples": samples, **mc.curves},
+                        d / IMAGES["accuracy"], title=f"{name}: output point deviation against the input angle")
+    S.blocks.append(Image(IMAGES["accuracy"], "output-point deviation against the input angle"))
+    S.blocks.append(f"The plot's Monte Carlo uses {samples} samples (seed 0) per angle; the table's figures are "
+                    "those of pose.json.")
 
 
 def _slicer_section(S: Section, N: _Numbers, res: dict | None) -> None:
