@@ -648,16 +648,18 @@ def _check_motion(file: str, mech: Mechanism, samples: int = 721) -> None:
     if names and mo.input not in names:
         raise SpecError(file, "motion.input", f"link '{mo.input}' cannot drive this linkage "
                         f"(input{'s' if len(names) > 1 else ''}: {', '.join(names)})")
-    if mo.range_deg is None or len(names) != 1 or mo.relative_to != mech.ground:
+    if len(names) != 1 or mo.relative_to != mech.ground:
         return
-    lo, hi = mo.range_deg
-    th = np.radians(np.linspace(lo, hi, samples))[:, None]
-    for br in itertools.product((1, -1), repeat=lk.n_dyads):
-        if np.all(np.asarray(lk.solve(th, np.asarray(br, int)).ok, bool)):
-            return
-    raise SpecError(file, "motion.range_deg", f"link '{mo.input}' cannot turn through "
-                    f"[{_num(lo)}, {_num(hi)}] deg: the linkage does not close over that range on any "
-                    "assembly branch")
+    for field, rng in (("motion.range_deg", mo.range_deg),
+                       ("accuracy.range_deg", None if mech.accuracy is None else mech.accuracy.range_deg)):
+        if rng is None:
+            continue
+        lo, hi = rng
+        th = np.radians(np.linspace(lo, hi, samples))[:, None]
+        if not any(np.all(np.asarray(lk.solve(th, np.asarray(br, int)).ok, bool))
+                   for br in itertools.product((1, -1), repeat=lk.n_dyads)):
+            raise SpecError(file, field, f"link '{names[0]}' cannot turn through [{_num(lo)}, {_num(hi)}] deg: "
+                            "the linkage does not close over that range on any assembly branch")
 
 
 def mechanism_json_schema() -> dict[str, Any]:

@@ -22,6 +22,11 @@ ROOT = Path(__file__).resolve().parent.parent
 FOURBAR = ROOT / "models" / "fourbar.yaml"
 
 
+def _bare_text() -> str:
+    """models/fourbar.yaml without its accuracy: line."""
+    return "".join(l for l in FOURBAR.read_text().splitlines(keepends=True) if not l.startswith("accuracy:"))
+
+
 def _raw(name="fourbar.yaml", **acc):
     raw = yaml.safe_load((ROOT / "models" / name).read_text())
     raw["accuracy"] = acc or {"point": {"link": "coupler", "at": [27.5, 0]}}
@@ -186,9 +191,10 @@ def test_gripper_tip_bounds_hold():
     ({"point": {"link": "coupler", "at": [1, 0]}, "range_deg": [10, 5]}, "accuracy.range_deg", "lo < hi"),
     ({"point": {"link": "coupler", "at": [1, 0]}, "range_deg": "all"}, "accuracy.range_deg", "expected a list of 2"),
     ({"point": "coupler"}, "accuracy.point", "expected a mapping"),
+    ({"point": {"link": "coupler", "at": [1, 0]}, "range_deg": [0, 400]}, "accuracy.range_deg", "more than 360"),
 ])
 def test_bad_accuracy_specs_are_one_line_naming_file_and_field(tmp_path, acc, field, needle):
-    text = FOURBAR.read_text() + "accuracy: " + json.dumps(acc).replace('".nan"', ".nan") + "\n"
+    text = _bare_text() + "accuracy: " + json.dumps(acc).replace('".nan"', ".nan") + "\n"
     f = tmp_path / "bad.yaml"
     f.write_text(text)
     with pytest.raises(SpecError) as ei:
@@ -205,7 +211,7 @@ def _run(*args):
 
 def test_cli_accuracy_spec_and_dir(tmp_path):
     f = tmp_path / "fourbar.yaml"
-    f.write_text(FOURBAR.read_text() + "accuracy: {point: {link: coupler, at: [27.5, 0]}}\n")
+    f.write_text(_bare_text() + "accuracy: {point: {link: coupler, at: [27.5, 0]}}\n")
     p = _run("accuracy", str(f), "--samples", "500", "--json")
     assert p.returncode == 0, p.stderr
     js = json.loads(p.stdout)
@@ -228,10 +234,71 @@ def test_cli_accuracy_spec_and_dir(tmp_path):
 
 def test_cli_accuracy_bad_spec_is_one_line_exit_2(tmp_path):
     f = tmp_path / "bad.yaml"
-    f.write_text(FOURBAR.read_text() + "accuracy: {point: {link: nope, at: [0, 0]}}\n")
+    f.write_text(_bare_text() + "accuracy: {point: {link: nope, at: [0, 0]}}\n")
     p = _run("accuracy", str(f), "--samples", "10")
     assert p.returncode == 2 and p.stdout == ""
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "accuracy.point.link" in lines[0] and str(f) in lines[0]
-    p = _run("accuracy", str(FOURBAR), "--samples", "10")  # no accuracy: section
+    g = tmp_path / "plain.yaml"
+    g.write_text(_bare_text())
+    p = _run("accuracy", str(g), "--samples", "10")  # no accuracy: section
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "accuracy" in p.stderr
+
+
+def test_placement_first_order_is_linear_in_the_region_size(fourbar):
+    mech, pos, m = fourbar
+    from pipeline.regions import BoxRegion
+
+    big = A.AccuracyModel(m.lk, m.br, pos, {j: BoxRegion(2 * R.hx, 2 * R.hy) for j, R in m.regions.items()},
+                          {}, m.out, m.at, m.range_deg)
+    th = np.radians(np.arange(0.25, 360, 0.5))
+    h1, _ = m.first_order(m.linearize(th)["Jp"], True, False, 128)
+    h2, _ = big.first_order(big.linearize(th)["Jp"], True, False, 128)
+    assert np.allclose(h2, 2 * h1, rtol=1e-12, atol=0)
+    # the remainder is second order: doubling the regions multiplies it by about 4 (never by less than 2)
+    w1, w2 = m.worst_case(use_c=False), big.worst_case(use_c=False)
+    assert w2.remainder_mm > 2 * w1.remainder_mm
+
+
+def test_a_field_scales_each_region_as_at_its_build_position():
+    from pipeline.optimizer import optimize
+
+    mech = load_spec_data(_raw("fourbar_field.yaml"), ROOT / "models/fourbar_field.yaml")
+    res = optimize(mech)
+    m = A.model_for(mech, res.positions)
+    for j in m.joints:
+        s = mech.field.scale(np.asarray(res.positions[j], float))
+        assert m.regions[j].hx == pytest.approx(mech.regions[j].hx * s[0], rel=1e-12)
+        assert m.regions[j].hy == pytest.approx(mech.regions[j].hy * s[1], rel=1e-12)
+    wc = m.worst_case()
+    assert m.monte_carlo(3000, seed=2).per_sample.max() <= wc.bound_mm
+    assert m.lower_bound(wc)[0] <= wc.bound_mm
+
+
+def test_an_accuracy_range_the_input_cannot_turn_through_is_a_spec_error(tmp_path):
+    f = tmp_path / "r.yaml"
+    f.write_text(_bare_text().replace("motion: {input: crank, range_deg: [0, 360]}", "motion: {input: rocker}")
+                 + "accuracy: {point: {link: coupler, at: [1, 0]}, range_deg: [0, 300]}\n")
+    with pytest.raises(SpecError) as ei:
+        load_spec(f)
+    assert str(ei.value).startswith(f"{f}: accuracy.range_deg: link 'rocker' cannot turn through [0, 300] deg")
+
+
+def test_a_range_the_linkage_cannot_make_is_refused_in_one_line(fourbar):
+    from pipeline.kinematics import Linkage
+
+    mech, pos, m = fourbar
+    lk = Linkage.from_mechanism(mech, prefer_inputs=["rocker"])  # the rocker driven over a whole turn
+    g = A._ground_frame(lk, pos)
+    bad = A.AccuracyModel(lk, lk.branch_of(g)[0], pos, m.regions, {}, "coupler", m.at, (0, 360))
+    with pytest.raises(A.AccuracyError) as ei:
+        bad.worst_case()
+    assert "\n" not in str(ei.value) and "does not close" in str(ei.value)
+
+
+def test_cli_accuracy_refuses_a_folder_without_a_pose(tmp_path):
+    (tmp_path / "spec.yaml").write_text(FOURBAR.read_text())
+    (tmp_path / "pose.json").write_text(json.dumps({"joints": {"A": [0, 0]}}))
+    p = _run("accuracy", str(tmp_path), "--samples", "10")
+    assert p.returncode == 2 and p.stdout == "" and len(p.stderr.strip().splitlines()) == 1
+    assert "pose.json" in p.stderr

@@ -59,6 +59,16 @@ def test_model_builds_checks_and_reports(built, name):
     # the checks re-run on the output directory
     p = subprocess.run([sys.executable, "-m", "pipeline", "check", str(d)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
+    # a model naming an output point reports its accuracy: the Monte Carlo and the lower bound under the
+    # proved worst case, and each part alone under the whole
+    import yaml
+
+    if "accuracy" in yaml.safe_load((d / "spec.yaml").read_text()):
+        acc = pose["accuracy"]
+        assert acc["lower_bound_mm"] <= acc["worst_case_mm"]
+        assert max(acc["placement_mm"], acc["clearance_mm"]) <= acc["worst_case_mm"]
+        assert acc["monte_carlo"]["max_mm"] <= acc["worst_case_mm"]
+        assert (d / "accuracy.png").is_file()
 
 
 def pose_bed(d: Path):
