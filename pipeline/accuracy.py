@@ -201,6 +201,7 @@ class AccuracyModel:
         self.regions = {j: regions[j] for j in self.joints}
         self.rho = np.array([float(regions[j].circumradius) for j in self.joints])
         W = {j: np.asarray(positions[j], float) for j in self.joints}
+        self.positions = {j: (float(w[0]), float(w[1])) for j, w in W.items()}
         self.Phi, self.first2, self.alpha = {}, {}, {}
         for l in lk.link_names:
             js = list(self.shape[l])
@@ -378,7 +379,7 @@ class AccuracyModel:
         RZ = Z @ Rg.T
         Jp = np.einsum("ab,kbp->kap", Rg, JZ) - _perp(RZ)[:, :, None] * dal[None, None, :]
         Jth = JZth @ Rg.T
-        return dict(Gq=Gq, Gp=Gp, Gth=Gth, Ginv=Ginv, M=M, Mth=Mth, Jp=Jp, Jth=Jth, JZ=JZ, JZth=JZth, Zq=Zq,
+        return dict(theta=np.asarray(theta, float), Gq=Gq, Gp=Gp, Gth=Gth, Ginv=Ginv, M=M, Mth=Mth, Jp=Jp, Jth=Jth, JZ=JZ, JZth=JZth, Zq=Zq,
                     Z=Z, phi=phi, dal=dal)
 
     def _origin(self, sol, l, phi_l):
@@ -488,28 +489,38 @@ class AccuracyModel:
             return tot, der
 
         gq, gqin = spread(Ginv[:, ang_idx, :])
-        # the box |dphi| <= B must map into itself: iterate B <- Bl + Q(B) (increasing), then inflate
-        # it a little and check that it does (that, not the iteration, is the proof)
+        # The box |dphi| <= B must map into itself. Iterate B <- Bl + Q(B) (increasing) towards the fixed
+        # point, then inflate it along v = (I - D)^-1 1 (D = dQ/dB, non-negative; v > 0 exactly when its
+        # spectral radius is < 1) and check that the inflated box maps into itself and that D v < v there
+        # (a contraction in the v-weighted norm: the solution in the box is unique, the circuit's own).
+        # The check, not the iteration, is the proof.
+        nm, Ia = len(ang_idx), np.eye(len(ang_idx))
         B = Bl[:, ang_idx].copy()
+        ok = np.zeros(K, bool)  # cells whose inflated box is proved invariant and contracting
         for it in range(max_iter):
             Q, _ = apply(gq, gqin, B)
             Bn = Bl[:, ang_idx] + Q
-            if np.all(Bn <= B * (1 + 1e-9)):
-                Bt = B + (1e-6 * B.max(1, keepdims=True) + 1e-15)  # a contraction (row sums < 1) keeps it
-                Q, _ = apply(gq, gqin, Bt)
-                if np.all(Bl[:, ang_idx] + Q <= Bt):
+            if np.all(Bn <= B * (1 + 1e-10) + 1e-300) or it == max_iter - 1:
+                _, D = apply(gq, gqin, B * (1 + 1e-4) + 1e-12)
+                with np.errstate(all="ignore"):
+                    v = np.linalg.solve(Ia[None] - D, np.ones((K, nm, 1)))[..., 0]
+                good = np.all(np.isfinite(v) & (v > 0), 1)
+                v = np.where(good[:, None], v, 1.0)
+                Bt = np.maximum(B, Bn) + (1e-6 * B.max(1, keepdims=True) + 1e-15) * v / v.max(1, keepdims=True)
+                Q, Dt = apply(gq, gqin, Bt)
+                w = Bt - B
+                # |cos d - 1| <= 1 - cos B needs B <= pi; far below it the first order is the model
+                ok = (good & np.all(Bl[:, ang_idx] + Q <= Bt, 1) & np.all(Bt < math.pi / 2, 1)
+                      & np.all(np.einsum("kij,kj->ki", Dt, w) < w, 1))
+                if ok.all():
                     B = Bt
                     break
             B = np.maximum(B, Bn)
-        else:
-            raise AccuracyError("the remainder bound does not converge (a toggle in the range?)", self.range_deg)
-        _, der = apply(gq, gqin, B)
-        kappa = der.sum(-1).max(-1)
-        if np.any(kappa >= 1):
-            bad = int(np.argmax(kappa))
-            raise AccuracyError(f"cannot certify the worst case near cell {bad} (contraction {kappa[bad]:.3g} "
-                                ">= 1: a toggle in the range, or errors too large for the links); narrow "
-                                "accuracy.range_deg", self.range_deg)
+        if not ok.all():
+            bad = int(np.argmin(ok))
+            raise AccuracyError(f"cannot certify the worst case near {np.degrees(lin['theta'][bad]):.2f} deg: the "
+                                "remainder does not contract (a toggle in the range, or errors too large for the "
+                                "links); narrow accuracy.range_deg", self.range_deg)
         # The output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z. The residuals
         # reach Z as -Zq G_q^-1 rho: per term a segment [0, sg (1 - cos B) w] along w = blk R s (the sign
         # of cos - 1 is known), a symmetric segment (B - sin B) blk J R s, a disc B rho through blk; the

@@ -49,7 +49,7 @@ from .outputs import load_output_plan as _load_plan, load_output_spec as _load_s
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
 
 SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective", "clearance",
-            "slicer", "model", "files")
+            "accuracy", "slicer", "model", "files")
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
@@ -551,14 +551,15 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     sections.append(S)
 
     # ------------------------------------------------------------------ 7a. output-point accuracy
+    S = Section("accuracy", "How accurately the output point moves")
     if (pose or {}).get("accuracy"):
-        S = Section("accuracy", "How accurately the output point moves")
         t = time.perf_counter()
         _accuracy_section(S, N, pose["accuracy"])
-        if mech is not None:
-            _accuracy_plot(S, mech, pose, d, draw, name)
+        _accuracy_plot(S, mech, pose, d, draw, name)
         tm["accuracy"] = time.perf_counter() - t
-        sections.append(S)
+    else:
+        S.blocks.append("Not computed: the spec names no output point (accuracy: {point: {link: L, at: [x, y]}}).")
+    sections.append(S)
 
     # ------------------------------------------------------------------ 7b. slicer round trip
     S = Section("slicer", "The slicer round trip (the 3MF sliced, the G-code read back)")

@@ -58,8 +58,21 @@ def _brute(m, e, d, theta):
     return best
 
 
-def test_sensitivities_are_the_exact_derivatives(fourbar):
-    _, _, m = fourbar
+@pytest.fixture(scope="module")
+def watt():
+    """The Watt six-bar (two loops, ternary ground and rocker), the point on its output link, SDM-like
+    clearance 0.05 mm (at 0.1 mm the remainder no longer contracts near 23 deg: refused, see below)."""
+    from pipeline.optimizer import optimize
+
+    mech = load_spec_data(_raw("watt.yaml", point={"link": "output", "at": [20, 5]}), ROOT / "models/watt.yaml")
+    res = optimize(mech)
+    return A.model_for(mech, res.positions, clearance={j: 0.05 for j in mech.joint_names})
+
+
+@pytest.mark.parametrize("which", ["fourbar", "watt"])
+def test_sensitivities_are_the_exact_derivatives(request, which):
+    m = request.getfixturevalue(which)
+    m = m[2] if isinstance(m, tuple) else m
     th = np.radians([0.0, 47.0, 133.0, 250.0, 359.0])
     lin = m.linearize(th)
     J, O = len(m.joints), len(m.offsets)
@@ -302,3 +315,16 @@ def test_cli_accuracy_refuses_a_folder_without_a_pose(tmp_path):
     p = _run("accuracy", str(tmp_path), "--samples", "10")
     assert p.returncode == 2 and p.stdout == "" and len(p.stderr.strip().splitlines()) == 1
     assert "pose.json" in p.stderr
+
+
+def test_six_bar_bounds_hold_and_large_clearance_is_refused(watt):
+    m = watt
+    wc = m.worst_case()
+    lb, _ = m.lower_bound(wc)
+    mc = m.monte_carlo(3000, seed=0)
+    assert mc.per_sample.max() <= wc.bound_mm
+    assert lb <= wc.bound_mm < 1.15 * lb  # measured 1.102
+    loose = A.AccuracyModel(m.lk, m.br, m.positions, m.regions, {j: 0.1 for j in m.joints}, m.out, m.at,
+                            m.range_deg)
+    with pytest.raises(A.AccuracyError, match="does not contract"):
+        loose.worst_case()
