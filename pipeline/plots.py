@@ -17,6 +17,8 @@ Four figures, each a small PNG (dpi ~100) written beside the report:
   required clearance and the build pose's input marked.
 * :func:`plot_accuracy` - the output point's deviation against the input angle: the proved worst-case
   bound per angle cell (and its first-order part) above the Monte Carlo percentiles per angle.
+* :func:`plot_accuracy_paths` - the point's nominal path with the worst-case band and Monte Carlo paths,
+  beside the histogram of each sample's largest deviation.
 * :func:`plot_model` - the assembled 3D model rendered from its STL(s): an orthographic, flat-shaded
   projection (painter's algorithm, back faces culled, faces decimated above ``max_faces``).
 
@@ -39,6 +41,7 @@ __all__ = [
     "gap_curve",
     "plot_clearance",
     "plot_accuracy",
+    "plot_accuracy_paths",
     "load_meshes",
     "plot_model",
     "DPI",
@@ -475,6 +478,45 @@ def plot_accuracy(curve: Mapping, path: Path, title: str = "") -> Path:
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.85, borderaxespad=0)
     ax.set_title(title or "output-point accuracy across the motion", fontsize=10)
     fig.subplots_adjust(left=0.07, right=0.72, bottom=0.13, top=0.91)
+    return _save(fig, path)
+
+
+def plot_accuracy_paths(data: Mapping, path: Path, title: str = "") -> Path:
+    """Left: the nominal path ``nominal`` (K, 2), Monte Carlo paths ``paths`` (n, K, 2) and the band
+    ``bound`` (K,): the union of the discs of that radius about the nominal points. Right: histogram of ``per_sample`` with its percentiles and the proved ``worst_case``."""
+    plt = _plt()
+    fig, (ax, hx) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.2, 1]})
+    Y = np.asarray(data["nominal"], float)
+    for k, P in enumerate(np.asarray(data["paths"], float)):
+        ax.plot(P[:, 0], P[:, 1], color="C0", lw=0.4, alpha=0.25, label="Monte Carlo paths" if k == 0 else None)
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+
+    # the band: the union of the discs of radius bound about each nominal point (opaque, so the union)
+    discs = [Circle((float(x), float(y)), float(r)) for (x, y), r in zip(Y, np.asarray(data["bound"], float))]
+    ax.add_collection(PatchCollection(discs, facecolor="#f6c9c4", edgecolor="none", zorder=0))
+    ax.plot([], [], color="#f6c9c4", lw=6, label="worst-case band (proved)")
+    ax.plot(Y[:, 0], Y[:, 1], color="k", lw=1.4, label="nominal path")
+    ax.autoscale_view()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x in the ground frame (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best", framealpha=0.85)
+    ax.set_title(f"path (band x{data.get('magnify', 1):g})" if data.get("magnify", 1) != 1 else "path", fontsize=10)
+    v = np.asarray(data["per_sample"], float)
+    hx.hist(v, bins=60, color="C0", alpha=0.7)
+    for q, ls in ((0.5, "-"), (0.95, "--"), (0.997, ":")):
+        x = float(np.quantile(v, q))
+        hx.axvline(x, color="C0", ls=ls, lw=1.2, label=f"{q * 100:g} %: {x:.3f} mm")
+    hx.axvline(float(data["worst_case"]), color="C3", lw=1.6, label=f"worst case {float(data['worst_case']):.3f} mm")
+    hx.set_xlabel("largest deviation over the range (mm)")
+    hx.set_ylabel("samples")
+    hx.grid(alpha=0.3)
+    hx.legend(fontsize=7, loc="upper right", framealpha=0.85)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.13, top=0.88, wspace=0.22)
     return _save(fig, path)
 
 

@@ -53,7 +53,7 @@ SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
-          "accuracy": "accuracy.png", "model": "model.png"}
+          "accuracy": "accuracy.png", "accuracy_paths": "accuracy_paths.png", "model": "model.png"}
 
 
 # ====================================================================================== document
@@ -689,6 +689,17 @@ def _accuracy_plot(S: Section, mech, pose: Mapping, d: Path, draw: bool, name: s
                          "first_order": wc.first_order, "mc_deg": mc.theta_deg, "samples": samples, **mc.curves},
                         d / IMAGES["accuracy"], title=f"{name}: output point deviation against the input angle")
     S.blocks.append(Image(IMAGES["accuracy"], "output-point deviation against the input angle"))
+    th = np.radians(mc.theta_deg)
+    e, dd = m.draw(samples, np.random.default_rng(0))  # the same draw as the Monte Carlo above
+    paths = m.point(th, e[:150], dd[:150])
+    mag = 5.0
+    nominal = m.point(th)[0]
+    bound = np.interp(mc.theta_deg, wc.theta_deg, wc.first_order + wc.remainder, period=360)
+    plots.plot_accuracy_paths({"nominal": nominal, "paths": nominal[None] + mag * (paths - nominal[None]),
+                               "bound": mag * bound, "magnify": mag, "per_sample": mc.per_sample,
+                               "worst_case": float(wc.bound_mm)}, d / IMAGES["accuracy_paths"],
+                              title=f"{name}: the point's path, deviations magnified x{mag:g}; its largest deviation")
+    S.blocks.append(Image(IMAGES["accuracy_paths"], "nominal path, worst-case band and Monte Carlo paths; histogram"))
     S.blocks.append(f"The plot's Monte Carlo uses {samples} samples (seed 0) per angle; the table's figures are "
                     "those of pose.json.")
 
