@@ -430,139 +430,11 @@ class AccuracyModel:
     def remainder(self, lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int = 200) -> "_RemSet":
         """Proved enclosure of D - Jp p over every admissible error and |theta - centre| <= half (rad):
         the built configuration's remainder (as sets) plus the nominal's (in norm; see the module doc)."""
-        r1 = self._rem(lin, half, use_e, use_c, max_iter)
+        r1 = _remainder_set(self, lin, half, use_e, use_c, max_iter)
         if use_e or use_c:
-            r0 = self._rem(lin, half, False, False, max_iter)
+            r0 = _remainder_set(self, lin, half, False, False, max_iter)
             r1 = _RemSet(r1.radius + r0.bound(), r1.seg, r1.sym, r1.discs)
         return r1
-
-    def _rem(self, lin, half, use_e, use_c, max_iter):
-        K, n, J = lin["Gq"].shape[0], self.n, len(self.joints)
-        rho = self.rho if use_e else np.zeros(J)
-        c = self.c if use_c else np.zeros(len(self.c))
-        M, Mth, Ginv = lin["M"], lin["Mth"], lin["Ginv"]
-        Bl = np.abs(Mth) * half  # (K, n) linear bound of |dq|
-        if use_e:
-            for j in self.joints:
-                jj = 2 * self.ji[j]
-                Bl += self._sym_support(j, M[:, :, jj:jj + 2])
-        if use_c:
-            for k in range(len(c)):
-                V = M[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
-                Bl += c[k] * np.hypot(V[..., 0], V[..., 1])
-        npair = len(self.offsets)
-        phi = lin["phi"]
-        ang_idx = [3 * self.mi[l] for l in self.moving]
-        # Per pair p (joint j, links a, b) and moving link l on it, the second-order residual of the
-        # closure is sg_l [(cos dphi - 1) R_l s + (sin dphi - dphi) J R_l s + (R(dphi) - I) R_l e~]:
-        # along the known directions R_l s_l[j] and J R_l s_l[j] with |cos - 1| <= 1 - cos B,
-        # |sin - dphi| <= B - sin B, and of norm <= B rho_j.
-        terms = []  # (pair, moving index, radial dir (K, 2), rho_j, side sign)
-        for p_, (j, a_, b_, _) in enumerate(self.offsets):
-            for l, sg in ((a_, -1.0), (b_, 1.0)):
-                if l != self.ground:
-                    Rs = _rot(np.cos(phi[l]), np.sin(phi[l]), self.shape[l][j])
-                    terms.append((p_, self.mi[l], Rs, rho[self.ji[j]], sg))
-        rin = self._atan_rem(self.inp, rho) + self._atan_rem(self.ground, rho)
-        if not math.isfinite(rin):
-            raise AccuracyError("a placement region is as large as a link: no first-order model", self.joints)
-
-        def spread(Mx):
-            """For a map Mx (K, r, n) of the residuals: per term the gains (K, r) along R s, along
-            J R s and in norm; and the gain of the input row's residual."""
-            out = []
-            for (p_, mi, Rs, rj, _) in terms:
-                blk = Mx[:, :, 2 * p_:2 * p_ + 2]
-                out.append((mi, np.abs(np.einsum("krc,kc->kr", blk, Rs)),
-                            np.abs(np.einsum("krc,kc->kr", blk, _perp(Rs))),
-                            np.sqrt((blk ** 2).sum(-1)), rj))
-            return out, np.abs(Mx[:, :, n - 1])
-
-        def apply(gains, gin, B):
-            """Bound (K, r) of |Mx rho| for link-angle bounds B (K, nm), and its derivative in B."""
-            tot = gin * rin
-            der = np.zeros(tot.shape + (B.shape[1],))
-            for (mi, gr, gp, gn, rj) in gains:
-                b = B[:, mi][:, None]
-                tot = tot + gr * (1 - np.cos(b)) + gp * (b - np.sin(b)) + gn * b * rj
-                der[:, :, mi] += gr * np.sin(b) + gp * (1 - np.cos(b)) + gn * rj
-            return tot, der
-
-        gq, gqin = spread(Ginv[:, ang_idx, :])
-        # The box |dphi| <= B must map into itself. Iterate B <- Bl + Q(B) (increasing) towards the fixed
-        # point, then inflate it along v = (I - D)^-1 1 (D = dQ/dB, non-negative; v > 0 exactly when its
-        # spectral radius is < 1) and check that the inflated box maps into itself and that D v < v there
-        # (a contraction in the v-weighted norm: the solution in the box is unique, the circuit's own).
-        # The check, not the iteration, is the proof.
-        nm, Ia = len(ang_idx), np.eye(len(ang_idx))
-        B = Bl[:, ang_idx].copy()
-        ok = np.zeros(K, bool)  # cells whose inflated box is proved invariant and contracting
-        for it in range(max_iter):
-            Q, _ = apply(gq, gqin, B)
-            Bn = Bl[:, ang_idx] + Q
-            if np.all(Bn <= B * (1 + 1e-10) + 1e-300) or it == max_iter - 1:
-                _, D = apply(gq, gqin, B * (1 + 1e-4) + 1e-12)
-                with np.errstate(all="ignore"):
-                    v = np.linalg.solve(Ia[None] - D, np.ones((K, nm, 1)))[..., 0]
-                good = np.all(np.isfinite(v) & (v > 0), 1)
-                v = np.where(good[:, None], v, 1.0)
-                Bt = np.maximum(B, Bn) + (1e-6 * B.max(1, keepdims=True) + 1e-15) * v / v.max(1, keepdims=True)
-                Q, Dt = apply(gq, gqin, Bt)
-                w = Bt - B
-                # |cos d - 1| <= 1 - cos B needs B <= pi; far below it the first order is the model
-                ok = (good & np.all(Bl[:, ang_idx] + Q <= Bt, 1) & np.all(Bt < math.pi / 2, 1)
-                      & np.all(np.einsum("kij,kj->ki", Dt, w) < w, 1))
-                if ok.all():
-                    B = Bt
-                    break
-            B = np.maximum(B, Bn)
-        if not ok.all():
-            bad = int(np.argmin(ok))
-            raise AccuracyError(f"cannot certify the worst case near {np.degrees(lin['theta'][bad]):.2f} deg: the "
-                                "remainder does not contract (a toggle in the range, or errors too large for the "
-                                "links); narrow accuracy.range_deg", self.range_deg)
-        # The output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z. The residuals
-        # reach Z as -Zq G_q^-1 rho: per term a segment [0, sg (1 - cos B) w] along w = blk R s (the sign
-        # of cos - 1 is known), a symmetric segment (B - sin B) blk J R s, a disc B rho through blk; the
-        # point's own rotation a segment [0, -(1 - cos B_o) R at] and (B_o - sin B_o) J R at. They are
-        # kept as sets (support functions, added to the first order's direction by direction).
-        Rg = _R(-self.alpha[self.ground])  # Z -> Y
-        seg, sym, discs = [], [], []
-        o = self.out
-        rZ = np.zeros(K)
-        if o != self.ground:
-            ZG = np.einsum("ab,kbn->kan", Rg, lin["Zq"] @ Ginv)
-            for (p_, mi, Rs, rj, sg) in terms:
-                blk, b = ZG[:, :, 2 * p_:2 * p_ + 2], B[:, mi]
-                seg.append((sg * (1 - np.cos(b)))[:, None] * np.einsum("kac,kc->ka", blk, Rs))
-                sym.append((b - np.sin(b))[:, None] * np.einsum("kac,kc->ka", blk, _perp(Rs)))
-                discs.append((blk, b * rj))
-            sym.append(ZG[:, :, n - 1] * rin)
-            Bo = B[:, self.mi[o]]
-            Rat = _rot(np.cos(phi[o]), np.sin(phi[o]), self.at) @ Rg.T
-            seg.append(-(1 - np.cos(Bo))[:, None] * Rat)
-            sym.append((Bo - np.sin(Bo))[:, None] * _perp(Rat))
-            rZ = sum(np.hypot(w[:, 0], w[:, 1]) for w in seg + sym) + sum(
-                r * np.sqrt((blk ** 2).sum((1, 2))) for blk, r in discs)
-        JZ = lin["JZ"]
-        dZl = np.hypot(lin["JZth"][:, 0], lin["JZth"][:, 1]) * half
-        fro = np.sqrt((JZ ** 2).sum(1))  # (K, P) column norms
-        if use_e:
-            for j in self.joints:
-                jj = 2 * self.ji[j]
-                dZl += np.hypot(fro[:, jj], fro[:, jj + 1]) * rho[self.ji[j]]
-        if use_c:
-            for k in range(len(c)):
-                q = 2 * J + 2 * k
-                dZl += np.hypot(fro[:, q], fro[:, q + 1]) * c[k]
-        dZ = dZl + rZ
-        dal = lin["dal"]
-        g0, g1 = self.first2[self.ground]
-        ra = self._atan_rem(self.ground, rho)
-        al = np.hypot(*dal[2 * self.ji[g1]:2 * self.ji[g1] + 2]) * (rho[self.ji[g0]] + rho[self.ji[g1]]) + ra
-        Zn = np.hypot(lin["Z"][:, 0], lin["Z"][:, 1])
-        # Y's own rotation by the built ground's angle error (norms: second order in the small al)
-        return _RemSet(0.5 * al ** 2 * Zn + Zn * ra + al * dZ, seg, sym, discs)
 
     def cells(self, cell_deg: float) -> tuple[np.ndarray, float]:
         """Cell centres (K,) rad covering the range, and the half width (rad)."""
@@ -655,6 +527,137 @@ class AccuracyModel:
             cv = {"p50": np.quantile(allv, 0.5, 0), "p95": np.quantile(allv, 0.95, 0),
                   "p997": np.quantile(allv, 0.997, 0), "max": allv.max(0)}
         return MonteCarlo(samples, seed, np.degrees(th), per, cv)
+
+
+def _remainder_set(m: "AccuracyModel", lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int) -> "_RemSet":
+    """The remainder enclosure of :meth:`AccuracyModel.remainder` for one configuration (the module doc)."""
+    K, n, J = lin["Gq"].shape[0], m.n, len(m.joints)
+    rho = m.rho if use_e else np.zeros(J)
+    c = m.c if use_c else np.zeros(len(m.c))
+    M, Mth, Ginv = lin["M"], lin["Mth"], lin["Ginv"]
+    Bl = np.abs(Mth) * half  # (K, n) linear bound of |dq|
+    if use_e:
+        for j in m.joints:
+            jj = 2 * m.ji[j]
+            Bl += m._sym_support(j, M[:, :, jj:jj + 2])
+    if use_c:
+        for k in range(len(c)):
+            V = M[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
+            Bl += c[k] * np.hypot(V[..., 0], V[..., 1])
+    npair = len(m.offsets)
+    phi = lin["phi"]
+    ang_idx = [3 * m.mi[l] for l in m.moving]
+    # Per pair p (joint j, links a, b) and moving link l on it, the second-order residual of the
+    # closure is sg_l [(cos dphi - 1) R_l s + (sin dphi - dphi) J R_l s + (R(dphi) - I) R_l e~]:
+    # along the known directions R_l s_l[j] and J R_l s_l[j] with |cos - 1| <= 1 - cos B,
+    # |sin - dphi| <= B - sin B, and of norm <= B rho_j.
+    terms = []  # (pair, moving index, radial dir (K, 2), rho_j, side sign)
+    for p_, (j, a_, b_, _) in enumerate(m.offsets):
+        for l, sg in ((a_, -1.0), (b_, 1.0)):
+            if l != m.ground:
+                Rs = _rot(np.cos(phi[l]), np.sin(phi[l]), m.shape[l][j])
+                terms.append((p_, m.mi[l], Rs, rho[m.ji[j]], sg))
+    rin = m._atan_rem(m.inp, rho) + m._atan_rem(m.ground, rho)
+    if not math.isfinite(rin):
+        raise AccuracyError("a placement region is as large as a link: no first-order model", m.joints)
+
+    def spread(Mx):
+        """For a map Mx (K, r, n) of the residuals: per term the gains (K, r) along R s, along
+        J R s and in norm; and the gain of the input row's residual."""
+        out = []
+        for (p_, mi, Rs, rj, _) in terms:
+            blk = Mx[:, :, 2 * p_:2 * p_ + 2]
+            out.append((mi, np.abs(np.einsum("krc,kc->kr", blk, Rs)),
+                        np.abs(np.einsum("krc,kc->kr", blk, _perp(Rs))),
+                        np.sqrt((blk ** 2).sum(-1)), rj))
+        return out, np.abs(Mx[:, :, n - 1])
+
+    def apply(gains, gin, B):
+        """Bound (K, r) of |Mx rho| for link-angle bounds B (K, nm), and its derivative in B."""
+        tot = gin * rin
+        der = np.zeros(tot.shape + (B.shape[1],))
+        for (mi, gr, gp, gn, rj) in gains:
+            b = B[:, mi][:, None]
+            tot = tot + gr * (1 - np.cos(b)) + gp * (b - np.sin(b)) + gn * b * rj
+            der[:, :, mi] += gr * np.sin(b) + gp * (1 - np.cos(b)) + gn * rj
+        return tot, der
+
+    gq, gqin = spread(Ginv[:, ang_idx, :])
+    # The box |dphi| <= B must map into itself. Iterate B <- Bl + Q(B) (increasing) towards the fixed
+    # point, then inflate it along v = (I - D)^-1 1 (D = dQ/dB, non-negative; v > 0 exactly when its
+    # spectral radius is < 1) and check that the inflated box maps into itself and that D v < v there
+    # (a contraction in the v-weighted norm: the solution in the box is unique, the circuit's own).
+    # The check, not the iteration, is the proof.
+    nm, Ia = len(ang_idx), np.eye(len(ang_idx))
+    B = Bl[:, ang_idx].copy()
+    ok = np.zeros(K, bool)  # cells whose inflated box is proved invariant and contracting
+    for it in range(max_iter):
+        Q, _ = apply(gq, gqin, B)
+        Bn = Bl[:, ang_idx] + Q
+        if np.all(Bn <= B * (1 + 1e-10) + 1e-300) or it == max_iter - 1:
+            _, D = apply(gq, gqin, B * (1 + 1e-4) + 1e-12)
+            with np.errstate(all="ignore"):
+                v = np.linalg.solve(Ia[None] - D, np.ones((K, nm, 1)))[..., 0]
+            good = np.all(np.isfinite(v) & (v > 0), 1)
+            v = np.where(good[:, None], v, 1.0)
+            Bt = np.maximum(B, Bn) + (1e-6 * B.max(1, keepdims=True) + 1e-15) * v / v.max(1, keepdims=True)
+            Q, Dt = apply(gq, gqin, Bt)
+            w = Bt - B
+            # |cos d - 1| <= 1 - cos B needs B <= pi; far below it the first order is the model
+            ok = (good & np.all(Bl[:, ang_idx] + Q <= Bt, 1) & np.all(Bt < math.pi / 2, 1)
+                  & np.all(np.einsum("kij,kj->ki", Dt, w) < w, 1))
+            if ok.all():
+                B = Bt
+                break
+        B = np.maximum(B, Bn)
+    if not ok.all():
+        bad = int(np.argmin(ok))
+        raise AccuracyError(f"cannot certify the worst case near {np.degrees(lin['theta'][bad]):.2f} deg: the "
+                            "remainder does not contract (a toggle in the range, or errors too large for the "
+                            "links); narrow accuracy.range_deg", m.range_deg)
+    # The output map (module doc): Z = R(phi_o) at + t_o - O_g, Y = R(-alpha'_g) Z. The residuals
+    # reach Z as -Zq G_q^-1 rho: per term a segment [0, sg (1 - cos B) w] along w = blk R s (the sign
+    # of cos - 1 is known), a symmetric segment (B - sin B) blk J R s, a disc B rho through blk; the
+    # point's own rotation a segment [0, -(1 - cos B_o) R at] and (B_o - sin B_o) J R at. They are
+    # kept as sets (support functions, added to the first order's direction by direction).
+    Rg = _R(-m.alpha[m.ground])  # Z -> Y
+    seg, sym, discs = [], [], []
+    o = m.out
+    rZ = np.zeros(K)
+    if o != m.ground:
+        ZG = np.einsum("ab,kbn->kan", Rg, lin["Zq"] @ Ginv)
+        for (p_, mi, Rs, rj, sg) in terms:
+            blk, b = ZG[:, :, 2 * p_:2 * p_ + 2], B[:, mi]
+            seg.append((sg * (1 - np.cos(b)))[:, None] * np.einsum("kac,kc->ka", blk, Rs))
+            sym.append((b - np.sin(b))[:, None] * np.einsum("kac,kc->ka", blk, _perp(Rs)))
+            discs.append((blk, b * rj))
+        sym.append(ZG[:, :, n - 1] * rin)
+        Bo = B[:, m.mi[o]]
+        Rat = _rot(np.cos(phi[o]), np.sin(phi[o]), m.at) @ Rg.T
+        seg.append(-(1 - np.cos(Bo))[:, None] * Rat)
+        sym.append((Bo - np.sin(Bo))[:, None] * _perp(Rat))
+        rZ = sum(np.hypot(w[:, 0], w[:, 1]) for w in seg + sym) + sum(
+            r * np.sqrt((blk ** 2).sum((1, 2))) for blk, r in discs)
+    JZ = lin["JZ"]
+    dZl = np.hypot(lin["JZth"][:, 0], lin["JZth"][:, 1]) * half
+    fro = np.sqrt((JZ ** 2).sum(1))  # (K, P) column norms
+    if use_e:
+        for j in m.joints:
+            jj = 2 * m.ji[j]
+            dZl += np.hypot(fro[:, jj], fro[:, jj + 1]) * rho[m.ji[j]]
+    if use_c:
+        for k in range(len(c)):
+            q = 2 * J + 2 * k
+            dZl += np.hypot(fro[:, q], fro[:, q + 1]) * c[k]
+    dZ = dZl + rZ
+    dal = lin["dal"]
+    g0, g1 = m.first2[m.ground]
+    ra = m._atan_rem(m.ground, rho)
+    al = np.hypot(*dal[2 * m.ji[g1]:2 * m.ji[g1] + 2]) * (rho[m.ji[g0]] + rho[m.ji[g1]]) + ra
+    Zn = np.hypot(lin["Z"][:, 0], lin["Z"][:, 1])
+    # Y's own rotation by the built ground's angle error (norms: second order in the small al)
+    return _RemSet(0.5 * al ** 2 * Zn + Zn * ra + al * dZ, seg, sym, discs)
+
 
 
 # ----------------------------------------------------------------------------------------------
