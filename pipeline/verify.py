@@ -479,6 +479,34 @@ def _pose_check(out: Output, c: _Check, tol: float) -> None:
     c.detail["objective"] = ev["objective"]
     if not isinstance(claimed, (int, float)) or abs(claimed - ev["objective"]) > 1e-9 * max(1.0, abs(ev["objective"])):
         c.fail(f"pose.json: objective.value: {claimed!r} is not the objective at the pose ({ev['objective']:.9g} mm)")
+    _accuracy_check(out, c, {j: tuple(v) for j, v in joints.items()})
+
+
+def _accuracy_check(out: Output, c: _Check, positions: dict) -> None:
+    """pose.json's ``accuracy`` re-derived from the spec and the pose (the same samples and seed)."""
+    from .accuracy import accuracy_json, analyse
+
+    got, want = out.pose.get("accuracy"), out.mech.accuracy
+    if want is None:
+        if got is not None:
+            c.fail("pose.json: accuracy: present, but spec.yaml names no output point")
+        return
+    if not isinstance(got, dict):
+        c.fail("pose.json: accuracy: missing (spec.yaml names an output point)")
+        return
+    mc = got.get("monte_carlo") if isinstance(got.get("monte_carlo"), dict) else {}
+    n, seed = mc.get("samples", 0), mc.get("seed", 0)
+    if not (isinstance(n, int) and isinstance(seed, int) and 0 <= n <= 10_000_000 and seed >= 0):
+        c.fail(f"pose.json: accuracy.monte_carlo: samples {n!r}, seed {seed!r} are not a count and a seed")
+        return
+    try:
+        ref = accuracy_json(analyse(out.mech, positions, samples=n, seed=seed))
+    except PipelineError as e:
+        c.fail(f"pose.json: accuracy: cannot be re-derived ({e})")
+        return
+    diff = _json_diff(ref, got, 2e-6, "accuracy")  # the figures are written to 1e-6 mm
+    if diff:
+        c.fail(f"pose.json: {diff}")
 
 
 def _replan_check(out: Output, c: _Check, tol: float) -> None:
@@ -632,7 +660,7 @@ def verify_output(out: Output, result: dict, *, mesh_source: str, tol: float = L
     checks = {
         "manifest": _Check("manifest", ["manifest.json"], "every listed file's sha256 and size; every deliverable listed"),
         "pose": _Check("pose", ["pose.json", "spec.yaml", "plan.json"],
-                       "joints and link lengths against the spec, plan joints, constraints, objective"),
+                       "joints and link lengths against the spec, plan joints, constraints, objective, accuracy"),
         "plan": _Check("plan", ["plan.json", "spec.yaml", "pose.json"], "plan re-derived from the spec, pose and layers (links exactly; supports by the checks)"),
         "step": _Check("step", [f"{n}.step"], "solids, names, volumes and bounds vs the plan; every pair: "
                        "common volume and minimum distance (OCCT)"),

@@ -328,3 +328,22 @@ def test_six_bar_bounds_hold_and_large_clearance_is_refused(watt):
                             m.range_deg)
     with pytest.raises(A.AccuracyError, match="does not contract"):
         loose.worst_case()
+
+
+def test_check_re_derives_the_accuracy_section(fourbar):
+    from types import SimpleNamespace
+
+    from pipeline import verify
+
+    mech, pos, _ = fourbar
+    js = A.accuracy_json(A.analyse(mech, pos, samples=500, seed=3))
+
+    def failures(pose):
+        c = verify._Check("pose", ["pose.json"], "")
+        verify._accuracy_check(SimpleNamespace(pose=pose, mech=mech), c, pos)
+        return c.failures
+
+    assert failures({"accuracy": js}) == []
+    bad = failures({"accuracy": dict(js, worst_case_mm=0.5 * js["worst_case_mm"])})
+    assert len(bad) == 1 and bad[0].startswith("pose.json: accuracy.worst_case_mm: ")
+    assert failures({}) == ["pose.json: accuracy: missing (spec.yaml names an output point)"]
