@@ -55,7 +55,7 @@ import numpy as np
 from .errors import PipelineError
 
 __all__ = ["AccuracyError", "AccuracyModel", "WorstCase", "MonteCarlo", "Analysis", "model_for", "analyse",
-           "sample_region", "accuracy_json", "accuracy_text", "BUILD_SAMPLES"]
+           "sample_region", "accuracy_json", "accuracy_text", "accuracy_section", "BUILD_SAMPLES"]
 
 #: Monte Carlo samples of the ``accuracy`` section a build writes into ``pose.json`` (seed 0).
 BUILD_SAMPLES = 10_000
@@ -778,9 +778,23 @@ def accuracy_json(a: Analysis) -> dict:
     return out
 
 
+def accuracy_section(mech, positions, fab=None, samples: int = BUILD_SAMPLES, seed: int = 0) -> dict:
+    """pose.json's ``accuracy``: :func:`accuracy_json`, or, when the worst case cannot be certified
+    (a toggle in the range, errors too large for the first order), the point, the range and ``error``
+    saying why (a build says so rather than guessing, and does not fail for it)."""
+    try:
+        return accuracy_json(analyse(mech, positions, fab, samples=samples, seed=seed))
+    except AccuracyError as e:
+        acc = mech.accuracy
+        return {"point": {"link": acc.link, "at": [_r(v) for v in acc.at]}, "error": str(e),
+                "monte_carlo": {"samples": samples, "seed": seed}}
+
+
 def accuracy_text(name: str, js: dict) -> str:
     """The human summary of an ``accuracy`` section (:func:`accuracy_json`)."""
     p = js["point"]
+    if "error" in js:
+        return f"{name}: output point on {p['link']} at ({p['at'][0]:g}, {p['at'][1]:g}): NOT certified: {js['error']}"
     lo, hi = js["range_deg"]
     lines = [f"{name}: output point on {p['link']} at ({p['at'][0]:g}, {p['at'][1]:g}), input {lo:g} .. {hi:g} deg",
              f"  worst case {js['worst_case_mm']:.4f} mm (proved: first order {js['first_order_mm']:.4f} + "

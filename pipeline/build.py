@@ -113,10 +113,9 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     pose = res.to_json()
     search_times = jsonio.pop_timings(pose)
     if mech.accuracy is not None:
-        from .accuracy import BUILD_SAMPLES, accuracy_json, analyse
+        from .accuracy import accuracy_section
 
-        pose["accuracy"] = steps.run("accuracy", lambda: accuracy_json(analyse(mech, res.positions, fab,
-                                                                                samples=BUILD_SAMPLES, seed=0)))
+        pose["accuracy"] = steps.run("accuracy", accuracy_section, mech, res.positions, fab)
     if require_certified and not res.certified:
         raise NotCertifiedError(f"{spec_path}: the search stopped at gap {res.gap:.2e} before certifying "
                                 f"the optimum (gap {gap:g} asked); no output written (--require-certified)", res)

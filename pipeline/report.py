@@ -555,7 +555,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     if (pose or {}).get("accuracy"):
         t = time.perf_counter()
         _accuracy_section(S, N, pose["accuracy"])
-        _accuracy_plot(S, mech, pose, d, draw, name)
+        if "error" not in pose["accuracy"]:
+            _accuracy_plot(S, mech, pose, d, draw, name)
         tm["accuracy"] = time.perf_counter() - t
     else:
         S.blocks.append("Not computed: the spec names no output point (accuracy: {point: {link: L, at: [x, y]}}).")
@@ -646,7 +647,13 @@ def _why(mech, pose, curves, naive) -> str:
 
 def _accuracy_section(S: Section, N: _Numbers, acc: Mapping) -> None:
     """pose.json["accuracy"]: the proved worst case beside its exact lower bound, and the Monte Carlo."""
-    p, (lo, hi) = acc["point"], acc["range_deg"]
+    p = acc["point"]
+    if "error" in acc:
+        N.map["accuracy.error"] = acc["error"]
+        S.blocks.append(f"NOT certified for the point at ({_fmt(p['at'][0], 3)}, {_fmt(p['at'][1], 3)}) on link "
+                        f"{p['link']}: {acc['error']}. No figure is given rather than one that is not proved.")
+        return
+    lo, hi = acc["range_deg"]
     S.blocks.append(f"The point at ({_fmt(p['at'][0], 3)}, {_fmt(p['at'][1], 3)}) on link {p['link']}, input "
                     f"{_fmt(lo, 2)} .. {_fmt(hi, 2)} deg: its distance from the designed path, in the ground link's "
                     "frame, with every joint placed anywhere in its tolerance region (the build pose's field scale) "

@@ -484,7 +484,7 @@ def _pose_check(out: Output, c: _Check, tol: float) -> None:
 
 def _accuracy_check(out: Output, c: _Check, positions: dict) -> None:
     """pose.json's ``accuracy`` re-derived from the spec and the pose (the same samples and seed)."""
-    from .accuracy import accuracy_json, analyse
+    from .accuracy import accuracy_section
 
     got, want = out.pose.get("accuracy"), out.mech.accuracy
     if want is None:
@@ -499,11 +499,7 @@ def _accuracy_check(out: Output, c: _Check, positions: dict) -> None:
     if not (isinstance(n, int) and isinstance(seed, int) and 0 <= n <= 10_000_000 and seed >= 0):
         c.fail(f"pose.json: accuracy.monte_carlo: samples {n!r}, seed {seed!r} are not a count and a seed")
         return
-    try:
-        ref = accuracy_json(analyse(out.mech, positions, samples=n, seed=seed))
-    except PipelineError as e:
-        c.fail(f"pose.json: accuracy: cannot be re-derived ({e})")
-        return
+    ref = accuracy_section(out.mech, positions, samples=n, seed=seed)
     diff = _json_diff(ref, got, 2e-6, "accuracy")  # the figures are written to 1e-6 mm
     if diff:
         c.fail(f"pose.json: {diff}")

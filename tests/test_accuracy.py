@@ -347,3 +347,11 @@ def test_check_re_derives_the_accuracy_section(fourbar):
     bad = failures({"accuracy": dict(js, worst_case_mm=0.5 * js["worst_case_mm"])})
     assert len(bad) == 1 and bad[0].startswith("pose.json: accuracy.worst_case_mm: ")
     assert failures({}) == ["pose.json: accuracy: missing (spec.yaml names an output point)"]
+
+
+def test_a_build_says_not_certified_rather_than_failing_or_guessing(watt):
+    m = watt
+    mech = load_spec_data(_raw("watt.yaml", point={"link": "output", "at": [20, 5]}), ROOT / "models/watt.yaml")
+    sec = A.accuracy_section(mech, m.positions, samples=100)  # FDM clearance 0.3 mm: not certifiable
+    assert set(sec) == {"point", "error", "monte_carlo"} and "does not contract" in sec["error"]
+    assert "NOT certified" in A.accuracy_text("watt", sec)
