@@ -91,8 +91,8 @@ def sample_region(region: Any, n: int, rng: np.random.Generator) -> np.ndarray:
         r, t = np.sqrt(rng.uniform(0.0, 1.0, n)), rng.uniform(0.0, 2 * math.pi, n)
         p = np.stack([region.a * r * np.cos(t), region.b * r * np.sin(t)], -1)
         return p @ _R(region.angle).T if region.angle else p
-    if isinstance(region, PointsRegion):
-        h = np.asarray(region.points if hasattr(region, "points") else region.hull(), float)
+    if isinstance(region, PointsRegion):  # every measured point, also those the reduction dropped
+        h = np.asarray(region.measured, float)
         return h[rng.integers(0, len(h), n)]
     tris = []
     for piece in region.convex_pieces():

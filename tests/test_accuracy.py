@@ -181,6 +181,13 @@ def test_samples_lie_in_their_region_and_fill_it(obj):
     assert np.all(proj.max(0) >= 0.9 * R.support(U))  # and reaching its extent
 
 
+def test_point_set_samples_are_the_measured_points_equiprobably():
+    R = make_region({"points": [[0, 0], [0.1, 0], [0, 0.1], [0.05, 0.02], [-0.05, -0.05]]}).reduced(50.0)
+    p = A.sample_region(R, 50_000, np.random.default_rng(1))
+    pts, counts = np.unique(p, axis=0, return_counts=True)
+    assert len(pts) == 5 and counts.min() > 0.18 * 50_000  # 1/5 each, also the points reduced away
+
+
 def test_gripper_tip_bounds_hold():
     from pipeline.optimizer import optimize
 
