@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict
 
 from pipeline.spec_schema import ConstraintsSpec, FabJoint, FabricationSpec
 
-__all__ = ["Mechanism", "LinkSpec", "Objective", "Motion"]
+__all__ = ["Mechanism", "LinkSpec", "Objective", "Motion", "Prismatic"]
 
 
 def _dist(p: Any, q: Any) -> float:
@@ -46,6 +46,25 @@ class LinkSpec(BaseModel):
                 ji, jj = self.joints[a], self.joints[b]
                 out.append((ji, jj, _dist(self.shape[ji], self.shape[jj])))
         return out
+
+
+class Prismatic(BaseModel):
+    """A prismatic joint: its point ``joint`` on the slider ``block`` slides along the line of link
+    ``rail`` from ``axis[0]`` to ``axis[1]`` (the rail's ends, in the rail's stored frame: the frame of
+    its ``shape``), within ``stroke`` (mm along the axis from ``axis[0]``; inside [0, axis length])."""
+
+    model_config = ConfigDict(frozen=True)
+
+    joint: str
+    rail: str
+    block: str
+    axis: tuple[tuple[float, float], tuple[float, float]]
+    stroke: tuple[float, float]
+
+    @property
+    def length(self) -> float:
+        """The rail's length: the distance between its two axis points."""
+        return _dist(*self.axis)
 
 
 class Objective(BaseModel):
@@ -101,6 +120,7 @@ class Mechanism(BaseModel):
     drawn_pose: Optional[dict[str, tuple[float, float]]]
     joint_fabrication: dict[str, Optional[FabJoint]]  # per-joint overrides as written
     raw: dict[str, Any]
+    prismatic: dict[str, Prismatic] = {}  # prismatic joints by name (none: every joint is revolute)
 
     @property
     def input_link(self) -> Optional[str]:

@@ -70,7 +70,7 @@ from pydantic import ValidationError
 from pipeline import mechanism as _mechanism, spec_schema as _schema
 from pipeline.errors import RegionError, SpecError
 from pipeline.fields import make_field
-from pipeline.mechanism import LinkSpec, Mechanism, Motion, Objective, _dist
+from pipeline.mechanism import LinkSpec, Mechanism, Motion, Objective, Prismatic, _dist
 from pipeline.regions import make_region
 from pipeline.spec_schema import (
     FIELD_KINDS,
@@ -334,13 +334,16 @@ class _Builder:
             self.fail(path, _unknown(what, value, options))
         return value
 
-    def links(self, joint_names: list[str]) -> dict[str, LinkSpec]:
+    def links(self, joint_names: list[str], sliding: set[str] = frozenset()) -> dict[str, LinkSpec]:
+        """The links; ``sliding``: links that are a prismatic joint's rail or block (these may carry a
+        single joint, at the origin of their frame unless ``shape`` gives it)."""
         out: dict[str, LinkSpec] = {}
         for lname, entry in self.spec.links.items():
             base = f"links.{lname}"
             js = entry.joints
-            if len(js) < 2:
-                self.fail(f"{base}.joints", f"a link needs at least 2 joints (got {len(js)})")
+            if len(js) < (1 if lname in sliding else 2):
+                self.fail(f"{base}.joints", f"a link needs at least 2 joints (got {len(js)})"
+                          + (" (one for a prismatic joint's rail or block)" if not js else ""))
             for i, j in enumerate(js):
                 self.known(f"{base}.joints[{i}]", "joint", j, joint_names)
                 if j in js[:i]:
@@ -365,6 +368,11 @@ class _Builder:
                 for b in range(a):
                     if _dist(shape[js[a]], shape[js[b]]) <= 1e-12 * scale:
                         self.fail(f"{base}.shape.{js[a]}", f"coincides with {js[b]}")
+        if len(js) == 1:
+            if entry.length is not None:
+                self.fail(f"{base}.length", "only for a link of 2 joints (this one has 1)")
+            return LinkSpec(name=lname, joints=js, shape=shape or {js[0]: (0.0, 0.0)},
+                            template=entry.template, params=entry.params)
         if len(js) > 2:
             if entry.length is not None:
                 self.fail(f"{base}.length", f"only for a link of 2 joints (this one has {len(js)}); "
@@ -384,6 +392,68 @@ class _Builder:
             length = d if length is None else length
         return LinkSpec(name=lname, joints=js, shape={js[0]: (0.0, 0.0), js[1]: (float(length), 0.0)},
                         length=float(length), template=entry.template, params=entry.params)
+
+    def prismatic(self, j: str, e: JointEntry, links: dict[str, LinkSpec], ground: str) -> Prismatic:
+        """A prismatic joint's rail, block, axis (in the rail's stored frame) and stroke, checked."""
+        base = f"joints.{j}"
+        names = list(links)
+        rail = self.known(f"{base}.rail", "link", e.rail, names)
+        on = [n for n, lk in links.items() if j in lk.joints]
+        if e.block is not None:
+            block = self.known(f"{base}.block", "link", e.block, names)
+            if block not in on:
+                self.fail(f"{base}.block", f"link '{block}' does not carry {j} (list {j} in its joints)")
+        elif len(on) == 1:
+            block = on[0]
+        else:
+            self.fail(f"{base}.block", f"{j} is on links {', '.join(on)}: name the slider block")
+        if rail == block:
+            self.fail(f"{base}.rail", f"link '{rail}' is the slider block; the rail is another link")
+        if j in links[rail].joints:
+            self.fail(f"{base}.rail", f"link '{rail}' lists {j}: the joint slides on its rail, it is not "
+                      "a joint of it")
+        if len(links[block].joints) != 1:
+            self.fail(f"links.{block}.joints", f"a slider block carries only its joint {j} for now "
+                      f"(got {', '.join(links[block].joints)})")
+        if rail != ground and len(links[rail].joints) < 2:
+            self.fail(f"links.{rail}.joints", "a moving rail needs 2 joints (its frame angle is read "
+                      "from them)")
+        # the axis as written is in the frame of the rail's shape; a binary link is stored in its
+        # canonical frame (first joint at the origin, the second on +x): move the axis with it
+        pts = [(float(x), float(y)) for x, y in e.axis]
+        entry = self.spec.links[rail]
+        if len(entry.joints) == 2 and entry.shape is not None:
+            p0, p1 = entry.shape[entry.joints[0]], entry.shape[entry.joints[1]]
+            ang = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+            c, s_ = math.cos(ang), math.sin(ang)
+            pts = [((x - p0[0]) * c + (y - p0[1]) * s_, -(x - p0[0]) * s_ + (y - p0[1]) * c) for x, y in pts]
+        L = _dist(pts[0], pts[1])
+        scale = max(1.0, max(abs(v) for p in pts for v in p))
+        if L <= 1e-9 * scale:
+            self.fail(f"{base}.axis", "its two points coincide (the axis needs a direction)")
+        lo, hi = float(e.stroke[0]), float(e.stroke[1])
+        if lo < 0 or hi > L * (1 + 1e-12):
+            self.fail(f"{base}.stroke", f"[{_num(lo)}, {_num(hi)}] leaves the rail: the axis points are "
+                      f"{L:.6g} mm apart (the stroke lies within [0, {L:.6g}])")
+        return Prismatic(joint=j, rail=rail, block=block, axis=(pts[0], pts[1]), stroke=(lo, hi))
+
+    def prismatic_regions(self, prismatic: dict[str, Prismatic], links: dict[str, LinkSpec],
+                          regions: dict[str, Any]) -> None:
+        """The rail's offset model (``pipeline.lines``) is exact for polygonal regions on a uniform
+        field: refuse the others, naming the field."""
+        from pipeline.regions import BoxRegion, PolygonRegion
+
+        fld = self.spec.process.field
+        if fld is not None and fld.to_obj() != {"uniform": None}:
+            self.fail("process.field", "prismatic joints are supported on a uniform field only for now")
+        raw_j = self.spec.joints
+        for pj in prismatic.values():
+            for j in (pj.joint, *links[pj.rail].joints):
+                if not isinstance(regions[j], (BoxRegion, PolygonRegion)):
+                    own = raw_j.get(j) is not None and raw_j[j].tolerance is not None
+                    self.fail(f"joints.{j}.tolerance" if own else "process.tolerance",
+                              f"a {type(regions[j]).__name__} region: the offset of a prismatic joint's "
+                              f"rail ({pj.joint}) is computed for box and polygon regions only for now")
 
     def objective(self, links: dict[str, LinkSpec]) -> Objective:
         o = self.spec.objective
@@ -505,7 +575,8 @@ class _Builder:
         for j, entry in entries.items():
             regions[j] = default if entry.tolerance is None else self.region(
                 f"joints.{j}.tolerance", entry.tolerance)
-        links = self.links(joint_names)
+        sliding = {x for e in entries.values() if e.type == "prismatic" for x in (e.rail, e.block) if x}
+        links = self.links(joint_names, sliding)
         for j in joint_names:
             if not any(j in lk.joints for lk in links.values()):
                 self.fail(f"joints.{j}", "on no link")
@@ -513,6 +584,9 @@ class _Builder:
             ground = self.known("ground", "link", s.ground, list(links))
         else:
             ground = "ground" if "ground" in links else next(iter(links))
+        prismatic = {j: self.prismatic(j, e, links, ground) for j, e in entries.items() if e.type == "prismatic"}
+        if prismatic:
+            self.prismatic_regions(prismatic, links, regions)
         objective = self.objective(links)
         branch = self.branch(joint_names)
         motion = self.motion(links, ground)
@@ -526,7 +600,7 @@ class _Builder:
             joint_names=joint_names, regions=regions, links=links, ground=ground,
             constraints=s.constraints, objective=objective, branch=branch, motion=motion,
             fabrication=fab, drawn_pose=pose,
-            joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw)
+            joint_fabrication={j: e.joint for j, e in entries.items()}, raw=self.raw, prismatic=prismatic)
 
 
 def _reduce_point_sets(regions: dict, links: dict, fld: Any, bed: tuple[float, float]) -> dict:

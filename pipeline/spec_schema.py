@@ -407,11 +407,47 @@ class FabricationSpec(_Strict):
         None, description="first layer, mm (default: layer_height if given, else the process's)")
 
 
-class JointEntry(_Strict):
-    """A revolute joint: its own region (else the default) and fabrication override."""
+def _two_points(v: Any) -> Any:
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise _err(f"expected two points [[x0, y0], [x1, y1]] (got {_short(v)})")
+    return v
 
+
+_PRISMATIC_KEYS = ("rail", "block", "axis", "stroke")
+
+
+class JointEntry(_Strict):
+    """A joint: revolute (default) or prismatic; its own region (else the default) and fabrication
+    override. A prismatic joint is a point of its slider ``block`` that slides along the line ``axis``
+    of link ``rail`` (two points in the rail's own frame, as its ``shape``), within ``stroke`` (mm along
+    the axis from its first point); other links listing the joint turn about it on the block."""
+
+    type: Annotated[Literal["revolute", "prismatic"], BeforeValidator(_choice("revolute", "prismatic"))] = Field(
+        "revolute", description="revolute | prismatic")
+    rail: Optional[Str] = Field(None, description="prismatic: the link carrying the sliding line")
+    block: Optional[Str] = Field(None, description="prismatic: the slider link (default: the only link "
+                                 "listing the joint)")
+    axis: Optional[Annotated[tuple[Vec2, Vec2], BeforeValidator(_two_points)]] = Field(
+        None, description="prismatic: [[x0, y0], [x1, y1]], the rail's ends in the rail's frame")
+    stroke: Optional[Annotated[tuple[Num, Num], BeforeValidator(_pair)]] = Field(
+        None, description="prismatic: [s_min, s_max] mm along the axis from its first point")
     tolerance: Optional[RegionSpec] = Field(None, description="default: process.tolerance")
     joint: Optional[FabJoint] = Field(None, description="overrides fabrication.joint")
+
+    @model_validator(mode="after")
+    def _prismatic(self) -> "JointEntry":
+        if self.type != "prismatic":
+            for k in _PRISMATIC_KEYS:
+                if getattr(self, k) is not None:
+                    raise _err(f"only for type prismatic (this joint is {self.type})", k)
+            return self
+        for k in ("rail", "axis", "stroke"):
+            if getattr(self, k) is None:
+                raise _err("required for type prismatic", k)
+        lo, hi = self.stroke
+        if not lo < hi:
+            raise _err(f"expected s_min < s_max (got [{_num(lo)}, {_num(hi)}])", "stroke")
+        return self
 
 
 class LinkEntry(_Strict):

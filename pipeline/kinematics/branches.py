@@ -53,7 +53,15 @@ def branch_of(lk, pos) -> np.ndarray:
     if pos.ndim == 2:
         pos = pos[None]
     out = np.zeros((pos.shape[0], lk.n_dyads), int)
+    ang = lk.link_angles(pos) if lk.topology.prismatic else None
     for i, d in enumerate(lk.dyads):
+        if d.kind != "dyad":  # ahead (+1) or behind (-1) the placed joint along the rail's axis
+            lr, u = lk.topology.slide_axis(i)
+            phi = ang[:, lr]
+            U = np.stack([np.cos(phi) * u[0] - np.sin(phi) * u[1], np.sin(phi) * u[0] + np.cos(phi) * u[1]], -1)
+            v = pos[:, lk.jidx[d.joint]] - pos[:, lk.jidx[d.p]]
+            out[:, i] = np.sign(np.einsum("ki,ki->k", v, U)).astype(int)
+            continue
         P, Q, C = pos[:, lk.jidx[d.p]], pos[:, lk.jidx[d.q]], pos[:, lk.jidx[d.joint]]
         u, v = Q - P, C - P
         out[:, i] = np.sign(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]).astype(int)
@@ -69,6 +77,8 @@ def branch_names(lk, signs) -> list[str]:
             plus = d.sign_name
             other = "crossed" if plus == "open" else "open"
             out.append(plus if s > 0 else other)
+        elif d.kind != "dyad":
+            out.append(f"{d.joint}:{'ahead' if s > 0 else 'behind'}")
         else:
             out.append(f"{d.joint}:{'left' if s > 0 else 'right'}")
     return out
@@ -164,6 +174,13 @@ def closing_branches(lk) -> list[np.ndarray]:
     i = int(np.argmax(fails))
     d = lk.dyads[i]
     a, b = lk.dyad_lengths(i)
+    if d.kind != "dyad":
+        pr = lk.topology.prismatic[d.joint]
+        raise KinematicsError(
+            f"cannot close: prismatic joint {d.joint} (links {d.link_a}, {d.block} on rail {d.rail}) never "
+            f"assembles over a scan of the inputs within its stroke [{pr.stroke[0]:g}, {pr.stroke[1]:g}]",
+            [d.link_a, d.rail, d.block],
+        )
     raise KinematicsError(
         f"cannot close: dyad at joint {d.joint} (links {d.link_a}, {d.link_b}; lengths "
         f"{a:g}, {b:g}) never closes over a scan of the inputs: |{d.p}-{d.q}| must lie in "

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..errors import KinematicsError
 from .angles import TWO_PI, arc_box, cos_range, sin_range
+from .slides import rpr_intervals, rrp_intervals, slide_velocity
 
 __all__ = ["IntervalSolution", "intervals", "angle_jacobian_intervals"]
 
@@ -28,6 +29,8 @@ class IntervalSolution:
     ang_lo: np.ndarray
     ang_hi: np.ndarray
     status: np.ndarray
+    slide_lo: np.ndarray | None = None  # (K, n_dyads): a slide dyad's station range (NaN for others)
+    slide_hi: np.ndarray | None = None
 
 
 def _box_norm_range(lo, hi):
@@ -115,8 +118,17 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
         plo[:, lk.jidx[j]] = xy
         phi_[:, lk.jidx[j]] = xy
     status = np.ones(K, int)
+    slo = np.full((K, lk.n_dyads), np.nan)
+    shi = np.full((K, lk.n_dyads), np.nan)
     for c in lk.topology.compiled:
-        if c[0] == "input":
+        if c[0] in ("rrp", "rpr"):
+            if c[0] == "rrp":
+                st, slo[:, c[1]], shi[:, c[1]] = rrp_intervals(c, br[c[1]], plo, phi_, alo, ahi, lk.tol, pad, gi)
+            else:
+                st, slo[:, c[1]], shi[:, c[1]] = rpr_intervals(c, br[c[1]], plo, phi_, alo, ahi, lk.tol, pad,
+                                                               _box_norm_range, _box_angle_range)
+            status = np.where((status == 0) | (st == 0), 0, np.maximum(status, st))
+        elif c[0] == "input":
             alo[:, c[1]] = tlo[:, c[2]]
             ahi[:, c[1]] = thi[:, c[2]]
         elif c[0] == "dyad":
@@ -173,6 +185,8 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
                     hi_acc = np.minimum(hi_acc, phi_[:, jb] + bmax)
                 hi_acc = np.maximum(hi_acc, lo_acc)
                 plo[:, jt], phi_[:, jt] = lo_acc - pad, hi_acc + pad
+    if lk.topology.prismatic:
+        return IntervalSolution(plo, phi_, alo, ahi, status, slo, shi)
     return IntervalSolution(plo, phi_, alo, ahi, status)
 
 
@@ -205,8 +219,11 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
     wlo = np.zeros((K, NL, m))
     whi = np.zeros((K, NL, m))
     valid = np.ones(K, bool)
+    gi = lk.lidx[lk.ground]
     for c in lk.topology.compiled:
-        if c[0] == "input":
+        if c[0] in ("rrp", "rpr"):
+            valid &= slide_velocity(c, ang_lo, ang_hi, vlo, vhi, wlo, whi, gi)
+        elif c[0] == "input":
             wlo[:, c[1], c[2]] = 1.0
             whi[:, c[1], c[2]] = 1.0
         elif c[0] == "dyad":

@@ -30,6 +30,7 @@ class Linkage:
     joint_order: order of ``self.joints`` (default: first appearance in ``links``).
     prefer_inputs: links to try first as inputs (e.g. the spec's ``motion.input``).
     tol: absolute closure tolerance at toggles (see the package docstring).
+    prismatic: ``{joint: pipeline.mechanism.Prismatic}`` (rail, block, axis, stroke), default none.
     check_closure: scan the inputs for at least one closing configuration (raises otherwise).
 
     The structure (links, joints, mobility, solve steps) is ``self.topology``
@@ -45,8 +46,10 @@ class Linkage:
         prefer_inputs: Sequence[str] = (),
         tol: float = 1e-12,
         check_closure: bool = True,
+        prismatic: Mapping[str, Any] | None = None,
     ):
-        self.topology = Topology(links, ground, joint_order=joint_order, prefer_inputs=prefer_inputs)
+        self.topology = Topology(links, ground, joint_order=joint_order, prefer_inputs=prefer_inputs,
+                                 prismatic=prismatic)
         self.tol = float(tol)
         self._circuits: tuple | None = None  # (n, circuits) of the last circuits(n)
         self.closing_branches: list[np.ndarray] = self.branch_combinations()
@@ -59,6 +62,8 @@ class Linkage:
         joint order, with ``motion.input`` (when given) preferred as the input."""
         links = {name: dict(ls.shape) for name, ls in mech.links.items()}
         kw.setdefault("joint_order", mech.joint_names)
+        if getattr(mech, "prismatic", None):
+            kw.setdefault("prismatic", mech.prismatic)
         inp = mech.input_link
         if inp is not None and "prefer_inputs" not in kw:
             kw["prefer_inputs"] = [inp]
@@ -70,6 +75,7 @@ class Linkage:
     shape = property(lambda self: self.topology.shape, doc="{link: {joint: (2,) local coordinates}}.")
     joints = property(lambda self: self.topology.joints, doc="Joints in solve-array order.")
     jidx = property(lambda self: self.topology.jidx, doc="{joint: index in ``joints``}.")
+    prismatic = property(lambda self: self.topology.prismatic, doc="{joint: Prismatic} (rail, block, axis, stroke).")
     lidx = property(lambda self: self.topology.lidx, doc="{link: index in ``link_names``}.")
     joint_links = property(lambda self: self.topology.joint_links, doc="{joint: links meeting there}.")
     scale = property(lambda self: self.topology.scale, doc="Largest coordinate or link span (mm).")

@@ -32,6 +32,7 @@ class Solution:
     dyad_margin: np.ndarray
     closure: np.ndarray
     ang: np.ndarray
+    slide: np.ndarray | None = None  # (K, n_dyads): a slide dyad's station s along its axis (NaN else)
 
 
 def _rot(phi, v):
@@ -75,8 +76,11 @@ def solve(lk, theta, branches=None) -> Solution:
     ok = np.ones(K, bool)
     dmargin = np.ones((K, ND))
     closure = np.full((K, ND), np.nan)
+    slide = np.full((K, ND), np.nan)
     for c in lk.topology.compiled:
-        if c[0] == "input":
+        if c[0] in ("rrp", "rpr"):
+            ok &= _solve_slide(lk, c, br, pos, ang, dmargin, closure, slide)
+        elif c[0] == "input":
             ang[:, c[1]] = th[:, c[2]]
         elif c[0] == "dyad":
             _, i, jp, jq, jc, a, b, la, lb, al_a, al_b = c
@@ -110,10 +114,71 @@ def solve(lk, theta, branches=None) -> Solution:
                 jb, v, _, _ = srcs[0]
                 pos[:, jt] = pos[:, jb] + _rot(phi, v)
     pos[~ok] = np.nan
+    for lb, lr in lk.topology.block_refs:
+        ang[:, lb] = ang[:, lr]
     ang = wrap(ang)
     ang[~ok] = np.nan
     margin = dmargin.min(1) if ND else np.ones(K)
-    return Solution(pos, ok, margin, dmargin, closure, ang)
+    return Solution(pos, ok, margin, dmargin, closure, ang, slide if lk.topology.prismatic else None)
+
+
+def _solve_slide(lk, c, br, pos, ang, dmargin, closure, slide):
+    """One RRP or RPR step (see :class:`~pipeline.kinematics.topology.Slide`), in place; returns ``ok``.
+
+    RRP: the rail's axis in the ground frame A0 + s U; P - A0 = t U + h N (N = U turned +90 deg); the
+    joint is C = A0 + s U with s = t + sign sqrt(a^2 - h^2) (closes when |h| <= a + eps).
+    RPR: in the rail's frame, w = a0 - q = (w.u) u + e n; |C - Q| = d gives s = -w.u + sign
+    sqrt(d^2 - e^2) (closes when d >= |e| - eps) and the rail's angle angle(C - Q) - angle(w + s u).
+    Both also need s within the stroke (to eps): outside it the mechanism does not assemble.
+    ``closure``: min(toggle distance, stroke distance) / scale; ``dmargin`` the transmission |cos|."""
+    if c[0] == "rrp":
+        _, i, jp, jc, a, la, al_a, lr, jr, r_loc, a0, u, smin, smax, lb = c
+        phi = ang[:, lr]
+        A0 = pos[:, jr] + _rot(phi, a0 - r_loc)
+        U = _rot(phi, u)
+        P = pos[:, jp]
+        v = P - A0
+        t = np.einsum("ki,ki->k", v, U)
+        h = U[:, 0] * v[:, 1] - U[:, 1] * v[:, 0]
+        ref = max(a, 1.0)
+        eps = np.maximum(lk.tol, 1e-12 * np.maximum(np.abs(h), ref))
+        with np.errstate(invalid="ignore"):
+            k = np.sqrt(np.maximum(a * a - h * h, 0.0))
+            s = t + br[i] * k
+            tog = (a - np.abs(h)) / a
+        C = A0 + s[:, None] * U
+        D = C - P
+        ang[:, la] = np.arctan2(D[:, 1], D[:, 0]) - al_a
+        closes = np.abs(h) <= a + eps
+        with np.errstate(invalid="ignore"):
+            dmargin[:, i] = np.where(closes, k / a, 0.0)
+    else:
+        _, i, jq, jc, lr, q_loc, a0, u, smin, smax, lb = c
+        w = a0 - q_loc
+        wu = float(w @ u)
+        e = float(u[0] * w[1] - u[1] * w[0])
+        Q, C = pos[:, jq], pos[:, jc]
+        D = C - Q
+        d = np.hypot(D[:, 0], D[:, 1])
+        ref = max(abs(e), 1.0)
+        eps = np.maximum(lk.tol, 1e-12 * np.maximum(d, ref))
+        with np.errstate(invalid="ignore"):
+            k = np.sqrt(np.maximum(d * d - e * e, 0.0))
+            s = -wu + br[i] * k
+            tog = (d - abs(e)) / np.maximum(d, ref)
+        loc = w + s[:, None] * u  # C - Q in the rail's frame
+        ang[:, lr] = np.arctan2(D[:, 1], D[:, 0]) - np.arctan2(loc[:, 1], loc[:, 0])
+        closes = d >= abs(e) - eps
+        with np.errstate(invalid="ignore"):
+            dmargin[:, i] = np.where(closes, k / np.maximum(d, 1e-300), 0.0)
+    ang[:, lb] = ang[:, lr]
+    with np.errstate(invalid="ignore"):
+        closes &= (s >= smin - eps) & (s <= smax + eps)
+        closure[:, i] = np.minimum(tog, np.minimum(s - smin, smax - s) / (smax - smin))
+    C = np.where(closes[:, None], C, np.nan)
+    pos[:, jc] = C
+    slide[:, i] = np.where(closes, s, np.nan)
+    return closes
 
 
 def place(pos, psi, offset) -> np.ndarray:
@@ -137,6 +202,8 @@ def link_angles(lk, pos) -> np.ndarray:
         j0, j1, a0 = ref
         v = pos[:, j1] - pos[:, j0]
         out[:, i] = np.arctan2(v[:, 1], v[:, 0]) - a0
+    for lb, lr in lk.topology.block_refs:
+        out[:, lb] = out[:, lr]
     return wrap(out)
 
 

@@ -16,7 +16,10 @@ import numpy as np
 
 from ..errors import KinematicsError
 
-__all__ = ["Input", "Dyad", "Rigid", "FourBar", "Topology", "grubler"]
+__all__ = ["Input", "Dyad", "Slide", "Rigid", "FourBar", "Topology", "grubler", "DYAD_KINDS"]
+
+#: Step kinds that close a loop and carry a branch sign.
+DYAD_KINDS = ("dyad", "rrp", "rpr")
 
 
 class Input(NamedTuple):
@@ -44,6 +47,18 @@ class Dyad(NamedTuple):
     kind: str = "dyad"
 
 
+class Slide(NamedTuple("_Slide", [(f, str) for f in Dyad._fields if f != "kind"]
+                        + [("kind", str), ("rail", str), ("block", str)])):
+    """A dyad with a prismatic joint ``joint`` (on ``block``, sliding on the line of ``rail``).
+
+    ``kind`` "rrp": ``joint`` is on ``link_a`` (revolute, at distance a from its placed joint ``p``) and
+    on the line of the placed ``rail`` (a circle-line intersection; ``link_b`` is the block, ``q`` the
+    rail's first joint). ``kind`` "rpr": ``joint`` is placed and the ``rail`` (``link_a``), pivoted at
+    its placed joint ``p``, turns until its line passes through it (``link_b`` the block, ``q`` the
+    joint). Branch sign ``s = +1`` when the joint lies ahead of ``p`` along the rail's axis direction
+    (``(C - P) . u > 0``), named ``"<joint>:ahead"`` (``"<joint>:behind"`` for -1)."""
+
+
 class Rigid(NamedTuple):
     """Place the remaining ``joints`` of ``link`` (whose frame angle is known) from ``base`` joints
     already placed on it."""
@@ -68,9 +83,10 @@ class FourBar(NamedTuple):
     lengths: dict  # link -> loop length
 
 
-def grubler(n_links: int, joint_degrees: Iterable[int]) -> int:
-    """Grubler mobility ``3 (n - 1) - 2 sum (k - 1)`` for revolute joints joining k links."""
-    return 3 * (n_links - 1) - 2 * sum(max(k - 1, 0) for k in joint_degrees)
+def grubler(n_links: int, joint_degrees: Iterable[int], n_prismatic: int = 0) -> int:
+    """Grubler mobility ``3 (n - 1) - 2 sum (k - 1) - 2 p`` for revolute joints joining k links and p
+    prismatic pairs (each a block sliding on a rail: one degree of freedom, like a revolute)."""
+    return 3 * (n_links - 1) - 2 * sum(max(k - 1, 0) for k in joint_degrees) - 2 * int(n_prismatic)
 
 
 class Topology:
@@ -91,7 +107,11 @@ class Topology:
         *,
         joint_order: Sequence[str] | None = None,
         prefer_inputs: Sequence[str] = (),
+        prismatic: Mapping[str, object] | None = None,
     ):
+        # prismatic joints: {joint: object with rail, block, axis ((x0, y0), (x1, y1)), stroke (lo, hi)}
+        self.prismatic = dict(prismatic or {})
+        self.blocks = {pj.block: j for j, pj in self.prismatic.items()}
         if ground not in links:
             raise KinematicsError(f"ground link {ground!r} is not one of the links", [ground])
         self.ground = ground
@@ -124,7 +144,8 @@ class Topology:
         )
         self._validate_links()
         self._check_connected()
-        self.mobility = grubler(len(self.link_names), [len(v) for v in self.joint_links.values()])
+        self.mobility = grubler(len(self.link_names), [len(v) for v in self.joint_links.values()],
+                                len(self.prismatic))
         if self.mobility <= 0 and len(self.link_names) > 1:
             raise KinematicsError(
                 f"over-constrained (Grubler mobility {self.mobility}): links "
@@ -134,7 +155,7 @@ class Topology:
         self.mobility = max(self.mobility, 0)
         self.steps: list = self._decompose(list(prefer_inputs))
         self.inputs: list[Input] = [s for s in self.steps if s.kind == "input"]
-        self.dyads: list[Dyad] = [s for s in self.steps if s.kind == "dyad"]
+        self.dyads: list = [s for s in self.steps if s.kind in DYAD_KINDS]
         self.fourbar: FourBar | None = self._find_fourbar()
         if self.fourbar is not None:
             self._name_fourbar_dyad()
@@ -146,7 +167,7 @@ class Topology:
 
     def _validate_links(self):
         for name, sh in self.shape.items():
-            if name != self.ground and len(sh) < 2:
+            if name != self.ground and len(sh) < 2 and name not in self.blocks:
                 raise KinematicsError(
                     f"link {name} has fewer than two joints (a moving link needs two)", [name]
                 )
@@ -162,11 +183,12 @@ class Topology:
         frontier = [self.ground]
         while frontier:
             l = frontier.pop()
-            for j in self.shape[l]:
-                for m in self.joint_links[j]:
-                    if m not in reached:
-                        reached.add(m)
-                        frontier.append(m)
+            slid = [pj.rail if pj.block == l else pj.block for pj in self.prismatic.values()
+                    if l in (pj.rail, pj.block)]
+            for m in [m for j in self.shape[l] for m in self.joint_links[j]] + slid:
+                if m not in reached:
+                    reached.add(m)
+                    frontier.append(m)
         lost = [l for l in self.link_names if l not in reached]
         if lost:
             raise KinematicsError(
@@ -178,7 +200,7 @@ class Topology:
     def _decompose(self, prefer: list[str]):
         M = self.mobility
         gset = set(self.shape[self.ground])
-        moving = [l for l in self.link_names if l != self.ground]
+        moving = [l for l in self.link_names if l != self.ground and l not in self.blocks]
         if M == 0:
             ok, steps, _ = self._try_inputs(())
             if ok:
@@ -239,6 +261,7 @@ class Topology:
                     for C in self.shape[A]:
                         if C in self.shape[B] and C not in pj:
                             options.append(("dyad", A, P, B, Q, C))
+            options += self._slide_options(placed, remaining, unplaced, on, pj)
             for L in unplaced:
                 if L in remaining and len(on[L]) == 1:
                     options.append(("input", L, on[L][0]))
@@ -251,6 +274,14 @@ class Topology:
                         Rigid(B, (Q, C), tuple(j for j in self.shape[B] if j not in (Q, C))),
                     ]
                     r = rec(placed | {A, B}, remaining, steps + new)
+                elif opt[0] in ("rrp", "rpr"):
+                    _, A, P, C = opt
+                    pr = self.prismatic[C]
+                    q = next(iter(self.shape[pr.rail])) if opt[0] == "rrp" else C
+                    new = [Slide(C, A, P, pr.block, q, f"{C}:ahead", opt[0], pr.rail, pr.block),
+                           Rigid(A, (P, C) if opt[0] == "rrp" else (P,),
+                                 tuple(j for j in self.shape[A] if j not in (P, C)))]
+                    r = rec(placed | {A, pr.block}, remaining, steps + new)
                 else:
                     _, L, P = opt
                     new = [
@@ -266,8 +297,24 @@ class Topology:
         steps = rec(frozenset([self.ground]), frozenset(combo), [])
         return steps is not None, steps, set(best[0])
 
+    def _slide_options(self, placed, remaining, unplaced, on, pj):
+        """RRP and RPR dyads available from the placed links (see :class:`Slide`)."""
+        out = []
+        for C, pr in self.prismatic.items():
+            if pr.block in placed or pr.rail in remaining:
+                continue
+            if pr.rail in placed and C not in pj:  # RRP: a revolute link at C with one placed joint
+                for A in unplaced:
+                    if A != pr.block and A not in remaining and C in self.shape[A] and len(on[A]) == 1:
+                        out.append(("rrp", A, on[A][0], C))
+            elif pr.rail not in placed and C in pj and len(on[pr.rail]) == 1:  # RPR: the rail turns
+                out.append(("rpr", pr.rail, on[pr.rail][0], C))
+        return out
+
     def _find_fourbar(self):
         if len(self.link_names) != 4 or len(self.inputs) != 1 or len(self.dyads) != 1:
+            return None
+        if self.dyads[0].kind != "dyad":
             return None
         inp, dy = self.inputs[0], self.dyads[0]
         g = set(self.shape[self.ground])
@@ -328,6 +375,8 @@ class Topology:
                         float(math.atan2(vb[1], vb[0])),
                     )
                 )
+            elif st.kind in ("rrp", "rpr"):
+                self.compiled.append(self._compile_slide(st))
             else:
                 sh = self.shape[st.link]
                 targets = []
@@ -338,11 +387,13 @@ class Topology:
                         srcs.append((self.jidx[b], v, float(np.hypot(*v)), float(math.atan2(v[1], v[0]))))
                     targets.append((self.jidx[j], srcs))
                 self.compiled.append(("rigid", self.lidx[st.link], targets))
+        # a block's frame angle is its rail's (block frames are parallel to their rails')
+        self.block_refs = [(self.lidx[pr.block], self.lidx[pr.rail]) for pr in self.prismatic.values()]
         # reference pair for link_angles: first two joints of each shape
         self.angle_refs = []
         for l in self.link_names:
             js = list(self.shape[l])
-            if len(js) >= 2:
+            if len(js) >= 2 and l not in self.blocks:
                 v = self.shape[l][js[1]] - self.shape[l][js[0]]
                 self.angle_refs.append((self.jidx[js[0]], self.jidx[js[1]], math.atan2(v[1], v[0])))
             else:
@@ -356,6 +407,29 @@ class Topology:
     def n_dyads(self) -> int:
         return len(self.dyads)
 
+    def _compile_slide(self, st):
+        """("rrp", i, jp, jc, a, la, alpha_a, lr, jr, r_loc, a0, u, smin, smax, lb) or
+        ("rpr", i, jq, jc, lr, q_loc, a0, u, smin, smax, lb): rail-frame axis a0 + s u (unit u)."""
+        pr = self.prismatic[st.joint]
+        a0 = np.asarray(pr.axis[0], float)
+        a1 = np.asarray(pr.axis[1], float)
+        u = (a1 - a0) / float(np.hypot(*(a1 - a0)))
+        lo, hi = (float(v) for v in pr.stroke)
+        i = self.dyads.index(st)
+        lr, lb = self.lidx[pr.rail], self.lidx[pr.block]
+        if st.kind == "rrp":
+            sa = self.shape[st.link_a]
+            va = sa[st.joint] - sa[st.p]
+            jr = st.q
+            return ("rrp", i, self.jidx[st.p], self.jidx[st.joint], float(np.hypot(*va)), self.lidx[st.link_a],
+                    float(math.atan2(va[1], va[0])), lr, self.jidx[jr], self.shape[pr.rail][jr], a0, u, lo, hi, lb)
+        return ("rpr", i, self.jidx[st.p], self.jidx[st.joint], lr, self.shape[pr.rail][st.p], a0, u, lo, hi, lb)
+
+    def slide_axis(self, i: int):
+        """(rail link index, unit axis direction in the rail's frame) of slide dyad ``i``."""
+        c = [x for x in self.compiled if x[0] in DYAD_KINDS][i]
+        return (c[7], c[11]) if c[0] == "rrp" else (c[4], c[7])
+
     def dyad_lengths(self, i: int):
-        c = [x for x in self.compiled if x[0] == "dyad"][i]
-        return c[5], c[6]
+        c = [x for x in self.compiled if x[0] in DYAD_KINDS][i]
+        return (c[5], c[6]) if c[0] == "dyad" else ((c[4], 0.0) if c[0] == "rrp" else (0.0, 0.0))
