@@ -79,6 +79,7 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     steps = StepTimer(quiet, verbose)
     spec_path = Path(spec_path)
     mech = steps.run("spec", load_spec, spec_path)
+    refuse_prismatic(mech)
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
     out = Path(out) if out is not None else Path("out") / mech.name
     slot = Output(out, notify=(lambda msg: None) if quiet else _note)
@@ -95,6 +96,18 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
         slot.discard()
 
 
+
+
+def refuse_prismatic(mech) -> None:
+    """Refuse (FabricationError, exit 2, naming the joint's field) a mechanism with a prismatic joint:
+    rails, slider blocks and their clearance checks are not built yet (``pipeline optimize`` works)."""
+    from .errors import FabricationError
+
+    for name in mech.prismatic:
+        raise FabricationError(mech.source, f"joints.{name}.type",
+                               "fabrication of prismatic joints is not built yet (no rail or slider "
+                               "block templates, no clearance checks along the stroke); `pipeline "
+                               "optimize` finds and certifies its build pose", obj=mech)
 
 
 def _note(msg: str) -> None:

@@ -393,12 +393,13 @@ class _Builder:
         return LinkSpec(name=lname, joints=js, shape={js[0]: (0.0, 0.0), js[1]: (float(length), 0.0)},
                         length=float(length), template=entry.template, params=entry.params)
 
-    def prismatic(self, j: str, e: JointEntry, links: dict[str, LinkSpec], ground: str) -> Prismatic:
-        """A prismatic joint's rail, block, axis (in the rail's stored frame) and stroke, checked."""
+    def prismatic_links(self, j: str, e: JointEntry) -> tuple[str, str]:
+        """(rail, block) of prismatic joint ``j``: known links; the block carries ``j`` (by default the
+        only link that does)."""
         base = f"joints.{j}"
-        names = list(links)
+        names = list(self.spec.links)
         rail = self.known(f"{base}.rail", "link", e.rail, names)
-        on = [n for n, lk in links.items() if j in lk.joints]
+        on = [n for n, lk in self.spec.links.items() if j in lk.joints]
         if e.block is not None:
             block = self.known(f"{base}.block", "link", e.block, names)
             if block not in on:
@@ -406,12 +407,18 @@ class _Builder:
         elif len(on) == 1:
             block = on[0]
         else:
-            self.fail(f"{base}.block", f"{j} is on links {', '.join(on)}: name the slider block")
+            self.fail(f"{base}.block", f"{j} is on links {', '.join(on) or 'none'}: name the slider block")
         if rail == block:
             self.fail(f"{base}.rail", f"link '{rail}' is the slider block; the rail is another link")
-        if j in links[rail].joints:
+        if j in self.spec.links[rail].joints:
             self.fail(f"{base}.rail", f"link '{rail}' lists {j}: the joint slides on its rail, it is not "
                       "a joint of it")
+        return rail, block
+
+    def prismatic(self, j: str, e: JointEntry, rail: str, block: str, links: dict[str, LinkSpec],
+                  ground: str) -> Prismatic:
+        """A prismatic joint's rail, block, axis (in the rail's stored frame) and stroke, checked."""
+        base = f"joints.{j}"
         if len(links[block].joints) != 1:
             self.fail(f"links.{block}.joints", f"a slider block carries only its joint {j} for now "
                       f"(got {', '.join(links[block].joints)})")
@@ -575,8 +582,8 @@ class _Builder:
         for j, entry in entries.items():
             regions[j] = default if entry.tolerance is None else self.region(
                 f"joints.{j}.tolerance", entry.tolerance)
-        sliding = {x for e in entries.values() if e.type == "prismatic" for x in (e.rail, e.block) if x}
-        links = self.links(joint_names, sliding)
+        roles = {j: self.prismatic_links(j, e) for j, e in entries.items() if e.type == "prismatic"}
+        links = self.links(joint_names, {x for pair in roles.values() for x in pair})
         for j in joint_names:
             if not any(j in lk.joints for lk in links.values()):
                 self.fail(f"joints.{j}", "on no link")
@@ -584,7 +591,7 @@ class _Builder:
             ground = self.known("ground", "link", s.ground, list(links))
         else:
             ground = "ground" if "ground" in links else next(iter(links))
-        prismatic = {j: self.prismatic(j, e, links, ground) for j, e in entries.items() if e.type == "prismatic"}
+        prismatic = {j: self.prismatic(j, entries[j], *roles[j], links, ground) for j in roles}
         if prismatic:
             self.prismatic_regions(prismatic, links, regions)
         objective = self.objective(links)

@@ -17,11 +17,12 @@ SPEC_FIELD = {
 """The spec field each constraint comes from (for error messages)."""
 
 
-def evaluate_pose(problem: Problem, positions: dict) -> dict:
-    """Per-link and per-pair distances and constraint values at one pose given by bed positions."""
+def evaluate_pose(problem: Problem, positions: dict, psi: float | None = None) -> dict:
+    """Per-link and per-pair distances and constraint values at one pose given by bed positions
+    (``psi``: the bed rotation in radians, needed for a prismatic joint's rail on the ground)."""
     P = problem
     pos = np.array([[positions[j] for j in P.joints]], float)
-    val, per_link, detail = P.objective_at(pos)
+    val, per_link, detail = P.objective_at(pos, None if psi is None else np.array([psi]))
     links = {}
     for li, name in enumerate(P.links):
         ps = [(p, detail[k]) for k, p in enumerate(P.pairs) if p.link_index == li]
@@ -45,7 +46,7 @@ def evaluate_pose(problem: Problem, positions: dict) -> dict:
 
 def pose_json(res) -> dict:
     P = res.problem
-    ev = evaluate_pose(P, res.positions)
+    ev = evaluate_pose(P, res.positions, float(res.q[0]))
     q = res.q
     inputs = {}
     for k, inp in enumerate(P.lk.inputs):
@@ -81,4 +82,8 @@ def pose_json(res) -> dict:
     }
     if res.optima:
         out["optimal_orientations"] = res.optima
+    if P.line_terms:
+        from .rails import prismatic_json
+
+        out["prismatic"] = prismatic_json(P, res.positions, float(res.q[0]))
     return out

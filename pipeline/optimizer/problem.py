@@ -10,6 +10,7 @@ import numpy as np
 from .. import distances
 from ..constraints import ConstraintSet
 from .bounds import EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness, rotate_boxes, star_shaped
+from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
 
@@ -99,7 +100,10 @@ class Problem:
                     p.wit = Witness(Ri, Rj, L, self.smax_bed)
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
-        self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs))
+        # prismatic joints: the offsets of joints from their rails (pipeline.optimizer.rails)
+        self.line_terms = line_terms(self) if getattr(mech, "prismatic", None) else []
+        self.round_budget = float(sum(self.weights[p.link_index] * p.round for p in self.pairs)
+                                  + sum(self.weights[t.li] * t.round for t in self.line_terms))
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
         if not self.uniform and not self.corner:
@@ -256,9 +260,9 @@ class Problem:
         t_hi = np.where(g > 0, m - lo_min, np.where(g < 0, X - m - hi_min, 0.5 * X - 0.5 * (lo_min + hi_min)))
         return t_lo, t_hi
 
-    def objective_at(self, pos):
+    def objective_at(self, pos, psi=None):
         """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
-        from bed positions (K, J, 2)."""
+        from bed positions (K, J, 2) (``psi`` (K,), the bed rotation: needed for a rail on the ground)."""
         K = pos.shape[0]
         per_link = np.zeros((K, len(self.links)))
         detail = []
@@ -271,6 +275,8 @@ class Problem:
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             per_link[:, p.link_index] += dmax - dmin
             detail.append((dmin, dmax, err))
+        if self.line_terms:
+            per_link = per_link + line_values(self, pos, psi)[0]
         return self._combine(per_link) * self.wscale, per_link, detail
 
     def _combine(self, per_link):
@@ -287,7 +293,7 @@ class Problem:
             pk = pos[ok]
             ang = self.lk.link_angles(pk)
             feas = self.cons.feasible(pk, ang, self.uniform)
-            v, _, _ = self.objective_at(pk)
+            v, _, _ = self.objective_at(pk, q[ok, 0])
             if internal:
                 v = v / self.wscale
             vv = np.where(feas, v, np.inf)
@@ -366,10 +372,16 @@ class Problem:
             else:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
+        line_lb = None
+        if self.line_terms:  # prismatic joints' offsets, first order (pipeline.optimizer.rails)
+            line_lb = line_box_bounds(self, lo, hi, cpos, cok, a_c, iv)
+            per_link += line_lb
+            pb = self.lk.place(cpos, cq[:, 0], np.zeros((B, 2)))
+            value_c += line_values(self, pb, cq[:, 0])[0]
         lb1 = self._combine(per_link)
         extra = None if self.uniform else (s_lo, s_hi)
         lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                 centres=(cq, cok, cpos, a_c)))
+                                                 centres=(cq, cok, cpos, a_c), link_lb=line_lb))
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -381,8 +393,8 @@ class Problem:
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         return lb1, bad, good, ubx
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, link_lb=None):
         """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
         from .second_order import second_order
 
-        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres)
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, link_lb)

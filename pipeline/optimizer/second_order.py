@@ -9,7 +9,7 @@ from .bounds import TWO_PI, witness_terms
 
 __all__ = ["second_order"]
 
-def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
+def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, link_lb=None):
     """Mean-value (second-order) lower bound of the objective over boxes.
 
     Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
@@ -27,7 +27,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
 
     Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
     over the box (rho * ds per joint) is subtracted. Only for boxes where every configuration closes
-    (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget.
+    (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget. ``link_lb``
+    (B, n_links): lower bounds of further terms of the links' variabilities (prismatic joints' offsets),
+    added to the links' values as constants.
     """
     from ..kinematics import angle_jacobian_intervals
 
@@ -85,6 +87,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
         Ql[:, li] += 0.5 * p.wit.K * dmax ** 2
         Rl[li] += p.round
+    if link_lb is not None:
+        Fl += link_lb[idx]
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
 
