@@ -155,6 +155,10 @@ def summary_text(js: dict) -> str:
             lines.append(f"  {name:<12} variability {l['variability']:.6f} mm over {len(l['pairs'])} pairs")
         else:
             lines.append(f"  {name:<12} L {l['nominal']:.3f}  D_min {l['d_min']:.6f}  D_max {l['d_max']:.6f}  variability {l['variability']:.6f} mm")
+    for name, pr in js.get("prismatic", {}).items():
+        offs = ", ".join(f"{j} {o['variability']:.6f}" for j, o in pr["offsets"].items())
+        lines.append(f"  prismatic {name} on {pr['rail']}: offsets from the rail {offs} (sum {pr['variability']:.6f} mm, "
+                     f"in {pr['rail']}'s variability)")
     for name, c in js["constraints"].items():
         lines.append(f"  constraint {name:<18} {c['value']:.4f} {c['sense']} {c['limit']:.4f}  {'ok' if c['satisfied'] else 'VIOLATED'}")
     for k, opt in enumerate(js.get("optimal_orientations", [])):

@@ -302,11 +302,24 @@ def test_offset_range_closed_form_for_a_slider_on_an_axis_parallel_rail():
 
 
 # ------------------------------------------------------------------------------------------ optimizer
-def test_slider_crank_certified_optimum_against_dense_grid():
-    m = load_spec(SPEC)
-    res = optimize(m, time_limit=60)
+@pytest.mark.parametrize("name", ["slider_crank", "quick_return"])
+def test_certified_optimum_against_dense_grid(name):
+    """Certified; never worse than a dense grid's best feasible pose, and no grid pose beats the lower
+    bound; the objective is the sum of the links' variabilities, the rails' offsets included."""
+    res = optimize(load_spec(SPEC.with_name(f"{name}.yaml")), time_limit=60)
     assert res.certified and res.gap <= 1e-6
-    assert res.seconds < 10  # about 1 s here: a lax bound for a shared machine
+    assert res.seconds < 20  # about 1 s (slider-crank) and 3 s (quick-return) here: lax on a shared machine
+    js = res.to_json()
+    assert js["objective"]["value"] == pytest.approx(sum(v["variability"] for v in js["links"].values()), rel=1e-9)
+    rail = next(iter(js["prismatic"].values()))["rail"]
+    pairs = sum(p["variability"] for p in js["links"][rail]["pairs"])
+    assert js["links"][rail]["rail_variability"] == pytest.approx(js["links"][rail]["variability"] - pairs)
+    g = grid_best(res.problem, 300)
+    assert res.lower_bound <= g and res.value <= g * (1 + 1e-6)
+
+
+def test_slider_crank_pose_json():
+    res = optimize(load_spec(SPEC), time_limit=60)
     js = res.to_json()
     pr = js["prismatic"]["C"]
     assert set(pr["offsets"]) == {"A", "C"} and pr["rail"] == "ground" and pr["block"] == "slider"
@@ -317,8 +330,6 @@ def test_slider_crank_certified_optimum_against_dense_grid():
     # the pose closes: the slider's joint on the rail at the coupler's length from B
     p = {k: np.array(v) for k, v in res.positions.items()}
     assert abs(np.linalg.norm(p["C"] - p["B"]) - L) < 1e-9 and abs(np.linalg.norm(p["B"] - p["A"]) - R) < 1e-9
-    g = grid_best(res.problem, 300)
-    assert res.lower_bound <= g and res.value <= g * (1 + 1e-6)
 
 
 def test_prismatic_variability_is_positive_and_matches_offset_range():
@@ -350,3 +361,32 @@ def test_cli_optimize_works_and_build_refuses(tmp_path):
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "joints.C.type" in lines[0] and "not built yet" in lines[0]
     assert not out.exists()
+
+
+def rail_on_crank():
+    """RRP on a moving rail: the crank O-T carries the rail; the slider block at C on it is held at 25 mm
+    from the ground pivot Q by the link Q-C."""
+    links = {"ground": {"O": (0.0, 0.0), "Q": (30.0, 0.0)}, "crank": {"O": (0.0, 0.0), "T": (60.0, 0.0)},
+             "link": {"Q": (0.0, 0.0), "C": (25.0, 0.0)}, "slider": {"C": (0.0, 0.0)}}
+    pj = Prismatic(joint="C", rail="crank", block="slider", axis=((0.0, 3.0), (60.0, 3.0)), stroke=(2.0, 58.0))
+    return Linkage(links, "ground", prismatic={"C": pj}, prefer_inputs=["crank"])
+
+
+def test_rrp_on_a_moving_rail_against_closed_form_and_sampling():
+    lk = rail_on_crank()
+    assert lk.mobility == 1 and [d.kind for d in lk.dyads] == ["rrp"]
+    th = np.linspace(-np.pi, np.pi, 721)
+    for br in (1, -1):
+        sol = lk.solve(th, [br])
+        # closed form in the crank's frame: Q at (30 cos t, -30 sin t), the rail y = 3
+        qx, qy = 30 * np.cos(th), -30 * np.sin(th)
+        with np.errstate(invalid="ignore"):
+            s = qx + br * np.sqrt(25.0 ** 2 - (3.0 - qy) ** 2)
+        want = np.isfinite(s) & (s >= 2.0) & (s <= 58.0)
+        assert np.array_equal(sol.ok, want)
+        assert np.max(np.abs(sol.slide[want, 0] - s[want])) < 1e-9
+        C = sol.pos[want, lk.jidx["C"]]
+        local = np.stack([np.cos(th[want]) * C[:, 0] + np.sin(th[want]) * C[:, 1],
+                          -np.sin(th[want]) * C[:, 0] + np.cos(th[want]) * C[:, 1]], -1)
+        assert np.allclose(local[:, 1], 3.0) and np.allclose(local[:, 0], s[want])
+        _check_enclosures(lk, br, np.random.default_rng(7 + br), n=100, jac=False)

@@ -36,6 +36,13 @@ def evaluate_pose(problem: Problem, positions: dict, psi: float | None = None) -
                                "d_max": float(dmax[0]), "variability": float(dmax[0] - dmin[0])}
                               for p, (dmin, dmax, err) in ps]
             entry["variability"] = float(per_link[0, li])
+        if any(t.li == li for t in P.line_terms):  # a rail: its offsets count (see "prismatic")
+            if "pairs" not in entry:
+                keys = ("nominal", "d_min", "d_max", "variability")
+                entry["pairs"] = [{"joints": [ps[0][0].i, ps[0][0].j], **{k: entry.pop(k) for k in keys}}]
+                entry.pop("error_bound")
+            entry["variability"] = float(per_link[0, li])
+            entry["rail_variability"] = float(per_link[0, li]) - sum(x["variability"] for x in entry["pairs"])
         links[name] = entry
     ang = P.lk.link_angles(pos)
     ev = P.cons.evaluate(pos, ang, P.uniform)
