@@ -191,7 +191,47 @@ def _sixbar(rng, kind, objective=None):
     return raw
 
 
-FAMILIES = ("fourbar", "fourbar_field", "watt", "stephenson")
+def _slider_crank(rng, objective=None):
+    """A random offset slider-crank (issue 13): crank, coupler, rail offset and stroke (the full travel or
+    part of it), box, turned-box or polygon regions (the rail's offset model needs polygonal ones), and
+    sometimes a second joint D on the ground (a rail link of two joints)."""
+    while True:
+        r = float(rng.uniform(10, 30))
+        e = float(rng.uniform(-10, 10))
+        l = float(rng.uniform(r + abs(e) + 5, 80))
+        try:
+            tol = _region(rng)
+            if next(iter(tol)) in ("box", "polygon"):
+                break
+        except ValueError:
+            continue
+    th = np.linspace(0, 2 * np.pi, 2001)
+    x = r * np.cos(th) + np.sqrt(l * l - (r * np.sin(th) - e) ** 2)
+    x0 = float(x.min()) - 10.0
+    full = rng.random() < 0.6
+    lo, hi = (float(x.min()) - 2, float(x.max()) + 2) if full else (float(np.quantile(x, 0.2)), float(np.quantile(x, 0.9)))
+    length = float(x.max()) + 10.0 - x0
+    stroke = [round(lo - x0, 3), round(hi - x0, 3)]
+    ground = {"joints": ["A"]}
+    axis = [[round(x0, 3), round(e, 3)], [round(x0 + length, 3), round(e, 3)]]
+    joints = {"A": {}, "B": {}}
+    if rng.random() < 0.3:  # a second ground joint, 25 mm from A, across the rail
+        ground = {"joints": ["A", "D"], "shape": {"A": [0, 0], "D": [0, -25.0 if e > 0 else 25.0]}}
+        joints["D"] = {}
+    joints["C"] = {"type": "prismatic", "rail": "ground", "block": "slider", "axis": axis, "stroke": stroke}
+    obj = objective or ["sum", "max", "weighted"][rng.integers(0, 3)]
+    o = {"kind": obj}
+    if obj == "weighted":
+        o["weights"] = {n: round(float(rng.uniform(0.2, 3)), 3) for n in ["ground", "crank", "coupler"]}
+    return {"name": "r", "units": "mm", "process": {"bed": [200, 200], "tolerance": tol}, "joints": joints,
+            "links": {"ground": ground, "crank": {"joints": ["A", "B"], "length": round(r, 3)},
+                      "coupler": {"joints": ["B", "C"], "length": round(l, 3)}, "slider": {"joints": ["C"]}},
+            "constraints": {"min_link_angle_deg": round(float(rng.uniform(0, 30)), 2), "bed_margin": 5,
+                            "min_joint_spacing": 8},
+            "objective": o}
+
+
+FAMILIES = ("fourbar", "fourbar_field", "watt", "stephenson", "slider_crank")
 """Random spec families of ``make bench`` (and of tests/test_random_specs.py)."""
 
 
@@ -205,6 +245,8 @@ def random_spec(family: str, seed: int) -> dict:
         return _fourbar(rng, ("linear", "radial", "grid")[seed % 3])
     if family in ("watt", "stephenson"):
         return _sixbar(rng, family)
+    if family == "slider_crank":
+        return _slider_crank(rng)
     raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
 
 
@@ -393,7 +435,8 @@ def main(argv=None) -> int:
     from .spec import load_spec
 
     cases = [("fourbar", "fourbar"), ("fourbar_field", "fourbar_field"), ("watt", "watt"),
-             ("stephenson", "stephenson"), ("fivebar", "fivebar")]
+             ("stephenson", "stephenson"), ("fivebar", "fivebar"), ("slider_crank", "../tests/data/slider_crank"),
+             ("quick_return", "../tests/data/quick_return")]
     for label, model in cases:
         path = ROOT / "models" / f"{model}.yaml"
         if not path.exists():
