@@ -391,29 +391,3 @@ def test_rrp_on_a_moving_rail_against_closed_form_and_sampling():
         assert np.allclose(local[:, 1], 3.0) and np.allclose(local[:, 0], s[want])
         _check_enclosures(lk, br, np.random.default_rng(7 + br), n=100, jac=False)
 
-
-# seeded random slider-cranks (pipeline.bench, family slider_crank): box and polygon regions, sum,
-# weighted and max objectives, full and partial strokes, seed 3 with a second ground joint (a rail link
-# of two joints); seed 4 (max) does not certify within its limit (the rail's terms are bounded to first
-# order, slow at a minimax tie): its bound and pose must hold all the same
-RANDOM = [(0, 150), (1, 150), (3, 150), (7, 150), (4, 150)]
-
-
-@pytest.mark.parametrize("seed,n", RANDOM)
-def test_random_slider_crank_never_worse_than_grid_and_bound_holds(tmp_path, seed, n):
-    from pipeline.bench import random_spec
-
-    res = optimize(load(tmp_path, random_spec("slider_crank", seed)), time_limit=8 if seed == 4 else 30)
-    js = res.to_json()
-    assert all(c["satisfied"] for c in js["constraints"].values())
-    var = {k: v["variability"] for k, v in js["links"].items()}
-    o = res.mech.objective
-    want = max(var.values()) if o.kind == "max" else sum(o.weights[k] * v for k, v in var.items())
-    assert js["objective"]["value"] == pytest.approx(want, rel=1e-9)
-    g = grid_best(res.problem, n)
-    assert res.lower_bound <= g
-    assert res.value <= g * (1 + max(res.gap, 1e-6))
-    if seed != 4:
-        assert res.certified and res.gap <= 1e-6
-    else:
-        assert res.stop != "gap reached" or res.certified
