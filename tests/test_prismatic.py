@@ -228,12 +228,15 @@ def _check_enclosures(lk, br, rng, n=150, jac=True):
             assert np.all(a >= iv.ang_lo[0, link] - 1e-9) and np.all(a <= iv.ang_hi[0, link] + 1e-9)
         st = s.slide[ok, 0]
         assert np.all(st >= iv.slide_lo[0, 0] - 1e-9) and np.all(st <= iv.slide_hi[0, 0] + 1e-9)
-        jlo, jhi, valid = angle_jacobian_intervals(lk, iv.ang_lo, iv.ang_hi)
+        jlo, jhi, valid, (rlo, rhi) = angle_jacobian_intervals(lk, iv.ang_lo, iv.ang_hi, slide_rates=True)
         assert valid[0] == jac or not valid[0]
         if valid[0] and ok.all():
             h = 1e-7
-            rate = (lk.solve(th + h, [br]).ang - s.ang) / h
+            s2 = lk.solve(th + h, [br])
+            rate = (s2.ang - s.ang) / h
             assert np.all(rate >= jlo[0, :, 0] - 1e-4) and np.all(rate <= jhi[0, :, 0] + 1e-4)
+            srate = (s2.slide[:, 0] - s.slide[:, 0]) / h
+            assert np.all(srate >= rlo[0, 0, 0] - 1e-4) and np.all(srate <= rhi[0, 0, 0] + 1e-4)
 
 
 @pytest.mark.parametrize("br", [1, -1])
@@ -257,6 +260,17 @@ def _in_polygon(rng, V, n):
     k = rng.integers(0, len(V), n)
     edge = V[k] + t[:, None] * (np.roll(V, -1, 0)[k] - V[k])
     return np.concatenate([w @ V, edge, V])
+
+
+def _in_region(P, B, tol=1e-9):
+    """Points P (K, 2) inside the polygon with boundary vertices B (ray casting), or within tol of it."""
+    a, b = B, np.roll(B, -1, 0)
+    x, y = P[:, None, 0], P[:, None, 1]
+    crosses = ((a[:, 1] > y) != (b[:, 1] > y)) & (x < a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1] + 1e-300))
+    ab = b - a
+    t = np.clip(np.einsum("kej,ej->ke", P[:, None] - a, ab) / np.einsum("ej,ej->e", ab, ab), 0, 1)
+    dist = np.linalg.norm(a + t[..., None] * ab - P[:, None], axis=-1).min(1)
+    return (crosses.sum(1) % 2 == 1) | (dist <= tol)
 
 
 def _box(rng):
@@ -286,6 +300,41 @@ def test_offset_range_is_exact_against_dense_sampling(where):
         v = _h((J + SJ)[:, None, None], (E0 + S0)[None, :, None], (E1 + S1)[None, None, :])
         assert v.max() <= hi[0] + 1e-9 and v.min() >= lo[0] - 1e-9
         assert hi[0] - v.max() < 1e-5 and v.min() - lo[0] < 1e-5
+
+
+@pytest.mark.parametrize("where", ["off", "on", "end", "above-end"])
+def test_offset_witnesses_realise_the_extremes_inside_the_regions(where):
+    """The second-order bound's witnesses: placements in the regions (a turned, non-convex polygon for the
+    end regions) whose offsets are exactly h_max and h_min; the gradients of h against finite differences."""
+    from pipeline.lines import _h, boundary_vertices, offset_gradients, offset_witnesses, polygon_vertices
+    from pipeline.regions import make_region
+
+    rng = np.random.default_rng(11)
+    K = 300
+    RJ = make_region({"box": {"hx": 0.12, "hy": 0.04, "angle_deg": 30}})
+    RE = make_region({"polygon": [[0.1, 0], [0.02, 0.02], [0, 0.1], [-0.1, 0.05], [-0.05, -0.08], [0.04, -0.03]]})
+    VJ, VE, BE = polygon_vertices(RJ), polygon_vertices(RE), boundary_vertices(RE)
+    E0 = rng.uniform(-50, 50, (K, 2))
+    a = rng.uniform(0, 2 * np.pi, K)
+    d = rng.uniform(10, 80, (K, 1)) * np.stack([np.cos(a), np.sin(a)], -1)
+    E1 = E0 + d
+    nrm = np.stack([-d[:, 1], d[:, 0]], -1) / np.linalg.norm(d, axis=1)[:, None]
+    J = {"off": E0 + rng.uniform(-30, 30, (K, 2)), "on": E0 + rng.uniform(0, 1, (K, 1)) * d,
+         "end": E1 + rng.uniform(-0.2, 0.2, (K, 2)), "above-end": E0 + rng.uniform(-20, 20, (K, 1)) * nrm}[where]
+    lo, hi = offset_range(J, E0, E1, VJ, VE, VE)
+    wmax, wmin = offset_witnesses(J, E0, E1, VJ, VE, VE, BE, BE)
+    assert np.allclose(_h(wmax), hi, atol=1e-9) and np.allclose(_h(wmin), lo, atol=1e-9)
+    for W in (wmax, wmin):
+        for k, (X, B) in enumerate(((J, VJ), (E0, BE), (E1, BE))):
+            assert np.all(_in_region(W[:, k] - X, B))
+    h, g = offset_gradients(wmax)
+    num = np.zeros_like(g)
+    for k in range(3):
+        for c in range(2):
+            P = wmax.copy()
+            P[:, k, c] += 1e-6
+            num[:, k, c] = (_h(P) - h) / 1e-6
+    assert np.allclose(num, g, atol=1e-4)
 
 
 def test_offset_range_closed_form_for_a_slider_on_an_axis_parallel_rail():

@@ -35,8 +35,8 @@ def closure_error(res):
 # Lagrangian term of the bound), seed 4 is weighted
 CASES = [("fourbar", 1, 400), ("fourbar", 3, 400), ("fourbar", 4, 400), ("fourbar_field", 0, 14),
          ("fourbar_field", 1, 14), ("fourbar_field", 2, 14), ("watt", 0, 150), ("stephenson", 1, 150),
-         # slider-cranks (issue 13): box and polygon regions, sum and weighted, seed 3 with a two-joint rail;
-         # seed 4 (max) does not certify in time (the rail's terms are bounded to first order)
+         # slider-cranks (issue 13): box and polygon regions, sum and weighted, seed 3 with a two-joint rail,
+         # seed 4 a max objective whose largest link is the rail alone (its offsets' bound decides)
          ("slider_crank", 0, 150), ("slider_crank", 1, 150), ("slider_crank", 3, 150), ("slider_crank", 7, 150),
          ("slider_crank", 4, 150)]
 

@@ -196,7 +196,7 @@ def _imul(alo, ahi, blo, bhi):
     return p.min(0), p.max(0)
 
 
-def angle_jacobian_intervals(lk, ang_lo, ang_hi):
+def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False):
     """Conservative enclosure of d(link frame angle)/d(theta) over boxes.
 
     ``ang_lo/ang_hi`` (K, n_links): link frame-angle intervals over the boxes (from
@@ -207,7 +207,9 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
     pivot; a rigid step adds ``omega * R(phi + pi/2) v`` to a placed joint's velocity; a dyad with
     a = C - P, b = C - Q solves ``v_P + omega_A a_perp = v_Q + omega_B b_perp``:
     ``omega_A = (dv . b) / cross(a, b)``, ``omega_B = (dv . a) / cross(a, b)``, dv = v_Q - v_P,
-    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``.
+    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``. With ``slide_rates``, also ``(slo, shi)``
+    (K, n_dyads, m): d(station)/d(theta) of the slide dyads, u . v_C on a rail fixed to the ground (0 for
+    revolute dyads; a moving rail's boxes are not ``valid``).
     """
     ang_lo = np.asarray(ang_lo, float)
     ang_hi = np.asarray(ang_hi, float)
@@ -274,5 +276,15 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
                 py = _imul(olo, ohi, *e((r * cg[0], r * cg[1])))
                 vlo[:, jt, 0], vhi[:, jt, 0] = vlo[:, jb, 0] + px[0], vhi[:, jb, 0] + px[1]
                 vlo[:, jt, 1], vhi[:, jt, 1] = vlo[:, jb, 1] + py[0], vhi[:, jb, 1] + py[1]
-    return wlo, whi, valid
+    if not slide_rates:
+        return wlo, whi, valid
+    slo = np.zeros((K, lk.n_dyads, m))
+    shi = np.zeros((K, lk.n_dyads, m))
+    for c in lk.topology.compiled:
+        if c[0] == "rrp" and c[7] == gi:
+            u, jc = c[11], c[3]
+            for k, (lo_, hi_) in enumerate(((vlo[:, jc, 0], vhi[:, jc, 0]), (vlo[:, jc, 1], vhi[:, jc, 1]))):
+                slo[:, c[1]] += np.where(u[k] >= 0, u[k] * lo_, u[k] * hi_)
+                shi[:, c[1]] += np.where(u[k] >= 0, u[k] * hi_, u[k] * lo_)
+    return wlo, whi, valid, (slo, shi)
 

@@ -372,16 +372,16 @@ class Problem:
             else:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
-        line_lb = None
+        slides = None
         if self.line_terms:  # prismatic joints' offsets, first order (pipeline.optimizer.rails)
-            line_lb = line_box_bounds(self, lo, hi, cpos, cok, a_c, iv)
-            per_link += line_lb
+            slides = (iv.slide_lo, iv.slide_hi)
+            per_link += line_box_bounds(self, lo, hi, cpos, cok, a_c, iv)
             pb = self.lk.place(cpos, cq[:, 0], np.zeros((B, 2)))
             value_c += line_values(self, pb, cq[:, 0])[0]
         lb1 = self._combine(per_link)
         extra = None if self.uniform else (s_lo, s_hi)
         lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                 centres=(cq, cok, cpos, a_c), link_lb=line_lb))
+                                                 centres=(cq, cok, cpos, a_c), slides=slides))
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -393,8 +393,8 @@ class Problem:
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         return lb1, bad, good, ubx
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, link_lb=None):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None):
         """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
         from .second_order import second_order
 
-        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, link_lb)
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides)

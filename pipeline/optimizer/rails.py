@@ -10,7 +10,8 @@ the rail link's joints is in them too (two joints' offsets fix it), and is repor
 
 The terms belong to the rail link's variability. Over a box of pose variables each term is bounded
 to first order: it depends only on the rail's angle on the bed and, for C, on its station s along the
-axis, with certified Lipschitz constants (:class:`LineTerm`)."""
+axis, with certified Lipschitz constants (:class:`LineTerm`), and to second order in the rail's angle
+like the pairs (:func:`line_witness_terms`)."""
 from __future__ import annotations
 
 import math
@@ -19,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SpecError
-from ..lines import direction_range, offset_range, polygon_vertices
+from ..lines import boundary_vertices, direction_range, offset_gradients, offset_range, offset_witnesses, polygon_vertices
 from .bounds import EPS, ROUND_FACTOR, TWO_PI
 
-__all__ = ["LineTerm", "line_terms", "line_values", "line_box_bounds", "prismatic_json"]
+__all__ = ["LineTerm", "line_terms", "line_values", "line_box_bounds", "line_witness_terms", "prismatic_json"]
 
 
 @dataclass
@@ -35,7 +36,12 @@ class LineTerm:
     2 (rho_J + rho_E (G0 + G1)) with G0 = (|J - E1| + rho_J + rho_E) / (L - 2 rho_E) (and G1 likewise):
     the regions turn by the angle relative to the link, moving each placed point by at most rho times it,
     and h is 1-Lipschitz in J' and G-Lipschitz in E0', E1'. ``lip_s``: in the station, 2 * 2 rho_E / L
-    (the placed line's direction is within asin(2 rho_E / L) of the axis)."""
+    (the placed line's direction is within asin(2 rho_E / L) of the axis). ``K``: a bound of the second
+    derivative in the rail's angle of a witness difference h(X + m) - h(X + m') (fixed placements m, m'):
+    2 [(rho_J + rho_E) + 2 rho_E R / Lm + 4 rho_E (rho_J + rho_E) / Lm + 12 rho_E^2 R / Lm^2], with
+    Lm = L - 2 rho_E and R = |J - E0| + rho_J + rho_E: the points turn on circles of radius rho relative
+    to the link; |dh/dr| = 1, |dh/dd| <= |r| / |d| (r = J' - E0', d = E1' - E0'), |d2h/dr dd| <= 1 / |d|,
+    |d2h/dd2| <= 3 |r| / |d|^2 (the unit vector's second derivative), d2h/dr2 = 0."""
 
     pj: object
     joint: str
@@ -52,6 +58,8 @@ class LineTerm:
     lip: float
     lip_s: float
     round: float
+    K: float = 0.0
+    BE: np.ndarray | None = None  # the end regions' boundary vertices (a crossing line's point)
 
 
 def line_terms(P) -> list:
@@ -82,10 +90,13 @@ def line_terms(P) -> list:
                 far0, far1 = float(np.hypot(*(q - a0))), float(np.hypot(*(q - a1)))
             G0 = (far1 + rhoJ + rhoE) / (L - 2 * rhoE)
             G1 = (far0 + rhoJ + rhoE) / (L - 2 * rhoE)
+            Lm, Rr = L - 2 * rhoE, far0 + rhoJ + rhoE
+            K = 2.0 * ((rhoJ + rhoE) + 2 * rhoE * Rr / Lm + 4 * rhoE * (rhoJ + rhoE) / Lm + 12 * rhoE ** 2 * Rr / Lm ** 2)
             out.append(LineTerm(pj, j, P.jindex[j], li, j == name, dy, P.jindex[js[0]],
                                 np.asarray(shp[js[0]], float), a0, a1, polygon_vertices(mech.regions[j]), VE,
                                 2.0 * (rhoJ + rhoE * (G0 + G1)), 4.0 * rhoE / L,
-                                ROUND_FACTOR * EPS * (L + far0 + far1 + rhoJ + 2 * rhoE + max(P.bed))))
+                                ROUND_FACTOR * EPS * (L + far0 + far1 + rhoJ + 2 * rhoE + max(P.bed)),
+                                K, boundary_vertices(mech.regions[name])))
     return out
 
 
@@ -151,6 +162,55 @@ def line_box_bounds(P, lo, hi, cpos, cok, a_c, iv):
         lb = np.where(cok & (h < math.pi), np.maximum(lb, 0.0), 0.0)
         out[:, t.li] += lb
     return out
+
+
+def line_witness_terms(P, c, pos, a_c, ang_lo, ang_hi, lo, hi, slides, rates, Fl, Sl, Ql, Rl, Xl):
+    """Add the rail offsets to :func:`.second_order.second_order`'s per-link values, slopes, curvature
+    terms and rounding budgets (in place), as the pairs do: at each box centre (``c``, ground-frame
+    positions ``pos``, link angles ``a_c``) the placements realising h_max and h_min
+    (:func:`pipeline.lines.offset_witnesses`) give w = h(X + m_max) - h(X + m_min) <= the term's
+    variability everywhere, equal at the centre; its slope in the rail's angle is the gradient of h
+    against the nominal points' rotation, |w''| <= ``K``. The slider's station s moves J along the axis,
+    and w is affine in it: w(a, s) = w(a, s_c) + k(a) (s - s_c), k(a) = (n'_max - n'_min) . u, whose
+    change with the rail's angle a is at most 4 rho_E / Lm per radian. So w >= [the rail-angle terms] +
+    k_c (s - s_c) - (4 rho_E / Lm) |a - a_c| |s - s_c|, and s - s_c is k_c times the station's rate
+    enclosure ``rates`` (mean value theorem) times the inputs' steps: added to ``Xl`` (slope intervals
+    per link and input). Without rates (no inputs) it is bounded by ``lip_s`` |s - s_c|."""
+    n = len(c)
+    pb = P.lk.place(pos, c[:, 0], np.zeros((n, 2)))
+    for t in P.line_terms:
+        rl = P.lk.lidx[P.links[t.li]]
+        E0, E1 = _ends(t, pb, c[:, 0] + a_c[:, rl])
+        J = pb[:, t.jj]
+        wmax, wmin = offset_witnesses(J, E0, E1, t.VJ, t.VE, t.VE, t.BE, t.BE)
+        hx, gx = offset_gradients(wmax)
+        hn, gn = offset_gradients(wmin)
+        X = np.stack([J, E0, E1], 1)
+        perp = np.stack([-X[..., 1], X[..., 0]], -1)
+        slope = np.einsum("kpj,kpj->k", gx - gn, perp)
+        val = hx - hn
+        mid = 0.5 * (ang_lo[:, rl] + ang_hi[:, rl])
+        ac = a_c[:, rl] + TWO_PI * np.round((mid - a_c[:, rl]) / TWO_PI)
+        dmax = np.maximum(ang_hi[:, rl] - ac, ac - ang_lo[:, rl]) + 0.5 * (hi[:, 0] - lo[:, 0])
+        if t.slider:
+            d = J - E0
+            s_c = np.hypot(d[:, 0], d[:, 1])
+            ds = np.maximum(slides[1][:, t.dyad] - s_c, s_c - slides[0][:, t.dyad])
+            ds = np.where(np.isfinite(ds), np.maximum(ds, 0.0), np.inf)
+            if rates is None:
+                val = val - t.lip_s * ds
+            else:
+                U = (E1 - E0) / np.hypot(*(E1 - E0).T)[:, None]
+                kc = np.einsum("kj,kj->k", gx[:, 0] - gn[:, 0], U)
+                val = val - t.lip_s * dmax * ds
+                r_lo, r_hi = rates[0][:, t.dyad], rates[1][:, t.dyad]
+                kk = kc[:, None]
+                Xl[0][:, t.li] += np.where(kk >= 0, kk * r_lo, kk * r_hi)
+                Xl[1][:, t.li] += np.where(kk >= 0, kk * r_hi, kk * r_lo)
+        Fl[:, t.li] += val
+        Sl[:, t.li] += slope
+        Ql[:, t.li] += 0.5 * t.K * dmax ** 2
+        Rl[t.li] += t.round
 
 
 def prismatic_json(P, positions, psi) -> dict:

@@ -9,7 +9,7 @@ from .bounds import TWO_PI, witness_terms
 
 __all__ = ["second_order"]
 
-def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, link_lb=None):
+def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None):
     """Mean-value (second-order) lower bound of the objective over boxes.
 
     Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
@@ -27,9 +27,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
 
     Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
     over the box (rho * ds per joint) is subtracted. Only for boxes where every configuration closes
-    (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget. ``link_lb``
-    (B, n_links): lower bounds of further terms of the links' variabilities (prismatic joints' offsets),
-    added to the links' values as constants.
+    (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget. Prismatic joints'
+    rail offsets enter their rail link like pairs, with their own witnesses
+    (:func:`.rails.line_witness_terms`; ``slides``: the slide dyads' station intervals (B, n_dyads) x 2).
     """
     from ..kinematics import angle_jacobian_intervals
 
@@ -68,8 +68,12 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
         for p in P.pairs:
             Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
+    rates = None
     if P.m:
-        wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo, ang_hi)
+        if P.line_terms:
+            wlo, whi, valid, rates = angle_jacobian_intervals(P.lk, ang_lo, ang_hi, slide_rates=True)
+        else:
+            wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo, ang_hi)
         ok &= valid
     for p in P.pairs:
         li = p.link_index
@@ -87,8 +91,13 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
         Ql[:, li] += 0.5 * p.wit.K * dmax ** 2
         Rl[li] += p.round
-    if link_lb is not None:
-        Fl += link_lb[idx]
+    Xl = None  # per link and input: extra slope intervals (the sliders' stations, not a link angle)
+    if P.line_terms:
+        from .rails import line_witness_terms
+
+        Xl = (np.zeros((n, nl, P.m)), np.zeros((n, nl, P.m)))
+        line_witness_terms(P, c, pos, a_c, ang_lo, ang_hi, lo, hi, (slides[0][idx], slides[1][idx]),
+                           rates, Fl, Sl, Ql, Rl, Xl)
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
 
@@ -102,6 +111,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         if P.m:
             glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
             ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
+            if Xl is not None:  # W >= 0
+                glo = glo + np.einsum("bl,blk->bk", W, Xl[0])
+                ghi = ghi + np.einsum("bl,blk->bk", W, Xl[1])
             lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
         val = ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
         return val if lam is None else val - lam * g_c
