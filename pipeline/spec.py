@@ -523,6 +523,31 @@ class _Builder:
                               f"{nominal:.6g} (tolerance {POSE_RTOL:g} relative)")
         return pose
 
+    def pose_on_rail(self, pose: dict, pj: Prismatic, links: dict[str, LinkSpec]) -> None:
+        """A drawn pose puts a prismatic joint on its rail's line (within POSE_RTOL of the rail's length)
+        and within its stroke; a one-joint rail cannot be placed from the drawing and is refused."""
+        js = links[pj.rail].joints
+        if len(js) < 2:
+            self.fail("pose", f"{pj.joint} slides on {pj.rail}, which has one joint: a drawn pose does not "
+                      f"place its rail (give {pj.rail} a second joint, or leave pose out)")
+        sh = links[pj.rail].shape
+        p0, p1 = np.asarray(sh[js[0]]), np.asarray(sh[js[1]])
+        q0, q1 = np.asarray(pose[js[0]]), np.asarray(pose[js[1]])
+        ang = math.atan2(*(q1 - q0)[::-1]) - math.atan2(*(p1 - p0)[::-1])
+        rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+        a0, a1 = (q0 + rot @ (np.asarray(a) - p0) for a in pj.axis)
+        u = (a1 - a0) / pj.length
+        v = np.asarray(pose[pj.joint]) - a0
+        off, s_ = float(u[0] * v[1] - u[1] * v[0]), float(u @ v)
+        tol = POSE_RTOL * pj.length
+        if abs(off) > tol:
+            self.fail(f"pose.{pj.joint}", f"{off:.6g} mm off the rail of {pj.rail} (tolerance {POSE_RTOL:g} "
+                      "relative to the rail's length)")
+        lo, hi = pj.stroke
+        if not lo - tol <= s_ <= hi + tol:
+            self.fail(f"pose.{pj.joint}", f"at {s_:.6g} mm along the rail, outside its stroke "
+                      f"[{_num(lo)}, {_num(hi)}]")
+
     def fabrication(self, links: dict[str, LinkSpec]) -> FabricationSpec:
         fab = self.spec.fabrication
         if isinstance(fab.layers, dict):
@@ -598,6 +623,9 @@ class _Builder:
         branch = self.branch(joint_names)
         motion = self.motion(links, ground)
         pose = self.pose(joint_names, links)
+        if pose is not None:
+            for pj in prismatic.values():
+                self.pose_on_rail(pose, pj, links)
         fab = self.fabrication(links)
         fld = self.field(bed)
         self.bed_fits(bed, links)

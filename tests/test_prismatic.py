@@ -440,3 +440,24 @@ def test_rrp_on_a_moving_rail_against_closed_form_and_sampling():
         assert np.allclose(local[:, 1], 3.0) and np.allclose(local[:, 0], s[want])
         _check_enclosures(lk, br, np.random.default_rng(7 + br), n=100, jac=False)
 
+
+
+def test_drawn_pose_keeps_the_slider_on_its_rail(tmp_path):
+    d = spec_data()
+    d["joints"]["D"] = {}
+    d["links"]["ground"] = {"joints": ["A", "D"], "length": 30}  # the rail 5 mm above A -> D
+    del d["motion"]
+    B = (0.0, 20.0)
+    C = (float(np.sqrt(55 ** 2 - 15 ** 2)), 5.0)
+    ok = {"A": [0, 0], "D": [30, 0], "B": list(B), "C": list(C)}
+    assert load(tmp_path, {**d, "pose": ok}).drawn_pose["C"] == pytest.approx(C)
+    # turned by 90 degrees as drawn: still on the rail
+    turned = {k: [-y, x] for k, (x, y) in ok.items()}
+    load(tmp_path, {**d, "pose": turned})
+    off = {**ok, "C": [float(np.sqrt(55 ** 2 - 14.5 ** 2)), 5.5]}  # the coupler's length kept
+    assert error_of(tmp_path, {**d, "pose": off}).startswith("pose.C: 0.5 mm off the rail of ground")
+    d["joints"]["C"]["stroke"] = [60, 85]
+    assert error_of(tmp_path, {**d, "pose": ok}).startswith("pose.C: at 52.")
+    one = spec_data()
+    one["pose"] = {"A": [0, 0], "B": list(B), "C": list(C)}
+    assert error_of(tmp_path, one).startswith("pose: C slides on ground, which has one joint")
