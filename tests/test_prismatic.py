@@ -206,7 +206,9 @@ def test_rpr_quick_return_against_closed_form():
     assert not lk.solve(th, [-1]).ok.any()  # behind the pivot: off the stroke
 
 
-def _check_enclosures(lk, br, rng, n=150, jac=True):
+def _check_enclosures(lk, br, rng, n=150):
+    """Positions, angles, stations, and (where valid) link and station rates enclose dense samples."""
+    seen_valid = [False, False]  # a finite velocity enclosure; a small box that surely assembles
     for _ in range(n):
         lo = rng.uniform(-4, 4)
         w = rng.choice([1e-4, 1e-2, 0.3])
@@ -228,8 +230,10 @@ def _check_enclosures(lk, br, rng, n=150, jac=True):
             assert np.all(a >= iv.ang_lo[0, link] - 1e-9) and np.all(a <= iv.ang_hi[0, link] + 1e-9)
         st = s.slide[ok, 0]
         assert np.all(st >= iv.slide_lo[0, 0] - 1e-9) and np.all(st <= iv.slide_hi[0, 0] + 1e-9)
-        jlo, jhi, valid, (rlo, rhi) = angle_jacobian_intervals(lk, iv.ang_lo, iv.ang_hi, slide_rates=True)
-        assert valid[0] == jac or not valid[0]
+        jlo, jhi, valid, (rlo, rhi) = angle_jacobian_intervals(lk, iv.ang_lo, iv.ang_hi, slide_rates=True,
+                                                               slides=(iv.slide_lo, iv.slide_hi), branches=[br])
+        seen_valid[0] |= bool(valid[0])
+        seen_valid[1] |= bool(iv.status[0] == 1 and w <= 1e-2)
         if valid[0] and ok.all():
             h = 1e-7
             s2 = lk.solve(th + h, [br])
@@ -237,6 +241,7 @@ def _check_enclosures(lk, br, rng, n=150, jac=True):
             assert np.all(rate >= jlo[0, :, 0] - 1e-4) and np.all(rate <= jhi[0, :, 0] + 1e-4)
             srate = (s2.slide[:, 0] - s.slide[:, 0]) / h
             assert np.all(srate >= rlo[0, 0, 0] - 1e-4) and np.all(srate <= rhi[0, 0, 0] + 1e-4)
+    assert seen_valid[0] or not seen_valid[1]  # finite somewhere, when some small box assembles
 
 
 @pytest.mark.parametrize("br", [1, -1])
@@ -244,8 +249,8 @@ def test_rrp_interval_and_jacobian_enclosures_hold_against_sampling(br):
     _check_enclosures(Linkage.from_mechanism(load_spec(SPEC)), br, np.random.default_rng(br + 5))
 
 
-def test_rpr_interval_enclosures_hold_against_sampling():
-    _check_enclosures(quick_return(), 1, np.random.default_rng(3), jac=False)
+def test_rpr_interval_and_velocity_enclosures_hold_against_sampling():
+    _check_enclosures(quick_return(), 1, np.random.default_rng(3))
 
 
 # ------------------------------------------------------------------------------------------ the rail's offset
@@ -438,7 +443,7 @@ def test_rrp_on_a_moving_rail_against_closed_form_and_sampling():
         local = np.stack([np.cos(th[want]) * C[:, 0] + np.sin(th[want]) * C[:, 1],
                           -np.sin(th[want]) * C[:, 0] + np.cos(th[want]) * C[:, 1]], -1)
         assert np.allclose(local[:, 1], 3.0) and np.allclose(local[:, 0], s[want])
-        _check_enclosures(lk, br, np.random.default_rng(7 + br), n=100, jac=False)
+        _check_enclosures(lk, br, np.random.default_rng(7 + br), n=100)
 
 
 

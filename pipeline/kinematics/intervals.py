@@ -196,7 +196,7 @@ def _imul(alo, ahi, blo, bhi):
     return p.min(0), p.max(0)
 
 
-def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False):
+def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False, slides=None, branches=None):
     """Conservative enclosure of d(link frame angle)/d(theta) over boxes.
 
     ``ang_lo/ang_hi`` (K, n_links): link frame-angle intervals over the boxes (from
@@ -207,9 +207,10 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False):
     pivot; a rigid step adds ``omega * R(phi + pi/2) v`` to a placed joint's velocity; a dyad with
     a = C - P, b = C - Q solves ``v_P + omega_A a_perp = v_Q + omega_B b_perp``:
     ``omega_A = (dv . b) / cross(a, b)``, ``omega_B = (dv . a) / cross(a, b)``, dv = v_Q - v_P,
-    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``. With ``slide_rates``, also ``(slo, shi)``
-    (K, n_dyads, m): d(station)/d(theta) of the slide dyads, u . v_C on a rail fixed to the ground (0 for
-    revolute dyads; a moving rail's boxes are not ``valid``).
+    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``; slide dyads: :func:`.slides.slide_velocity`
+    (``slides``: their station intervals (lo, hi) (K, n_dyads) from :meth:`Linkage.intervals`, needed on
+    a moving rail and for RPR, whose boxes are otherwise not ``valid``; ``branches`` their signs). With
+    ``slide_rates``, also ``(slo, shi)`` (K, n_dyads, m): d(station)/d(theta) (0 for revolute dyads).
     """
     ang_lo = np.asarray(ang_lo, float)
     ang_hi = np.asarray(ang_hi, float)
@@ -221,10 +222,14 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False):
     wlo = np.zeros((K, NL, m))
     whi = np.zeros((K, NL, m))
     valid = np.ones(K, bool)
-    gi = lk.lidx[lk.ground]
+    slo = np.zeros((K, lk.n_dyads, m))
+    shi = np.zeros((K, lk.n_dyads, m))
+    br = lk.as_branches(branches)
     for c in lk.topology.compiled:
         if c[0] in ("rrp", "rpr"):
-            valid &= slide_velocity(c, ang_lo, ang_hi, vlo, vhi, wlo, whi, gi)
+            sl = (None, None) if slides is None else (slides[0][:, c[1]], slides[1][:, c[1]])
+            ok, (slo[:, c[1]], shi[:, c[1]]) = slide_velocity(c, br[c[1]], ang_lo, ang_hi, vlo, vhi, wlo, whi, *sl)
+            valid &= ok
         elif c[0] == "input":
             wlo[:, c[1], c[2]] = 1.0
             whi[:, c[1], c[2]] = 1.0
@@ -278,13 +283,5 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False):
                 vlo[:, jt, 1], vhi[:, jt, 1] = vlo[:, jb, 1] + py[0], vhi[:, jb, 1] + py[1]
     if not slide_rates:
         return wlo, whi, valid
-    slo = np.zeros((K, lk.n_dyads, m))
-    shi = np.zeros((K, lk.n_dyads, m))
-    for c in lk.topology.compiled:
-        if c[0] == "rrp" and c[7] == gi:
-            u, jc = c[11], c[3]
-            for k, (lo_, hi_) in enumerate(((vlo[:, jc, 0], vhi[:, jc, 0]), (vlo[:, jc, 1], vhi[:, jc, 1]))):
-                slo[:, c[1]] += np.where(u[k] >= 0, u[k] * lo_, u[k] * hi_)
-                shi[:, c[1]] += np.where(u[k] >= 0, u[k] * hi_, u[k] * lo_)
     return wlo, whi, valid, (slo, shi)
 

@@ -141,36 +141,83 @@ def rpr_intervals(c, sign, plo, phi_, alo, ahi, tol, pad, box_norm_range, box_an
     return _status(none, allc), np.maximum(slo, smin - eps), np.minimum(shi, smax + eps)
 
 
-def slide_velocity(c, ang_lo, ang_hi, vlo, vhi, wlo, whi, ground_index):
-    """Velocity enclosure of an RRP step on the ground's rail, in place; returns the (K,) mask of boxes
-    where it is finite (False for a moving rail and for RPR steps: no enclosure yet, the caller's
-    bounds then fall back to first order).
-
-    On a fixed axis of unit normal N the joint moves along the axis: N . v_C = 0 with
-    v_C = v_P + omega_A a (-sin g, cos g), g the angle of C - P, so omega_A = -(N . v_P) /
-    (a cos(g - angle(u))), finite away from the toggle (C - P perpendicular to the axis)."""
-    K = ang_lo.shape[0]
-    if c[0] != "rrp" or c[7] != ground_index:
-        return np.zeros(K, bool)
-    _, i, jp, jc, a, la, al_a, lr, jr, r_loc, a0, u, smin, smax, lb = c
-    au = math.atan2(u[1], u[0])
-    g = (ang_lo[:, la] + al_a, ang_hi[:, la] + al_a)
-    cg_lo, cg_hi = cos_range(g[0] - au, g[1] - au)
-    bad = (cg_lo <= 0) & (cg_hi >= 0)
-    den = (a * np.where(bad, 1.0, cg_lo), a * np.where(bad, 1.0, cg_hi))
-    inv = (1.0 / den[1], 1.0 / den[0])
+def _dot_dir(blo, bhi, vlo, vhi):
+    """Range of (cos b, sin b) . v for b in [blo, bhi] (K,) and v in the boxes (K, 2, m)."""
     e = lambda iv: (iv[0][:, None], iv[1][:, None])  # noqa: E731  (K,) -> (K, 1)
-    t1 = (-u[1] * np.where(-u[1] >= 0, vlo[:, jp, 0], vhi[:, jp, 0]),
-          -u[1] * np.where(-u[1] >= 0, vhi[:, jp, 0], vlo[:, jp, 0]))
-    t2 = (u[0] * np.where(u[0] >= 0, vlo[:, jp, 1], vhi[:, jp, 1]),
-          u[0] * np.where(u[0] >= 0, vhi[:, jp, 1], vlo[:, jp, 1]))
-    nv = (-(t1[1] + t2[1]), -(t1[0] + t2[0]))  # -(N . v_P)
-    oa = _imul(*nv, *e(inv))
-    wlo[:, la], whi[:, la] = oa
-    wlo[:, lb], whi[:, lb] = 0.0, 0.0
-    cs, sn = cos_range(*g), sin_range(*g)
-    px = _imul(*oa, *e((-a * sn[1], -a * sn[0])))
-    py = _imul(*oa, *e((a * cs[0], a * cs[1])))
-    vlo[:, jc, 0], vhi[:, jc, 0] = vlo[:, jp, 0] + px[0], vhi[:, jp, 0] + px[1]
-    vlo[:, jc, 1], vhi[:, jc, 1] = vlo[:, jp, 1] + py[0], vhi[:, jp, 1] + py[1]
-    return ~bad
+    x = _imul(*e(cos_range(blo, bhi)), vlo[:, 0], vhi[:, 0])
+    y = _imul(*e(sin_range(blo, bhi)), vlo[:, 1], vhi[:, 1])
+    return x[0] + y[0], x[1] + y[1]
+
+
+def _sub(alo, ahi, blo, bhi):
+    return alo - bhi, ahi - blo
+
+
+def slide_velocity(c, sign, ang_lo, ang_hi, vlo, vhi, wlo, whi, s_lo, s_hi):
+    """Velocity enclosure of a slide step, in place; returns (valid (K,), rate (lo, hi) (K, m)): where
+    ``valid`` the link rates and the station's rate ds/dtheta are enclosed (False near a toggle, or
+    without station intervals ``s_lo, s_hi`` (K,) on a moving rail or an RPR step).
+
+    With the rail's unit axis U and normal N (angles from the rail's interval), the joint C on link A
+    (angle g of C - P, length a) and the rail's reference joint R:
+    RRP: v_P + omega_A a perp(e_g) = v_R + omega_R perp(C - R) + s' U; along N:
+    omega_A = (N . (v_R - v_P) + omega_R (s + u . (a0 - r))) / (a cos(g - angle(U))) and
+    s' = U . (v_C - v_R) + omega_R n . (a0 - r) (n = u turned +90 deg, in the rail's frame).
+    RPR: k = sign (s + w . u) = sqrt(|C - Q|^2 - e^2) > 0, D = C - Q; omega_R = sign (N . v_D) / k and
+    s' = U . v_D + sign e (N . v_D) / k. The block turns with its rail."""
+    K = ang_lo.shape[0]
+    e = lambda iv: (iv[0][:, None], iv[1][:, None])  # noqa: E731  (K,) -> (K, 1)
+    if c[0] == "rrp":
+        _, i, jp, jc, a, la, al_a, lr, jr, r_loc, a0, u, smin, smax, lb = c
+    else:
+        _, i, jq, jc, lr, q_loc, a0, u, smin, smax, lb = c
+    au = math.atan2(u[1], u[0])
+    f = (ang_lo[:, lr] + au, ang_hi[:, lr] + au)  # the axis direction U
+    fixed = np.all(ang_lo[:, lr] == 0.0) and np.all(ang_hi[:, lr] == 0.0) and np.all(wlo[:, lr] == 0) \
+        and np.all(whi[:, lr] == 0)
+    if s_lo is None and not (c[0] == "rrp" and fixed):
+        return np.zeros(K, bool), (np.zeros((K, wlo.shape[-1])), np.zeros((K, wlo.shape[-1])))
+    if c[0] == "rrp":
+        rvl, rvh = vlo[:, jr], vhi[:, jr]
+        dl, dh = _sub(rvl, rvh, vlo[:, jp], vhi[:, jp])
+        t1 = _dot_dir(f[0] + 0.5 * math.pi, f[1] + 0.5 * math.pi, dl, dh)  # N . (v_R - v_P)
+        if fixed:
+            num = t1
+        else:
+            lev = (s_lo + float(u @ (a0 - r_loc)), s_hi + float(u @ (a0 - r_loc)))
+            t2 = _imul(wlo[:, lr], whi[:, lr], *e(lev))
+            num = (t1[0] + t2[0], t1[1] + t2[1])
+        g = (ang_lo[:, la] + al_a, ang_hi[:, la] + al_a)
+        cg_lo, cg_hi = cos_range(g[0] - f[1], g[1] - f[0])
+        bad = (cg_lo <= 0) & (cg_hi >= 0)
+        den = (a * np.where(bad, 1.0, cg_lo), a * np.where(bad, 1.0, cg_hi))
+        oa = _imul(*num, *e((1.0 / den[1], 1.0 / den[0])))
+        wlo[:, la], whi[:, la] = oa
+        cs, sn = cos_range(*g), sin_range(*g)
+        px = _imul(*oa, *e((-a * sn[1], -a * sn[0])))
+        py = _imul(*oa, *e((a * cs[0], a * cs[1])))
+        vlo[:, jc, 0], vhi[:, jc, 0] = vlo[:, jp, 0] + px[0], vhi[:, jp, 0] + px[1]
+        vlo[:, jc, 1], vhi[:, jc, 1] = vlo[:, jp, 1] + py[0], vhi[:, jp, 1] + py[1]
+        rate = _dot_dir(*f, *_sub(vlo[:, jc], vhi[:, jc], rvl, rvh))
+        if not fixed:
+            en = float(u[0] * (a0 - r_loc)[1] - u[1] * (a0 - r_loc)[0])
+            rate = (rate[0] + np.minimum(wlo[:, lr] * en, whi[:, lr] * en),
+                    rate[1] + np.maximum(wlo[:, lr] * en, whi[:, lr] * en))
+        wlo[:, lb], whi[:, lb] = wlo[:, lr], whi[:, lr]
+        return ~bad, rate
+    w = a0 - q_loc
+    wu = float(w @ u)
+    ee = float(u[0] * w[1] - u[1] * w[0])
+    k_lo, k_hi = (sign * (s_lo + wu), sign * (s_hi + wu)) if sign > 0 else (sign * (s_hi + wu), sign * (s_lo + wu))
+    bad = ~(k_lo > 0)
+    inv = (1.0 / np.where(bad, 1.0, k_hi), 1.0 / np.where(bad, 1.0, k_lo))
+    dl, dh = _sub(vlo[:, jc], vhi[:, jc], vlo[:, jq], vhi[:, jq])
+    nv = _dot_dir(f[0] + 0.5 * math.pi, f[1] + 0.5 * math.pi, dl, dh)
+    q = _imul(*nv, *e(inv))  # (N . v_D) / k
+    om = q if sign > 0 else (-q[1], -q[0])
+    wlo[:, lr], whi[:, lr] = om
+    wlo[:, lb], whi[:, lb] = om
+    uv = _dot_dir(*f, dl, dh)
+    se = sign * ee
+    rate = (uv[0] + np.minimum(se * q[0], se * q[1]), uv[1] + np.maximum(se * q[0], se * q[1]))
+    return ~bad, rate

@@ -71,7 +71,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     rates = None
     if P.m:
         if P.line_terms:
-            wlo, whi, valid, rates = angle_jacobian_intervals(P.lk, ang_lo, ang_hi, slide_rates=True)
+            wlo, whi, valid, rates = angle_jacobian_intervals(P.lk, ang_lo, ang_hi, slide_rates=True,
+                                                              slides=(slides[0][idx], slides[1][idx]),
+                                                              branches=np.asarray(br, int))
         else:
             wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo, ang_hi)
         ok &= valid
