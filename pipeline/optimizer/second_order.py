@@ -69,6 +69,10 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         for p in P.pairs:
             Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
     rates = None
+    if P.line_terms and slides is None:  # the stations' intervals (evaluate_boxes passes its own)
+        iv = P.lk.intervals(lo[:, 1:1 + P.m], hi[:, 1:1 + P.m], np.asarray(br, int))
+        slides = (np.full((B, P.lk.n_dyads), np.nan), np.full((B, P.lk.n_dyads), np.nan))
+        slides[0][idx], slides[1][idx] = iv.slide_lo, iv.slide_hi
     if P.m:
         if P.line_terms:
             wlo, whi, valid, rates = angle_jacobian_intervals(P.lk, ang_lo, ang_hi, slide_rates=True,
