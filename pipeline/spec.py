@@ -458,9 +458,10 @@ class _Builder:
             for j in (pj.joint, *links[pj.rail].joints):
                 if not isinstance(regions[j], (BoxRegion, PolygonRegion)):
                     own = raw_j.get(j) is not None and raw_j[j].tolerance is not None
+                    rs = raw_j[j].tolerance if own else self.spec.process.tolerance
                     self.fail(f"joints.{j}.tolerance" if own else "process.tolerance",
-                              f"a {type(regions[j]).__name__} region: the offset of a prismatic joint's "
-                              f"rail ({pj.joint}) is computed for box and polygon regions only for now")
+                              f"{next(iter(rs.to_obj()))} region on joint {j}: the offsets from the rail of "
+                              f"prismatic joint {pj.joint} are computed for box and polygon regions only for now")
 
     def objective(self, links: dict[str, LinkSpec]) -> Objective:
         o = self.spec.objective

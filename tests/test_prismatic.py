@@ -104,7 +104,9 @@ BAD = [
     ("block-two-joints", lambda d: _set("links.slider", {"joints": ["C", "B"], "length": 5})(
         _set("links.crank", {"joints": ["A", "B"], "length": 20})(d)), "links.slider.joints: a slider block carries only"),
     ("ellipse-region", _set("process.tolerance", {"ellipse": {"a": 0.1, "b": 0.05, "angle_deg": 0}}),
-     "process.tolerance: a EllipseRegion region: the offset of a prismatic joint's rail (C) is computed for box"),
+     "process.tolerance: ellipse region on joint C: the offsets from the rail of prismatic joint C are computed for box"),
+    ("points-region", _set("joints.A", {"tolerance": {"points": [[0, 0], [0.1, 0]]}}),
+     "joints.A.tolerance: points region on joint A: the offsets from the rail of prismatic joint C"),
     ("field", _set("process.field", {"linear": {"gradient": [0.001, 0], "origin": [0, 0]}}),
      "process.field: prismatic joints are supported on a uniform field only for now"),
     ("one-joint-link", _set("links.crank", {"joints": ["A"]}), "links.crank.joints: a link needs at least 2 joints"),
