@@ -1,4 +1,5 @@
-"""Planar kinematics of revolute-jointed linkages: mobility, dyad decomposition, solve, intervals.
+"""Planar kinematics of linkages (revolute and prismatic joints): mobility, dyad decomposition, solve,
+intervals.
 
 Conventions (all documented values, millimetres and radians):
 
@@ -21,6 +22,12 @@ Conventions (all documented values, millimetres and radians):
   collinear); a purely visual "links do not cross" label is not (it flips when the crank passes
   the ground line). The label is chiral: a mirrored mechanism gets the other name.
 * Closure tolerance at toggles: ``eps = max(tol, 1e-12 * max(d, a, b, 1))`` (``Linkage.tol``).
+* Prismatic joints (``Linkage(..., prismatic=...)``): the joint is a point of its slider block that
+  slides on the line ``a0 + s u`` of its rail (``s``, the station, within the stroke, else the mechanism
+  does not assemble); the block's frame angle is its rail's. RRP and RPR dyads
+  (:class:`~.topology.Slide`, :mod:`.slides`) carry the branch sign "ahead" (+1: the joint lies ahead
+  of the dyad's other placed joint along ``u``) or "behind"; Grubler counts each prismatic pair as one
+  degree of freedom.
 
 Modules, in the order of the data flow: :mod:`.topology` (mobility, dyad decomposition),
 :mod:`.solve` (positions for given inputs and branches, placing on the bed), :mod:`.intervals`
@@ -37,7 +44,7 @@ from .intervals import IntervalSolution, angle_jacobian_intervals
 from .linkage import Linkage
 from .solve import Solution
 from .sweep import SweepEvent, SweepResult
-from .topology import Dyad, FourBar, Input, Rigid, grubler
+from .topology import Dyad, FourBar, Input, Rigid, Slide, grubler
 
 __all__ = [
     "Linkage",
@@ -46,6 +53,7 @@ __all__ = [
     "sin_range",
     "Input",
     "Dyad",
+    "Slide",
     "Rigid",
     "Solution",
     "IntervalSolution",

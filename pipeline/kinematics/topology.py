@@ -2,7 +2,8 @@
 
 :class:`Topology` validates the links (two joints per moving link, no coincident joints, connected
 to the ground), counts the mobility, and decomposes the mechanism into solve steps: an
-:class:`Input` per degree of freedom, an RRR :class:`Dyad` per pair of links closing a loop, and a
+:class:`Input` per degree of freedom, an RRR :class:`Dyad` per pair of links closing a loop (an RRP or
+RPR :class:`Slide` where a prismatic joint closes it), and a
 :class:`Rigid` step placing the remaining joints of a link whose frame angle is known. It also
 recognises a four-bar (:class:`FourBar`, for the "open"/"crossed" branch names and Grashof) and
 compiles the steps into the numeric data the solvers iterate over (``compiled``)."""
