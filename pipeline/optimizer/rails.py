@@ -59,6 +59,7 @@ class LineTerm:
     lip_s: float
     round: float
     K: float = 0.0
+    lip_k: float = 0.0  # the change of a witness pair's station slope per radian: 4 rho_E / (L - 2 rho_E)
     BE: np.ndarray | None = None  # the end regions' boundary vertices (a crossing line's point)
 
 
@@ -96,7 +97,7 @@ def line_terms(P) -> list:
                                 np.asarray(shp[js[0]], float), a0, a1, polygon_vertices(mech.regions[j]), VE,
                                 2.0 * (rhoJ + rhoE * (G0 + G1)), 4.0 * rhoE / L,
                                 ROUND_FACTOR * EPS * (L + far0 + far1 + rhoJ + 2 * rhoE + max(P.bed)),
-                                K, boundary_vertices(mech.regions[name])))
+                                K, 4.0 * rhoE / Lm, boundary_vertices(mech.regions[name])))
     return out
 
 
@@ -172,10 +173,11 @@ def line_witness_terms(P, c, pos, a_c, ang_lo, ang_hi, lo, hi, slides, rates, Fl
     variability everywhere, equal at the centre; its slope in the rail's angle is the gradient of h
     against the nominal points' rotation, |w''| <= ``K``. The slider's station s moves J along the axis,
     and w is affine in it: w(a, s) = w(a, s_c) + k(a) (s - s_c), k(a) = (n'_max - n'_min) . u, whose
-    change with the rail's angle a is at most 4 rho_E / Lm per radian. So w >= [the rail-angle terms] +
-    k_c (s - s_c) - (4 rho_E / Lm) |a - a_c| |s - s_c|, and s - s_c is k_c times the station's rate
-    enclosure ``rates`` (mean value theorem) times the inputs' steps: added to ``Xl`` (slope intervals
-    per link and input). Without rates (no inputs) it is bounded by ``lip_s`` |s - s_c|."""
+    change with the rail's angle a is at most ``lip_k`` = 4 rho_E / Lm per radian (each witness's placed
+    line turns relative to the axis at most 2 rho_E / Lm times as fast as the rail). So w >= [the
+    rail-angle terms] + k_c (s - s_c) - ``lip_k`` |a - a_c| |s - s_c|, and s - s_c lies in the station's
+    rate enclosure ``rates`` times the inputs' steps (mean value theorem): k_c times it goes to ``Xl``
+    (slope intervals per link and input). Without rates it is bounded by ``lip_s`` |s - s_c|."""
     n = len(c)
     pb = P.lk.place(pos, c[:, 0], np.zeros((n, 2)))
     for t in P.line_terms:
@@ -202,7 +204,7 @@ def line_witness_terms(P, c, pos, a_c, ang_lo, ang_hi, lo, hi, slides, rates, Fl
             else:
                 U = (E1 - E0) / np.hypot(*(E1 - E0).T)[:, None]
                 kc = np.einsum("kj,kj->k", gx[:, 0] - gn[:, 0], U)
-                val = val - t.lip_s * dmax * ds
+                val = val - t.lip_k * dmax * ds
                 r_lo, r_hi = rates[0][:, t.dyad], rates[1][:, t.dyad]
                 kk = kc[:, None]
                 Xl[0][:, t.li] += np.where(kk >= 0, kk * r_lo, kk * r_hi)
