@@ -468,3 +468,34 @@ def test_drawn_pose_keeps_the_slider_on_its_rail(tmp_path):
     one = spec_data()
     one["pose"] = {"A": [0, 0], "B": list(B), "C": list(C)}
     assert error_of(tmp_path, one).startswith("pose: C slides on ground, which has one joint")
+
+
+@pytest.mark.parametrize("name,seed", [("slider_crank", None), ("quick_return", None), ("random", 4), ("random", 6)])
+def test_box_lower_bounds_hold_against_dense_sampling(tmp_path, name, seed):
+    """The search's lower bound over a box (first and second order, the rails' offsets included) is never
+    above the objective at any feasible pose sampled densely inside it, for boxes of every size around
+    random poses."""
+    from pipeline.bench import random_spec
+
+    if seed is None:
+        m = load_spec(SPEC.with_name(f"{name}.yaml"))
+    else:
+        m = load(tmp_path, random_spec("slider_crank", seed))
+    res = optimize(m, time_limit=2)
+    P = res.problem
+    rng = np.random.default_rng(0 if seed is None else seed)
+    checked = 0
+    for br in P.branch_sets:
+        for k in range(60):
+            c = (res.q + rng.normal(0, 10.0 ** -(k % 4), P.D)) if k % 5 else rng.uniform(P.dlo, P.dhi)
+            w = 10.0 ** rng.uniform(-5, -0.5, P.D)
+            lo, hi = c - w, c + w
+            lb, bad, good, ubx = P.evaluate_boxes(lo[None], hi[None], br)
+            g = np.stack(np.meshgrid(*[np.linspace(lo[d], hi[d], 25) for d in range(P.D)], indexing="ij"), -1)
+            v = P.evaluate_points(g.reshape(-1, P.D), br, internal=True)
+            v = v[np.isfinite(v)]
+            if len(v):
+                checked += 1
+                assert not bad[0]
+                assert lb[0] <= v.min() + 1e-12, (lo, hi, lb[0], v.min())
+    assert checked >= 20
