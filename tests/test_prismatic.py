@@ -499,3 +499,13 @@ def test_box_lower_bounds_hold_against_dense_sampling(tmp_path, name, seed):
                 assert not bad[0]
                 assert lb[0] <= v.min() + 1e-12, (lo, hi, lb[0], v.min())
     assert checked >= 20
+
+
+def test_a_ground_rail_needs_the_bed_rotation():
+    from pipeline.errors import KinematicsError
+    from pipeline.optimizer import evaluate_pose
+
+    res = optimize(load_spec(SPEC), time_limit=30)
+    with pytest.raises(KinematicsError, match="need the bed rotation psi"):
+        evaluate_pose(res.problem, res.positions)
+    assert evaluate_pose(res.problem, res.positions, float(res.q[0]))["objective"] == pytest.approx(res.value)

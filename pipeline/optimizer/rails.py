@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SpecError
+from ..errors import KinematicsError, SpecError
 from ..lines import boundary_vertices, direction_range, offset_gradients, offset_range, offset_witnesses, polygon_vertices
 from .bounds import EPS, ROUND_FACTOR, TWO_PI
 
@@ -110,7 +110,8 @@ def rail_angle(P, t: LineTerm, pos, psi):
     """The rail's angle on the bed (K,): psi for the ground, else from the rail's joints."""
     if P.links[t.li] == P.mech.ground:
         if psi is None:
-            raise ValueError("the bed rotation psi is needed for a rail on the ground")
+            raise KinematicsError(f"the offsets from the rail of {t.pj.joint} on the ground need the bed "
+                                  "rotation psi (the ground's one joint does not give it)", [t.pj.rail])
         return np.broadcast_to(np.asarray(psi, float), pos.shape[:1])
     return P.lk.link_angles(pos)[:, P.lk.lidx[P.links[t.li]]]
 
