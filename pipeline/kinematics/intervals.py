@@ -12,6 +12,7 @@ import numpy as np
 
 from ..errors import KinematicsError
 from .angles import TWO_PI, arc_box, cos_range, sin_range
+from .slides import rpr_intervals, rrp_intervals, slide_velocity
 
 __all__ = ["IntervalSolution", "intervals", "angle_jacobian_intervals"]
 
@@ -28,6 +29,8 @@ class IntervalSolution:
     ang_lo: np.ndarray
     ang_hi: np.ndarray
     status: np.ndarray
+    slide_lo: np.ndarray | None = None  # (K, n_dyads): a slide dyad's station range (NaN for others)
+    slide_hi: np.ndarray | None = None
 
 
 def _box_norm_range(lo, hi):
@@ -115,8 +118,17 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
         plo[:, lk.jidx[j]] = xy
         phi_[:, lk.jidx[j]] = xy
     status = np.ones(K, int)
+    slo = np.full((K, lk.n_dyads), np.nan)
+    shi = np.full((K, lk.n_dyads), np.nan)
     for c in lk.topology.compiled:
-        if c[0] == "input":
+        if c[0] in ("rrp", "rpr"):
+            if c[0] == "rrp":
+                st, slo[:, c[1]], shi[:, c[1]] = rrp_intervals(c, br[c[1]], plo, phi_, alo, ahi, lk.tol, pad, gi)
+            else:
+                st, slo[:, c[1]], shi[:, c[1]] = rpr_intervals(c, br[c[1]], plo, phi_, alo, ahi, lk.tol, pad,
+                                                               _box_norm_range, _box_angle_range)
+            status = np.where((status == 0) | (st == 0), 0, np.maximum(status, st))
+        elif c[0] == "input":
             alo[:, c[1]] = tlo[:, c[2]]
             ahi[:, c[1]] = thi[:, c[2]]
         elif c[0] == "dyad":
@@ -173,6 +185,8 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
                     hi_acc = np.minimum(hi_acc, phi_[:, jb] + bmax)
                 hi_acc = np.maximum(hi_acc, lo_acc)
                 plo[:, jt], phi_[:, jt] = lo_acc - pad, hi_acc + pad
+    if lk.topology.prismatic:
+        return IntervalSolution(plo, phi_, alo, ahi, status, slo, shi)
     return IntervalSolution(plo, phi_, alo, ahi, status)
 
 
@@ -182,7 +196,7 @@ def _imul(alo, ahi, blo, bhi):
     return p.min(0), p.max(0)
 
 
-def angle_jacobian_intervals(lk, ang_lo, ang_hi):
+def angle_jacobian_intervals(lk, ang_lo, ang_hi, slide_rates: bool = False, slides=None, branches=None):
     """Conservative enclosure of d(link frame angle)/d(theta) over boxes.
 
     ``ang_lo/ang_hi`` (K, n_links): link frame-angle intervals over the boxes (from
@@ -193,7 +207,10 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
     pivot; a rigid step adds ``omega * R(phi + pi/2) v`` to a placed joint's velocity; a dyad with
     a = C - P, b = C - Q solves ``v_P + omega_A a_perp = v_Q + omega_B b_perp``:
     ``omega_A = (dv . b) / cross(a, b)``, ``omega_B = (dv . a) / cross(a, b)``, dv = v_Q - v_P,
-    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``.
+    ``cross(a, b) = |a||b| sin(angle_b - angle_a)``; slide dyads: :func:`.slides.slide_velocity`
+    (``slides``: their station intervals (lo, hi) (K, n_dyads) from :meth:`Linkage.intervals`, needed on
+    a moving rail and for RPR, whose boxes are otherwise not ``valid``; ``branches`` their signs). With
+    ``slide_rates``, also ``(slo, shi)`` (K, n_dyads, m): d(station)/d(theta) (0 for revolute dyads).
     """
     ang_lo = np.asarray(ang_lo, float)
     ang_hi = np.asarray(ang_hi, float)
@@ -205,8 +222,15 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
     wlo = np.zeros((K, NL, m))
     whi = np.zeros((K, NL, m))
     valid = np.ones(K, bool)
+    slo = np.zeros((K, lk.n_dyads, m))
+    shi = np.zeros((K, lk.n_dyads, m))
+    br = lk.as_branches(branches)
     for c in lk.topology.compiled:
-        if c[0] == "input":
+        if c[0] in ("rrp", "rpr"):
+            sl = (None, None) if slides is None else (slides[0][:, c[1]], slides[1][:, c[1]])
+            ok, (slo[:, c[1]], shi[:, c[1]]) = slide_velocity(c, br[c[1]], ang_lo, ang_hi, vlo, vhi, wlo, whi, *sl)
+            valid &= ok
+        elif c[0] == "input":
             wlo[:, c[1], c[2]] = 1.0
             whi[:, c[1], c[2]] = 1.0
         elif c[0] == "dyad":
@@ -257,5 +281,7 @@ def angle_jacobian_intervals(lk, ang_lo, ang_hi):
                 py = _imul(olo, ohi, *e((r * cg[0], r * cg[1])))
                 vlo[:, jt, 0], vhi[:, jt, 0] = vlo[:, jb, 0] + px[0], vhi[:, jb, 0] + px[1]
                 vlo[:, jt, 1], vhi[:, jt, 1] = vlo[:, jb, 1] + py[0], vhi[:, jb, 1] + py[1]
-    return wlo, whi, valid
+    if not slide_rates:
+        return wlo, whi, valid
+    return wlo, whi, valid, (slo, shi)
 
