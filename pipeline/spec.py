@@ -507,10 +507,13 @@ class _Builder:
         rng = None if m.range_deg is None else (float(m.range_deg[0]), float(m.range_deg[1]))
         return Motion(input=m.input, range_deg=rng, joint=joint, relative_to=ref)
 
-    def accuracy(self, links: dict[str, LinkSpec]) -> Optional[Accuracy]:
+    def accuracy(self, links: dict[str, LinkSpec], prismatic: dict[str, Prismatic]) -> Optional[Accuracy]:
         a = self.spec.accuracy
         if a is None:
             return None
+        if prismatic:
+            self.fail("accuracy", f"the output-point model covers revolute joints only (joint {next(iter(prismatic))} "
+                      "is prismatic); leave accuracy: out for now")
         self.known("accuracy.point.link", "link", a.point.link, list(links))
         rng = None if a.range_deg is None else (float(a.range_deg[0]), float(a.range_deg[1]))
         return Accuracy(link=a.point.link, at=(float(a.point.at[0]), float(a.point.at[1])), range_deg=rng)
@@ -633,7 +636,7 @@ class _Builder:
         objective = self.objective(links)
         branch = self.branch(joint_names)
         motion = self.motion(links, ground)
-        accuracy = self.accuracy(links)
+        accuracy = self.accuracy(links, prismatic)
         pose = self.pose(joint_names, links)
         if pose is not None:
             for pj in prismatic.values():

@@ -509,3 +509,10 @@ def test_a_ground_rail_needs_the_bed_rotation():
     with pytest.raises(KinematicsError, match="need the bed rotation psi"):
         evaluate_pose(res.problem, res.positions)
     assert evaluate_pose(res.problem, res.positions, float(res.q[0]))["objective"] == pytest.approx(res.value)
+
+
+def test_an_output_point_on_a_mechanism_with_a_slider_is_refused_naming_accuracy(tmp_path):
+    d = spec_data()
+    d["accuracy"] = {"point": {"link": "coupler", "at": [27.5, 0]}}
+    msg = error_of(tmp_path, d)
+    assert msg.startswith("accuracy: ") and "joint C is prismatic" in msg
