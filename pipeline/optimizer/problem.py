@@ -35,7 +35,7 @@ class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
     def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6,
-                 eliminate_offset: bool = True):
+                 eliminate_offset: bool = True, use_tables: bool = True):
         self.mech = mech
         self.lk = linkage
         self.symmetries: list[str] = []  # the exact symmetries the search uses (set by optimize)
@@ -112,6 +112,14 @@ class Problem:
         self.branch_sets = self._branch_sets()
         self.sens = self._sensitivities()
         self.gap = float(gap)
+        # uniform field, max objective: each link's variability is a function of its direction angle
+        # alone; its certified range-minimum table bounds it over any angle interval
+        # (link_table.LinkTable), and the max of the per-link bounds bounds the max
+        self.tables = None
+        if self.uniform and use_tables and self.kind == "max":
+            from .link_table import LinkTable
+
+            self.tables = [LinkTable([p for p in self.pairs if p.link_index == li]) for li in range(len(self.links))]
         if self.uniform:
             per_link = np.zeros((1, len(self.links)))
             for p in self.pairs:
@@ -367,6 +375,12 @@ class Problem:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
         lb1 = self._combine(per_link)
+        if self.tables is not None:
+            # per-link bounds over the links' angle intervals (valid for every configuration of the box
+            # that closes: the enclosures hold for those), combined as the objective combines the links
+            tab = np.stack([t.query(ang_lo[:, li] + lo[:, 0], ang_hi[:, li] + hi[:, 0])
+                            for li, t in enumerate(self.tables)], -1)
+            lb1 = np.maximum(lb1, self._combine(tab))
         extra = None if self.uniform else (s_lo, s_hi)
         lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
                                                  centres=(cq, cok, cpos, a_c)))
