@@ -78,7 +78,7 @@ def cell_bounds(pairs, x0, x1):
     return np.maximum(best - loss, 0.0), np.minimum(e0, e1)
 
 
-def refined_bounds(pairs, x0, x1, rel: float = 5e-8, depth: int = 3, parts: int = 4, parent=None):
+def refined_bounds(pairs, x0, x1, rel: float = 1e-7, depth: int = 2, parts: int = 4, parent=None):
     """:func:`cell_bounds`, with every cell whose bound is looser than ``rel`` of its value split into
     ``parts`` sub-cells (recursively, ``depth`` times): a cell's bound is then the minimum of its
     sub-cells' bounds (each valid over its sub-cell, so their minimum over the cell). Where V_l curves
