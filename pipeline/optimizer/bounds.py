@@ -158,54 +158,22 @@ class Witness:
         rmax = (Ri.circumradius + Rj.circumradius) * smax
         self.K = 2 * _kf(self.L, rmax) if rmax < self.L else np.inf
 
-    def _support_M(self, u):
-        return self.Rj.support_point(u) - self.Ri.support_point(-u)
-
     def scaled(self, d, si, sj):
         """Witnesses in M(si, sj) = diag(sj) Rj (+) (-diag(si) Ri) for polygonal regions (K poses):
         D_max over all scaled hull-vertex pairs; D_min over vertex-to-edge feet between every pair of
         scaled convex pieces (Lemma 1.1). Each witness is ``diag(sj) r_j - diag(si) r_i`` for fixed
         points r of the unscaled regions, so it moves by at most rho_j |dsj| + rho_i |dsi| with the scales."""
-        hi_, hj = self.Ri.hull(), self.Rj.hull()
-        W = sj[:, None, None, :] * hj[None, None, :, :] - si[:, None, None, :] * hi_[None, :, None, :]
-        W = W.reshape(len(d), -1, 2)
-        v = d[:, None, :] + W
-        k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
-        mmax = W[np.arange(len(d)), k]
-        best = np.full(len(d), np.inf)
-        mmin = np.zeros_like(d)
-        for A in self.Ri.convex_pieces():
-            for Bp in self.Rj.convex_pieces():
-                As = si[:, None, :] * A[None]          # (K, na, 2), joint i frame
-                Bs = d[:, None, :] + sj[:, None, :] * Bp[None]  # (K, nb, 2), placed
-                for P_, Q_, sign in ((As, Bs, 1.0), (Bs, As, -1.0)):
-                    n = Q_.shape[1]
-                    a = Q_
-                    b = np.roll(Q_, -1, axis=1) if n > 1 else Q_
-                    ab = b - a
-                    den = np.einsum("kej,kej->ke", ab, ab)
-                    den = np.where(den > 0, den, 1.0)
-                    # every vertex of P_ against every edge of Q_
-                    t = np.einsum("kvej,kej->kve", P_[:, :, None, :] - a[:, None, :, :], ab) / den[:, None, :]
-                    t = np.clip(t, 0.0, 1.0)
-                    foot = a[:, None, :, :] + t[..., None] * ab[:, None, :, :]
-                    diff = foot - P_[:, :, None, :]   # from the vertex to its foot
-                    dist = np.einsum("kvej,kvej->kve", diff, diff).reshape(len(d), -1)
-                    kk = np.argmin(dist, axis=1)
-                    dd = dist[np.arange(len(d)), kk]
-                    # witness m with d + m = (point on placed Rj) - (point on Ri)
-                    vec = diff.reshape(len(d), -1, 2)[np.arange(len(d)), kk] * sign
-                    upd = dd < best
-                    best = np.where(upd, dd, best)
-                    mmin = np.where(upd[:, None], vec - d, mmin)
-        return mmax, mmin
+        ai, aj = _farthest(self, d, si, sj)
+        bi, bj = _nearest(self, d, si, sj)
+        return sj * aj - si * ai, sj * bj - si * bi
 
     def __call__(self, d, si=None, sj=None):
         """(m_max, m_min) (K, 2) each, for joint vectors d (K, 2)."""
         if si is not None:
             if self.poly:
                 return self.scaled(d, si, sj)
-            return self._iterate(d, lambda u: sj * self.Rj.support_point(sj * u) - si * self.Ri.support_point(-si * u))
+            ai, aj, bi, bj = witness_points(self, d, si, sj)
+            return sj * aj - si * ai, sj * bj - si * bi
         if self.poly:
             v = d[:, None, :] + self.wmax[None]
             k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
@@ -220,23 +188,9 @@ class Witness:
             k = np.argmin(np.einsum("kij,kij->ki", w, w), axis=1)
             mmin = foot[np.arange(len(d)), k]
             return mmax, mmin
-        return self._iterate(d, self._support_M)
-
-    @staticmethod
-    def _iterate(d, support):
-        """Support-point iteration: farthest and nearest points of a convex M (valid points of M)."""
-        n = d / np.linalg.norm(d, axis=1, keepdims=True)
-        u = n
-        for _ in range(4):
-            mmax = support(u)
-            w = d + mmax
-            u = w / np.linalg.norm(w, axis=1, keepdims=True)
-        u = -n
-        for _ in range(4):
-            mmin = support(u)
-            w = -d - mmin
-            u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
-        return mmax, mmin
+        one = np.ones_like(d)
+        ai, aj, bi, bj = witness_points(self, d, one, one)
+        return aj - ai, bj - bi
 
 
 def witness_terms(wit: Witness, phi, si=None, sj=None):
@@ -254,3 +208,87 @@ def witness_terms(wit: Witness, phi, si=None, sj=None):
     slope = L * (np.einsum("ki,ki->k", up, a) / na - np.einsum("ki,ki->k", up, b) / np.maximum(nb, 1e-300))
     ok = nb > 0.5 * L
     return val, slope, ok
+
+
+def witness_points(wit: Witness, d, si, sj):
+    """The unscaled region points behind the scaled witnesses at joint vectors d (K, 2), scales si, sj
+    (K, 2): (ri_a, rj_a, ri_b, rj_b) (K, 2) each, points of R_i and R_j with
+    ``m_max = diag(sj) rj_a - diag(si) ri_a`` and ``m_min = diag(sj) rj_b - diag(si) ri_b`` the witnesses
+    :meth:`Witness.__call__` gives (the same choices, made here with their two ends kept apart)."""
+    if not wit.poly:
+        Ri, Rj = wit.Ri, wit.Rj
+        n = d / np.linalg.norm(d, axis=1, keepdims=True)
+        u = n
+        # support-point iteration: farthest and nearest points of a convex M (valid points of M)
+        for _ in range(4):
+            ra_i, ra_j = Ri.support_point(-si * u), Rj.support_point(sj * u)
+            w = d + (sj * ra_j - si * ra_i)
+            u = w / np.linalg.norm(w, axis=1, keepdims=True)
+        u = -n
+        for _ in range(4):
+            rb_i, rb_j = Ri.support_point(-si * u), Rj.support_point(sj * u)
+            w = -d - (sj * rb_j - si * rb_i)
+            u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
+        return ra_i, ra_j, rb_i, rb_j
+    ra_i, ra_j = _farthest(wit, d, si, sj)
+    rb_i, rb_j = _nearest(wit, d, si, sj)
+    return ra_i, ra_j, rb_i, rb_j
+
+
+def _farthest(wit: Witness, d, si, sj):
+    """The D_max witness points (r_i, r_j) among the hull-vertex pairs of polygonal regions at joint
+    vectors d (K, 2) and scales si, sj (K, 2): the pair farthest apart once scaled and placed."""
+    hi_, hj = np.asarray(wit.Ri.hull(), float), np.asarray(wit.Rj.hull(), float)
+    K, nj = len(d), len(hj)
+    W = (sj[:, None, None, :] * hj[None, None, :, :] - si[:, None, None, :] * hi_[None, :, None, :]).reshape(K, -1, 2)
+    v = d[:, None, :] + W
+    k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
+    return hi_[k // nj], hj[k % nj]
+
+
+def _nearest(wit: Witness, d, si, sj):
+    """The D_min witness points (r_i, r_j) of polygonal regions at joint vectors d (K, 2) and scales si,
+    sj (K, 2): over every pair of convex pieces, every vertex of one scaled piece against every edge of
+    the other (their nearest points, Lemma 1.1); r the unscaled points (a foot on an edge is the same
+    convex combination of the unscaled edge's ends)."""
+    K = len(d)
+    rows = np.arange(K)
+    cands = []
+    for A in wit.Ri.convex_pieces():
+        for Bp in wit.Rj.convex_pieces():
+            A = np.asarray(A, float)
+            Bp = np.asarray(Bp, float)
+            As = si[:, None, :] * A[None]
+            Bs = d[:, None, :] + sj[:, None, :] * Bp[None]
+            best = np.full(K, np.inf)
+            r_i = np.zeros((K, 2))
+            r_j = np.zeros((K, 2))
+            for P_, Q_, Pu, Qu, sign in ((As, Bs, A, Bp, 1.0), (Bs, As, Bp, A, -1.0)):
+                ne = Q_.shape[1]
+                a = Q_
+                b = np.roll(Q_, -1, axis=1) if ne > 1 else Q_
+                ab = b - a
+                den = np.einsum("kej,kej->ke", ab, ab)
+                den = np.where(den > 0, den, 1.0)
+                t = np.einsum("kvej,kej->kve", P_[:, :, None, :] - a[:, None, :, :], ab) / den[:, None, :]
+                t = np.clip(t, 0.0, 1.0)
+                foot = a[:, None, :, :] + t[..., None] * ab[:, None, :, :]
+                diff = foot - P_[:, :, None, :]
+                dist = np.einsum("kvej,kvej->kve", diff, diff).reshape(K, -1)
+                kk = np.argmin(dist, axis=1)
+                dd = dist[rows, kk]
+                vi, ei = kk // ne, kk % ne
+                tt = t.reshape(K, -1)[rows, kk]
+                Qb = np.roll(Qu, -1, axis=0) if len(Qu) > 1 else Qu
+                edge_pt = Qu[ei] + tt[:, None] * (Qb[ei] - Qu[ei])  # unscaled point of the edge's piece
+                vert = Pu[vi]
+                pi_, pj_ = (vert, edge_pt) if sign > 0 else (edge_pt, vert)
+                upd = dd < best
+                best = np.where(upd, dd, best)
+                r_i = np.where(upd[:, None], pi_, r_i)
+                r_j = np.where(upd[:, None], pj_, r_j)
+            cands.append((best, r_i, r_j))
+    k = np.argmin(np.stack([c[0] for c in cands], 1), axis=1)
+    RI = np.stack([c[1] for c in cands], 1)
+    RJ = np.stack([c[2] for c in cands], 1)
+    return RI[rows, k], RJ[rows, k]

@@ -13,6 +13,10 @@ from .bounds import EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness,
 
 __all__ = ["Pair", "Problem"]
 
+FIELD_TIGHT = 0.05
+"""Boxes get the field's linear scale terms (second order in the offset) where the cheaper second-order
+bound is within this share of the centre's value (a speed choice only: both bounds are valid)."""
+
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
 class Pair:
@@ -381,9 +385,19 @@ class Problem:
             tab = np.stack([t.query(ang_lo[:, li] + lo[:, 0], ang_hi[:, li] + hi[:, 0])
                             for li, t in enumerate(self.tables)], -1)
             lb1 = np.maximum(lb1, self._combine(tab))
-        extra = None if self.uniform else (s_lo, s_hi)
-        lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                 centres=(cq, cok, cpos, a_c)))
+        extra = None if self.uniform else (s_lo, s_hi, clo, chi)
+        centres = (cq, cok, cpos, a_c)
+        lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, linear_scales=False)
+        if not self.uniform and not self.corner:
+            # the scales' linear terms (second order in the offset, field_order) cost more: only where
+            # the cheaper bound is already within FIELD_TIGHT of the centre's value (speed only)
+            vc = self._combine(value_c)
+            k = np.flatnonzero(np.isfinite(lb2) & (vc - lb2 <= FIELD_TIGHT * np.abs(vc)))
+            if len(k):
+                lb2[k] = np.maximum(lb2[k], self._second_order(
+                    lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
+                    centres=tuple(x[k] for x in centres), linear_scales=True))
+        lb1 = np.maximum(lb1, lb2)
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -395,8 +409,8 @@ class Problem:
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         return lb1, bad, good, ubx
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, linear_scales=True):
         """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
         from .second_order import second_order
 
-        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres)
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, linear_scales)

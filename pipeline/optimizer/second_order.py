@@ -5,11 +5,11 @@ import math
 
 import numpy as np
 
-from .bounds import TWO_PI, witness_terms
+from .bounds import TWO_PI, _kf, witness_points, witness_terms
 
 __all__ = ["second_order"]
 
-def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None):
+def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, linear_scales=True):
     """Mean-value (second-order) lower bound of the objective over boxes.
 
     Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
@@ -26,8 +26,12 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
       the bound stays second order there.
 
     Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
-    over the box (rho * ds per joint) is subtracted. Only for boxes where every configuration closes
-    (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding budget.
+    over the box (rho * ds per joint) is subtracted (``linear_scales`` False, or the linear field's
+    eliminated offset), or, with the offset a search variable, their change enters the mean-value bound
+    linearly in the offset and the link angles (:mod:`.field_order`; the witnesses are then recomputed
+    with their region points kept apart, and K from the centre's own scales). Only for boxes where every
+    configuration closes (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding
+    budget.
     """
     from ..kinematics import angle_jacobian_intervals
 
@@ -54,6 +58,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     Ql = np.zeros((n, nl))
     Pl = np.zeros((n, nl))
     Rl = np.zeros(nl)
+    # under a field (the offset a search variable) the scales' change enters linearly (field_order)
+    field = scales is not None and not P.corner and linear_scales
     if scales is not None:
         # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
         s_lo, s_hi = scales[0][idx], scales[1][idx]
@@ -64,70 +70,121 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             bed = P.lk.place(pos, c[:, 0], c[:, -2:])
         s_c = P.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
         ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
-        for p in P.pairs:
-            Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
+        if not field:
+            for p in P.pairs:
+                Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
+    npr = len(P.pairs)
+    lpair = np.array([p.link_index for p in P.pairs], int)
+    J = len(P.joints)
+    Tp = np.zeros((n, npr, J, 2)) if field else None  # per pair, the scales' coefficients (field_order)
+    if field:
+        Dl = np.zeros((n, nl))
+        phis = []
     if P.m:
         wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo, ang_hi)
         ok &= valid
-    for p in P.pairs:
+    for e, p in enumerate(P.pairs):
         li = p.link_index
         phi = a_c[:, li] + c[:, 0] + p.offset
-        if scales is None:
-            val, slope, good = witness_terms(p.wit, phi)
-        else:
-            val, slope, good = witness_terms(p.wit, phi, s_c[:, p.ii], s_c[:, p.jj])
-        ok &= good
-        Fl[:, li] += val
-        Sl[:, li] += slope
         # largest |dphi| over the box: angle interval vs the centre's angle (same 2 pi branch)
         mid = 0.5 * (ang_lo[:, li] + ang_hi[:, li])
         ac = a_c[:, li] + TWO_PI * np.round((mid - a_c[:, li]) / TWO_PI)
         dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
-        Ql[:, li] += 0.5 * p.wit.K * dmax ** 2
         Rl[li] += p.round
+        si = sj = None
+        if scales is not None:
+            si, sj = s_c[:, p.ii], s_c[:, p.jj]
+        if field:
+            val, slope, good, K = _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e)
+        else:
+            val, slope, good = witness_terms(p.wit, phi, si, sj)
+            K = p.wit.K
+        ok &= good
+        Fl[:, li] += val
+        Sl[:, li] += slope
+        Ql[:, li] += 0.5 * K * dmax ** 2
+        if field:
+            Dl[:, li] = dmax
+            phis.append(phi)
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
+    if field:
+        from .field_order import chains, cone, scale_linearization
 
-    def bound(W, Fl=Fl, Sl=Sl, lam=None):
-        """The bound for link weights W (n, nl) >= 0 (Fl, Sl: the links' witness values and slopes);
-        ``lam`` (n,): multiplier of the most active link-angle constraint (see below)."""
-        A = W * Sl
+        root, paths = chains(P)
+        pr = pos[:, root]
+        cp, sp = np.cos(c[:, 0]), np.sin(c[:, 0])
+        Ur = np.stack([-(sp * pr[:, 0] + cp * pr[:, 1]), cp * pr[:, 0] - sp * pr[:, 1]], -1)  # perp(R p_root)
+        eps = np.zeros((n, J))
+        U = np.zeros((n, J, nl, 2))
+        for k, path in enumerate(paths):
+            if path is None:  # not connected to the ground: no chain (never for a valid linkage)
+                ok[:] = False
+                continue
+            eps[:, k] = np.hypot(pr[:, 0], pr[:, 1]) * 0.5 * hpsi ** 2
+            for e, sg in path:
+                p = P.pairs[e]
+                eps[:, k] += 0.5 * p.length * Dl[:, p.link_index] ** 2
+                U[:, k, p.link_index] += sg * p.length * np.stack([-np.sin(phis[e]), np.cos(phis[e])], -1)
+        Gf, Cf, near = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
+        iso = Gf.shape[2] == 1
+        hxy = 0.5 * (hi[:, -2:] - lo[:, -2:])
+
+    D = dict(Fl=Fl, Sl=Sl, Ql=Ql, Pl=Pl, t=t, hpsi=hpsi)
+    if P.m:
+        D.update(wlo=wlo, whi=whi)
+    if field:
+        D.update(Tp=Tp, Gf=Gf, Cf=Cf, U=U, Ur=Ur, eps=eps, hxy=hxy)
+        if near is not None:
+            D.update(near=near[0], wn=near[1])
+
+    def bound(W, lam=None, d=None):
+        """The bound for link weights W (n, nl) >= 0; ``lam`` (n,): multiplier of the most active
+        link-angle constraint (see below); ``d``: the per-box arrays (default ``D``, every box)."""
+        d = D if d is None else d
+        Fl_, Sl_ = d["Fl"], d["Sl"]
+        A = W * Sl_
         if lam is not None:
-            A = A + lam[:, None] * Cg
-        lin = -np.abs(A.sum(1)) * hpsi
+            A = A + lam[:, None] * d["Cg"]
+        extra = 0.0
+        hpsi_ = d["hpsi"]
+        if field:
+            T = np.einsum("bp,bpjx->bjx", W[:, lpair], d["Tp"])
+            if iso:
+                T = T.sum(-1, keepdims=True)
+            tau = np.einsum("bje,bjex->bjx", T, d["Gf"])
+            if near is not None:
+                tau, pen = cone(P, T, tau, d["Cf"], d["near"], d["wn"], d["eps"])
+            else:
+                pen = np.einsum("bje,bje->b", np.abs(T), d["Cf"])
+            A = A + np.einsum("bjx,bjlx->bl", tau, d["U"])
+            xy = np.sum(np.abs(tau.sum(1)) * d["hxy"], axis=1)
+            extra = -pen - xy
+            lin = -np.abs(A.sum(1) + np.einsum("bjx,bx->b", tau, d["Ur"])) * hpsi_
+        else:
+            lin = -np.abs(A.sum(1)) * hpsi_
         if P.m:
-            glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo, whi))
-            ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi, wlo))
-            lin += np.sum(np.minimum.reduce([glo * -t, glo * t, ghi * -t, ghi * t]), axis=1)
-        val = ((W * (Fl - Ql - Pl)).sum(1) + lin) - W @ Rl
-        return val if lam is None else val - lam * g_c
+            t_, wlo_, whi_ = d["t"], d["wlo"], d["whi"]
+            glo = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, wlo_, whi_))
+            ghi = np.einsum("bl,blk->bk", A, np.where(A[..., None] >= 0, whi_, wlo_))
+            lin += np.sum(np.minimum.reduce([glo * -t_, glo * t_, ghi * -t_, ghi * t_]), axis=1)
+        val = ((W * (Fl_ - d["Ql"] - d["Pl"])).sum(1) + lin + extra) - W @ Rl
+        return val if lam is None else val - lam * d["g_c"]
 
     if P.kind != "max":
-        lb = bound(np.broadcast_to(P.weights, (n, nl)))
+        Wb = np.broadcast_to(P.weights, (n, nl))
+        lb = bound(Wb)
     else:
         eye = np.eye(nl)
-        lb = np.max(np.stack([bound(np.broadcast_to(eye[l], (n, nl))) for l in range(nl)]), axis=0)
+        singles = np.stack([bound(np.broadcast_to(eye[l], (n, nl))) for l in range(nl)])
+        lb = np.max(singles, axis=0)
+        Wb = eye[np.argmax(singles, axis=0)]
         if nl > 1:
             order = np.argsort(-Fl, axis=1)
             e1, e2 = eye[order[:, 0]], eye[order[:, 1]]
-            g = 0.5 * (math.sqrt(5.0) - 1.0)
-
-            def mix(x):
-                return bound(x[:, None] * e1 + (1.0 - x[:, None]) * e2)
-
-            a_, b_ = np.zeros(n), np.ones(n)
-            x1, x2 = b_ - g, a_ + g
-            f1, f2 = mix(x1), mix(x2)
-            best = np.maximum(f1, f2)
-            for _ in range(24):
-                up = f1 < f2  # the maximum lies in [x1, b]
-                a_ = np.where(up, x1, a_)
-                b_ = np.where(up, b_, x2)
-                xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
-                fn = mix(xn)
-                x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
-                                  np.where(up, xn, x1), np.where(up, fn, f1))
-                best = np.maximum(best, fn)
+            best, xb = _golden(lambda x: bound(x[:, None] * e1 + (1.0 - x[:, None]) * e2),
+                               np.zeros(n), np.ones(n), 24)
+            Wb = np.where((best > lb)[:, None], xb[:, None] * e1 + (1.0 - xb[:, None]) * e2, Wb)
             lb = np.maximum(lb, best)
     # Lagrangian term for the link-angle limits. Where the optimum lies on a limit the objective's slope
     # does not vanish there and a plain bound stays first order. For a feasible pose g(q) >= 0, so
@@ -169,21 +226,62 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             g_c = np.where(use, gs[np.arange(n), kk], 0.0)
             Wl = (np.broadcast_to(P.weights, (n, nl)) if P.kind != "max"
                   else np.eye(nl)[np.argmax(Fl, axis=1)])
+            D.update(Cg=Cg, g_c=g_c)
             top = 2.0 * np.sum(np.abs(Wl * Sl), axis=1) + 1e-300
-            g = 0.5 * (math.sqrt(5.0) - 1.0)
-            a_, b_ = np.zeros(n), top
-            x1, x2 = b_ - g * (b_ - a_), a_ + g * (b_ - a_)
-            f1, f2 = bound(Wl, lam=x1), bound(Wl, lam=x2)
-            best = np.maximum(f1, f2)
-            for _ in range(30):
-                up = f1 < f2
-                a_ = np.where(up, x1, a_)
-                b_ = np.where(up, b_, x2)
-                xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
-                fn = bound(Wl, lam=xn)
-                x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
-                                  np.where(up, xn, x1), np.where(up, fn, f1))
-                best = np.maximum(best, fn)
+            best, _ = _golden(lambda x: bound(Wl, lam=x), np.zeros(n), top, 30)
             lb = np.where(use, np.maximum(lb, best), lb)
     out[idx] = np.where(ok, lb, -np.inf)
     return out
+
+
+def _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e):
+    """One pair's witness value, slope, validity and curvature bound K at the centre scales, its scale
+    coefficients T (into ``Tp[:, e]``) and its cross and quadratic penalties (added to ``Pl``): see
+    :mod:`.field_order`. The witnesses are recomputed here with their region points kept apart."""
+    L = p.length
+    u = np.stack([np.cos(phi), np.sin(phi)], -1)
+    up = np.stack([-np.sin(phi), np.cos(phi)], -1)
+    d = L * u
+    si, sj = s_c[:, p.ii], s_c[:, p.jj]
+    ai, aj, bi, bj = witness_points(p.wit, d, si, sj)
+    a = d + sj * aj - si * ai
+    b = d + sj * bj - si * bi
+    na = np.linalg.norm(a, axis=1)
+    nb = np.linalg.norm(b, axis=1)
+    rc = P.rho[p.i] * si.max(1) + P.rho[p.j] * sj.max(1)
+    good = (rc < 0.5 * L) & (nb > 0.5 * L) & (si.min(1) > 0) & (sj.min(1) > 0)
+    rs = np.minimum(rc, 0.5 * L)
+    nb = np.maximum(nb, 1e-300)
+    val = na - nb
+    slope = L * (np.einsum("ki,ki->k", up, a) / na - np.einsum("ki,ki->k", up, b) / nb)
+    K = 2.0 * _kf(L, rs)
+    ua, ub = a / na[:, None], b / nb[:, None]
+    Tp[:, e, p.jj] += ua * aj - ub * bj
+    Tp[:, e, p.ii] += -ua * ai + ub * bi
+    dab = P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj]
+    kappa = L * (L + rs) / (L - rs) ** 2
+    Pl[:, p.link_index] += np.minimum(2.0, kappa * dmax) * 2.0 * dab + dab ** 2 / (2.0 * (L - rs))
+    return val, slope, good, K
+
+
+def _golden(f, a, b, iters):
+    """Golden-section search of a (per box) concave f over [a, b] (arrays): (best value, its argument).
+    Every evaluated point is a valid bound; the best evaluated one is returned."""
+    g = 0.5 * (math.sqrt(5.0) - 1.0)
+    a_, b_ = a.copy(), b.copy()
+    x1, x2 = b_ - g * (b_ - a_), a_ + g * (b_ - a_)
+    f1, f2 = f(x1), f(x2)
+    best = np.maximum(f1, f2)
+    xb = np.where(f1 >= f2, x1, x2)
+    for _ in range(iters):
+        up = f1 < f2  # the maximum lies in [x1, b]
+        a_ = np.where(up, x1, a_)
+        b_ = np.where(up, b_, x2)
+        xn = np.where(up, a_ + g * (b_ - a_), b_ - g * (b_ - a_))
+        fn = f(xn)
+        x1, f1, x2, f2 = (np.where(up, x2, xn), np.where(up, f2, fn),
+                          np.where(up, xn, x1), np.where(up, fn, f1))
+        xb = np.where(fn > best, xn, xb)
+        best = np.maximum(best, fn)
+    return best, xb
+

@@ -1,0 +1,121 @@
+"""The field's linear scale terms in the second-order bound (pipeline/optimizer/field_order.py): never
+above sampled objective values at feasible poses, second order in the placement at an optimum, and the
+witness points behind the scaled witnesses."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.bench import _region, random_spec
+from pipeline.kinematics import Linkage
+from pipeline.optimizer.bounds import Witness, witness_points
+from pipeline.optimizer.problem import Problem
+from pipeline.optimizer.search import parametrization
+from pipeline.regions import make_region
+from pipeline.spec import load_spec
+
+
+def _problem(tmp_path, seed):
+    p = tmp_path / f"f{seed}.yaml"
+    p.write_text(yaml.safe_dump(random_spec("fourbar_field", seed), sort_keys=False))
+    mech = load_spec(p)
+    return Problem(mech, parametrization(mech, Linkage))
+
+
+def _linear_bound(P, lo, hi, br):
+    """evaluate_boxes' bound with every box given the field's linear scale terms."""
+    orig = P._second_order
+    got = {}
+
+    def forced(*a, **k):
+        k["linear_scales"] = True
+        got["v"] = orig(*a, **k)
+        return got["v"]
+
+    P._second_order = forced
+    try:
+        lb, bad, _, _ = P.evaluate_boxes(lo, hi, br)
+    finally:
+        P._second_order = orig
+    return got["v"], bad
+
+
+@pytest.mark.parametrize("seed", [1, 2, 6])  # radial, grid, linear with a non-star region (offset searched)
+def test_never_above_sampled_values(tmp_path, seed):
+    P = _problem(tmp_path, seed)
+    assert not P.uniform and not P.corner and P.field.kind == ("linear", "radial", "grid")[seed % 3]
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for br in P.branch_sets:
+        for _ in range(80):
+            c = rng.uniform(P.dlo, P.dhi)
+            w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -0.6, P.D)
+            lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+            lb, bad = _linear_bound(P, lo[None], hi[None], br)
+            if bad[0] or not np.isfinite(lb[0]):
+                continue
+            q = rng.uniform(lo, hi, (2000, P.D))
+            q[:16] = [[lo[k] if (m >> k) & 1 else hi[k] for k in range(P.D)] for m in range(16)]
+            v = P.evaluate_points(q, br, internal=True)
+            if np.isfinite(v).any():
+                checked += 1
+                assert lb[0] <= v.min(), (seed, lo, hi, lb[0], v.min())
+    assert checked >= 5
+
+
+def test_second_order_in_the_placement_at_an_optimum(tmp_path):
+    """Radial field whose optimum puts joint D on the field's centre (the cone tip): boxes around it,
+    narrow in the angles, wide in x, y: the gap falls with the square of the width, not linearly."""
+    P = _problem(tmp_path, 7)
+    q = np.array([5.70353692, 6.06352294, 68.02563477, 135.14554688])
+    br = (1,)
+    v = float(P.evaluate_points(q[None], br, internal=True)[0])
+    gaps = []
+    for r in (1e-2, 1e-3):
+        w = (P.dhi - P.dlo) * r
+        w[:2] = 1e-6
+        lb, bad = _linear_bound(P, (q - w / 2)[None], (q + w / 2)[None], br)
+        gaps.append((v - lb[0]) / v)
+    assert 0 <= gaps[1] < 0.05 * gaps[0], gaps
+
+
+def test_witness_points_give_the_scaled_witnesses():
+    rng = np.random.default_rng(3)
+    for t in range(30):
+        Ri, Rj = make_region(_region(rng)), make_region(_region(rng))
+        wit = Witness(Ri, Rj, 30.0, 1.5)
+        phi = rng.uniform(0, 2 * np.pi, 40)
+        d = 30.0 * np.stack([np.cos(phi), np.sin(phi)], -1)
+        si, sj = rng.uniform(0.8, 1.5, (40, 2)), rng.uniform(0.8, 1.5, (40, 2))
+        if t % 2:
+            si[:, 1], sj[:, 1] = si[:, 0], sj[:, 0]
+        mmax, mmin = wit(d, si, sj)
+        ai, aj, bi, bj = witness_points(wit, d, si, sj)
+        np.testing.assert_allclose(sj * aj - si * ai, mmax, atol=1e-14)
+        np.testing.assert_allclose(sj * bj - si * bi, mmin, atol=1e-14)
+        # points of the regions: inside their hull / ellipse (support function bound)
+        for r, R in ((ai, Ri), (aj, Rj), (bi, Ri), (bj, Rj)):
+            u = rng.normal(size=(40, 2))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            h = np.einsum("ki,ki->k", R.support_point(u), u)
+            assert np.all(np.einsum("ki,ki->k", r, u) <= h + 1e-12)
+
+
+def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):
+    """evaluate_boxes takes the max of the cheap bound and, where it is nearly tight, the linear one."""
+    P = _problem(tmp_path, 1)
+    rng = np.random.default_rng(0)
+    c = rng.uniform(P.dlo, P.dhi, (400, P.D))
+    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -1, (400, P.D))
+    lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+    br = P.branch_sets[0]
+    lb, bad, _, _ = P.evaluate_boxes(lo, hi, br)
+    orig = P._second_order
+    P._second_order = lambda *a, **k: orig(*a, **{**k, "linear_scales": False})
+    try:
+        lb0, _, _, _ = P.evaluate_boxes(lo, hi, br)
+    finally:
+        P._second_order = orig
+    ok = ~bad & np.isfinite(lb0)
+    assert np.all(lb[ok] >= lb0[ok])
