@@ -119,3 +119,24 @@ def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):
         P._second_order = orig
     ok = ~bad & np.isfinite(lb0)
     assert np.all(lb[ok] >= lb0[ok])
+
+
+@pytest.mark.parametrize("ri,rj", [
+    ({"box": {"hx": 0.03, "hy": 0.05}}, {"ellipse": {"a": 0.04, "b": 0.02, "angle_deg": 10}}),
+    ({"circle": {"r": 0.03}}, {"polygon": [[-0.03, -0.02], [0.04, -0.01], [0.02, 0.03], [-0.02, 0.02]]}),
+])
+def test_mixed_pair_witness_is_a_minorant_close_to_the_variability(ri, rj):
+    """A convex polygon with a smooth region: the D_min witness slides along the polygon's edge (not its
+    vertex), so the witness function stays below V and within rounding-scale of it."""
+    from pipeline import distances
+
+    Ri, Rj = make_region(ri), make_region(rj)
+    wit = Witness(Ri, Rj, 40.0)
+    phi = np.random.default_rng(0).uniform(0, 2 * np.pi, 3000)
+    d = 40.0 * np.stack([np.cos(phi), np.sin(phi)], -1)
+    mmax, mmin = wit(d)
+    ex = distances.PairDistance(Ri, Rj, tol=1e-12)(d)
+    V = np.asarray(ex.dmax) - np.asarray(ex.dmin)
+    psi = np.linalg.norm(d + mmax, axis=1) - np.linalg.norm(d + mmin, axis=1)
+    assert np.all(psi <= V + 2 * np.asarray(ex.err) + 1e-15)
+    assert np.max((V - psi) / V) < 1e-6

@@ -229,6 +229,7 @@ def witness_points(wit: Witness, d, si, sj):
             rb_i, rb_j = Ri.support_point(-si * u), Rj.support_point(sj * u)
             w = -d - (sj * rb_j - si * rb_i)
             u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
+        rb_i, rb_j = _slide(Ri, Rj, d, si, sj, rb_i, rb_j)
         return ra_i, ra_j, rb_i, rb_j
     ra_i, ra_j = _farthest(wit, d, si, sj)
     rb_i, rb_j = _nearest(wit, d, si, sj)
@@ -292,3 +293,42 @@ def _nearest(wit: Witness, d, si, sj):
     RI = np.stack([c[1] for c in cands], 1)
     RJ = np.stack([c[2] for c in cands], 1)
     return RI[rows, k], RJ[rows, k]
+
+
+def _slide(Ri, Rj, d, si, sj, rb_i, rb_j):
+    """A convex polygon paired with a smooth region: the support-point iteration's D_min witness uses a
+    vertex of the polygon even where the nearest point of M lies on the polygon's flat edge (a support
+    function's argmax is a vertex), which leaves the minorant up to ~1e-3 relative below V. Slide the
+    polygon's point along its two edges at that vertex to the point nearest the other end (the smooth
+    region's point held): every point of a convex polygon's edge is a point of the region, so the witness
+    stays a point of M, and it is kept only where it is nearer."""
+    for R, is_i in ((Ri, True), (Rj, False)):
+        pcs = R.convex_pieces()
+        if pcs is None or len(pcs) != 1 or len(pcs[0]) < 2:
+            continue
+        V = np.asarray(pcs[0], float)
+        nv = len(V)
+        r = rb_i if is_i else rb_j
+        dist = np.linalg.norm(r[:, None, :] - V[None], axis=2)
+        k = np.argmin(dist, axis=1)
+        exact = dist[np.arange(len(r)), k] == 0.0
+        best = np.linalg.norm(d + (sj * rb_j - si * rb_i), axis=1)
+        a = V[k]
+        for step in (-1, 1):
+            e = V[(k + step) % nv] - a
+            if is_i:
+                base, dirv = d + (sj * rb_j - si * a), -si * e
+            else:
+                base, dirv = d + (sj * a - si * rb_i), sj * e
+            den = np.einsum("ki,ki->k", dirv, dirv)
+            t = np.clip(-np.einsum("ki,ki->k", base, dirv) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+            cand = a + t[:, None] * e
+            val = np.linalg.norm(base + t[:, None] * dirv, axis=1)
+            upd = exact & (val < best)
+            r = np.where(upd[:, None], cand, r)
+            best = np.where(upd, val, best)
+        if is_i:
+            rb_i = r
+        else:
+            rb_j = r
+    return rb_i, rb_j
