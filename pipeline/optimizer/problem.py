@@ -13,9 +13,10 @@ from .bounds import EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness,
 
 __all__ = ["Pair", "Problem"]
 
-FIELD_TIGHT = 0.05
+FIELD_TIGHT = 1e-3
 """Boxes get the field's linear scale terms (second order in the offset) where the cheaper second-order
-bound is within this share of the centre's value (a speed choice only: both bounds are valid)."""
+bound is within this share of the centre's value and the scales' Hausdorff penalty is at least half of
+what it loses (a speed choice only: both bounds are valid)."""
 
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
@@ -350,6 +351,7 @@ class Problem:
             s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
             s_lo = s_lo.reshape(B, -1, 2)
             s_hi = s_hi.reshape(B, -1, 2)
+        pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
         for p in self.pairs:
             a_lo = ang_lo[:, p.link_index] + lo[:, 0] + p.offset
             a_hi = ang_hi[:, p.link_index] + hi[:, 0] + p.offset
@@ -369,6 +371,7 @@ class Problem:
                 dsi = 0.5 * np.max(s_hi[:, p.ii] - s_lo[:, p.ii], axis=1)
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
+                pen_tot = pen_tot + pen * (self.weights[p.link_index] if self.kind != "max" else 1.0)
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             value_c[:, p.link_index] += dmax - dmin
@@ -390,9 +393,11 @@ class Problem:
         lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, linear_scales=False)
         if not self.uniform and not self.corner:
             # the scales' linear terms (second order in the offset, field_order) cost more: only where
-            # the cheaper bound is already within FIELD_TIGHT of the centre's value (speed only)
+            # the cheaper bound is already within FIELD_TIGHT of the centre's value and the scales'
+            # Hausdorff penalty is most of what it loses (speed only)
             vc = self._combine(value_c)
-            k = np.flatnonzero(np.isfinite(lb2) & (vc - lb2 <= FIELD_TIGHT * np.abs(vc)))
+            loss = vc - lb2
+            k = np.flatnonzero(np.isfinite(lb2) & (loss <= FIELD_TIGHT * np.abs(vc)) & (pen_tot >= 0.5 * loss))
             if len(k):
                 lb2[k] = np.maximum(lb2[k], self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
