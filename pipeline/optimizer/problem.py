@@ -14,6 +14,11 @@ from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
 
+FIELD_TIGHT = 1e-3
+"""Boxes get the field's linear scale terms (second order in the offset) where the cheaper second-order
+bound is within this share of the centre's value and the scales' Hausdorff penalty is at least half of
+what it loses (a speed choice only: both bounds are valid)."""
+
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
 class Pair:
@@ -36,7 +41,7 @@ class Problem:
     """The optimization problem compiled from a mechanism: kinematics, pairs, constraints, bounds."""
 
     def __init__(self, mech, linkage, *, margin: float | None = None, same_layer=(), gap: float = 1e-6,
-                 eliminate_offset: bool = True):
+                 eliminate_offset: bool = True, use_tables: bool = True):
         self.mech = mech
         self.lk = linkage
         self.symmetries: list[str] = []  # the exact symmetries the search uses (set by optimize)
@@ -116,6 +121,14 @@ class Problem:
         self.branch_sets = self._branch_sets()
         self.sens = self._sensitivities()
         self.gap = float(gap)
+        # uniform field, max objective: each link's variability is a function of its direction angle
+        # alone; its certified range-minimum table bounds it over any angle interval
+        # (link_table.LinkTable), and the max of the per-link bounds bounds the max
+        self.tables = None
+        if self.uniform and use_tables and self.kind == "max":
+            from .link_table import LinkTable
+
+            self.tables = [LinkTable([p for p in self.pairs if p.link_index == li]) for li in range(len(self.links))]
         if self.uniform:
             per_link = np.zeros((1, len(self.links)))
             for p in self.pairs:
@@ -344,6 +357,7 @@ class Problem:
             s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
             s_lo = s_lo.reshape(B, -1, 2)
             s_hi = s_hi.reshape(B, -1, 2)
+        pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
         for p in self.pairs:
             a_lo = ang_lo[:, p.link_index] + lo[:, 0] + p.offset
             a_hi = ang_hi[:, p.link_index] + hi[:, 0] + p.offset
@@ -363,6 +377,7 @@ class Problem:
                 dsi = 0.5 * np.max(s_hi[:, p.ii] - s_lo[:, p.ii], axis=1)
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
+                pen_tot = pen_tot + pen * (self.weights[p.link_index] if self.kind != "max" else 1.0)
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             value_c[:, p.link_index] += dmax - dmin
@@ -379,9 +394,29 @@ class Problem:
             pb = self.lk.place(cpos, cq[:, 0], np.zeros((B, 2)))
             value_c += line_values(self, pb, cq[:, 0])[0]
         lb1 = self._combine(per_link)
-        extra = None if self.uniform else (s_lo, s_hi)
-        lb1 = np.maximum(lb1, self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra,
-                                                 centres=(cq, cok, cpos, a_c), slides=slides))
+        if self.tables is not None:
+            # per-link bounds over the links' angle intervals (valid for every configuration of the box
+            # that closes: the enclosures hold for those), combined as the objective combines the links
+            tab = np.stack([t.query(ang_lo[:, li] + lo[:, 0], ang_hi[:, li] + hi[:, 0])
+                            for li, t in enumerate(self.tables)], -1)
+            lb1 = np.maximum(lb1, self._combine(tab))
+        extra = None if self.uniform else (s_lo, s_hi, clo, chi)
+        centres = (cq, cok, cpos, a_c)
+        lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, slides=slides,
+                                 linear_scales=False)
+        if not self.uniform and not self.corner:
+            # the scales' linear terms (second order in the offset, field_order) cost more: only where
+            # the cheaper bound is already within FIELD_TIGHT of the centre's value and the scales'
+            # Hausdorff penalty is most of what it loses (speed only)
+            vc = self._combine(value_c)
+            loss = vc - lb2
+            k = np.flatnonzero(np.isfinite(lb2) & (loss <= FIELD_TIGHT * np.abs(vc)) & (pen_tot >= 0.5 * loss))
+            if len(k):
+                lb2[k] = np.maximum(lb2[k], self._second_order(
+                    lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
+                    centres=tuple(x[k] for x in centres),
+                    slides=None if slides is None else tuple(x[k] for x in slides), linear_scales=True))
+        lb1 = np.maximum(lb1, lb2)
         ubx = None
         if self.uniform:
             # centre values: feasible closing centres are actual poses (the field does not matter)
@@ -393,8 +428,9 @@ class Problem:
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         return lb1, bad, good, ubx
 
-    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None):
+    def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
+                      linear_scales=True):
         """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
         from .second_order import second_order
 
-        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides)
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides, linear_scales)
