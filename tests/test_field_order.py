@@ -140,3 +140,20 @@ def test_mixed_pair_witness_is_a_minorant_close_to_the_variability(ri, rj):
     psi = np.linalg.norm(d + mmax, axis=1) - np.linalg.norm(d + mmin, axis=1)
     assert np.all(psi <= V + 2 * np.asarray(ex.err) + 1e-15)
     assert np.max((V - psi) / V) < 1e-6
+
+
+@pytest.mark.parametrize("seed", [1, 2])  # radial, grid
+def test_the_cheap_bound_takes_its_curvature_from_the_centres_scales(tmp_path, seed):
+    """A box centre whose joints lie off the bed can see scales above the bed's largest; the witnesses
+    taken there curve more than the pair's bed-wide K allows, so the cheap second-order bound takes K
+    from the centre's own scales: equal to the bed-wide K at the bed's largest scale, larger above it."""
+    from pipeline.optimizer.second_order import _centre_k
+
+    P = _problem(tmp_path, seed)
+    for p in P.pairs:
+        at_bed = np.full((1, 2), P.smax_bed)
+        assert _centre_k(P, p, at_bed, at_bed)[0] == pytest.approx(p.wit.K, rel=1e-12)
+        above = 1.5 * at_bed
+        assert _centre_k(P, p, above, above)[0] > p.wit.K
+        huge = np.full((1, 2), 10.0 * p.length / (P.rho[p.i] + P.rho[p.j]))
+        assert _centre_k(P, p, huge, huge)[0] == np.inf

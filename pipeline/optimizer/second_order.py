@@ -110,7 +110,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             val, slope, good, K = _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e)
         else:
             val, slope, good = witness_terms(p.wit, phi, si, sj)
-            K = p.wit.K
+            K = p.wit.K if si is None else _centre_k(P, p, si, sj)
         ok &= good
         Fl[:, li] += val
         Sl[:, li] += slope
@@ -256,6 +256,16 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             lb = np.where(use, np.maximum(lb, best), lb)
     out[idx] = np.where(ok, lb, -np.inf)
     return out
+
+
+def _centre_k(P, p, si, sj):
+    """|psi''| bound K (per box) for a pair's witnesses taken at the centre pose's scales si, sj (B, 2):
+    |m| <= rho_i max(si) + rho_j max(sj) for every witness m of the scaled regions, whatever the
+    centre's position (a centre off the bed can have scales above the bed's largest, which the
+    pair's bed-wide K assumes)."""
+    rc = P.rho[p.i] * si.max(1) + P.rho[p.j] * sj.max(1)
+    L = p.length
+    return np.where(rc < L, 2.0 * _kf(L, np.where(rc < L, rc, 0.0)), np.inf)
 
 
 def _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e):
