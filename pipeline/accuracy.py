@@ -809,3 +809,24 @@ def accuracy_text(name: str, js: dict) -> str:
                      f"held in the ground frame): p50 {mc['p50_mm']:.4f}, p95 {mc['p95_mm']:.4f}, "
                      f"p99.7 {mc['p997_mm']:.4f}, max {mc['max_mm']:.4f} mm")
     return "\n".join(lines)
+
+
+#: Monte Carlo samples per variant of a sweep's accuracy columns (:func:`sweep_columns`)
+SWEEP_SAMPLES = 2000
+
+
+def sweep_columns(mech, result) -> dict:
+    """A sweep evaluator (``evaluators: [pipeline.accuracy:sweep_columns]``): the output point's
+    figures at the variant's certified pose, as columns ``accuracy.<figure>`` (mm; Monte Carlo with
+    :data:`SWEEP_SAMPLES` samples, seed 0). A variant without ``accuracy:`` or whose worst case cannot
+    be certified is a row with that error."""
+    from .fabrication import resolve
+
+    if mech.accuracy is None:
+        raise AccuracyError(f"{mech.name}: the spec names no output point (accuracy: {{point: ...}}), "
+                            "so the sweep's accuracy columns cannot be computed", mech.name)
+    js = accuracy_json(analyse(mech, result.positions, resolve(mech), samples=SWEEP_SAMPLES, seed=0))
+    mc = js["monte_carlo"]
+    return {"accuracy.worst_case_mm": js["worst_case_mm"], "accuracy.placement_mm": js["placement_mm"],
+            "accuracy.clearance_mm": js["clearance_mm"], "accuracy.lower_bound_mm": js["lower_bound_mm"],
+            "accuracy.p95_mm": mc["p95_mm"], "accuracy.p997_mm": mc["p997_mm"]}

@@ -385,3 +385,22 @@ def test_a_variant_stopped_by_the_time_limit_is_a_row_not_certified_with_its_gap
     row = run_sweep(path, tmp_path / "o", backend=Sequential(), report=False).table.to_pylist()[0]
     assert row["error"] == "" and row["certified"] is False
     assert row["gap"] > 1e-6 and row["lower_bound"] < row["objective"]
+
+
+def test_the_accuracy_evaluator_gives_each_variant_its_output_points_figures(tmp_path):
+    """evaluators: [pipeline.accuracy:sweep_columns]: the worst case (proved), its lower bound and the
+    Monte Carlo percentiles per variant; a base without an output point gives rows with that error."""
+    base = ROOT / "models" / "fourbar.yaml"
+    path = sweep_file(tmp_path, {"base": str(base), "grid": {"links.crank.length": [18, 20]},
+                                 "evaluators": ["pipeline.accuracy:sweep_columns"]})
+    got = run_sweep(path, tmp_path / "acc", backend=Sequential(), report=False).table.to_pylist()
+    assert [r["error"] for r in got] == ["", ""]
+    for r in got:
+        assert 0 < r["accuracy.placement_mm"] < r["accuracy.worst_case_mm"]
+        assert r["accuracy.lower_bound_mm"] <= r["accuracy.worst_case_mm"]
+        assert r["accuracy.p95_mm"] <= r["accuracy.p997_mm"] <= r["accuracy.worst_case_mm"]
+    assert got[0]["accuracy.worst_case_mm"] != got[1]["accuracy.worst_case_mm"]  # the crank's length counts
+    plain = sweep_file(tmp_path, {"base": str(LINK), "grid": {"links.bar.length": [30, 40]},
+                                  "evaluators": ["pipeline.accuracy:sweep_columns"]})
+    rows_ = run_sweep(plain, tmp_path / "plain", backend=Sequential(), report=False).table.to_pylist()
+    assert all("names no output point" in r["error"] for r in rows_)
