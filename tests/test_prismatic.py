@@ -185,8 +185,13 @@ def quick_return():
     slides on the rocker pivoted at Q (RPR: the rocker turns until its line passes through B)."""
     links = {"ground": {"O": (0.0, 0.0), "Q": (0.0, -30.0)}, "crank": {"O": (0.0, 0.0), "B": (15.0, 0.0)},
              "rocker": {"Q": (0.0, 0.0), "T": (80.0, 0.0)}, "slider": {"B": (0.0, 0.0)}}
-    pj = Prismatic(joint="B", rail="rocker", block="slider", axis=((0.0, 2.0), (80.0, 2.0)), stroke=(5.0, 75.0))
-    return Linkage(links, "ground", prismatic={"B": pj}, prefer_inputs=["crank"])
+    return _slider_linkage(links, "B", "rocker", ((0.0, 2.0), (80.0, 2.0)), (5.0, 75.0))
+
+
+def _slider_linkage(links, joint, rail, axis, stroke):
+    """The crank-driven linkage ``links`` whose block ``slider`` slides at ``joint`` on ``rail``."""
+    pj = Prismatic(joint=joint, rail=rail, block="slider", axis=axis, stroke=stroke)
+    return Linkage(links, "ground", prismatic={joint: pj}, prefer_inputs=["crank"])
 
 
 def test_rpr_quick_return_against_closed_form():
@@ -424,8 +429,7 @@ def rail_on_crank():
     from the ground pivot Q by the link Q-C."""
     links = {"ground": {"O": (0.0, 0.0), "Q": (30.0, 0.0)}, "crank": {"O": (0.0, 0.0), "T": (60.0, 0.0)},
              "link": {"Q": (0.0, 0.0), "C": (25.0, 0.0)}, "slider": {"C": (0.0, 0.0)}}
-    pj = Prismatic(joint="C", rail="crank", block="slider", axis=((0.0, 3.0), (60.0, 3.0)), stroke=(2.0, 58.0))
-    return Linkage(links, "ground", prismatic={"C": pj}, prefer_inputs=["crank"])
+    return _slider_linkage(links, "C", "crank", ((0.0, 3.0), (60.0, 3.0)), (2.0, 58.0))
 
 
 def test_rrp_on_a_moving_rail_against_closed_form_and_sampling():
