@@ -56,8 +56,30 @@ class Sequential:
         pass
 
 
+WORKER_PRELOAD = ("pipeline.spec", "pipeline.layers", "pipeline.optimizer", "pipeline.sweep.evaluate")
+"""What a worker imports before its first variant: the modules :func:`evaluate` uses (not OCCT)."""
+
+
+def worker_context(extra: tuple[str, ...] = ()):
+    """The multiprocessing context of local workers: ``forkserver`` where the platform has it, else ``spawn``.
+
+    Both start a worker from a fresh, single-threaded process (no fork of this threaded driver, no OCCT
+    state shared). The fork server imports :data:`WORKER_PRELOAD` once and forks every worker from
+    there, so a worker starts with the spec and optimizer imported instead of importing them itself
+    (about a second of CPU per worker, paid once per sweep rather than once per worker and per
+    restart). Preloading is an optimization only: a module that fails to import there is imported
+    again by the worker, which reports the error on its variant. ``extra``: modules preloaded first."""
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload([*extra, *WORKER_PRELOAD])
+    return ctx
+
+
 class Pool:
-    """Local process pool (spawned processes: no fork of a threaded parent, no OCCT state shared)."""
+    """Local process pool of :func:`worker_context` processes."""
 
     name = "pool"
 
@@ -68,10 +90,8 @@ class Pool:
         self._ex: ProcessPoolExecutor | None = None
 
     def _executor(self) -> ProcessPoolExecutor:
-        import multiprocessing as mp
-
         if self._ex is None:
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=worker_context())
         return self._ex
 
     def worker_pids(self) -> list[int]:
@@ -141,8 +161,20 @@ class Dask:
         if client is not None:
             self.client = client
         elif cluster == "local":
-            self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                         processes=True, dashboard_address=":0")
+            import dask
+
+            # workers forked from the fork server that preloads the variant's modules (worker_context);
+            # no dashboard (a web server on this machine nobody asked for) and no statistical profiler
+            # (it samples the variant's stack every 10 ms)
+            method = worker_context().get_start_method()
+            with dask.config.set({"distributed.worker.multiprocessing-method": method,
+                                  "distributed.worker.profile.enabled": False}):
+                from distributed.utils import get_mp_context
+
+                get_mp_context()  # Dask sets its own fork-server preload once, here; ours adds the variant's
+                worker_context(("distributed",))
+                self._cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                             processes=True, dashboard_address=None)
             self.client = Client(self._cluster)
         elif cluster is not None:
             raise PipelineError(f"--cluster: '{cluster}' is not a valid option, must be local")
