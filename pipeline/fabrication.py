@@ -83,6 +83,10 @@ class Process:
     """Longest horizontal span printed between supported ends (None: no limit)."""
     support_material: str = ""
     """What is removed after printing."""
+    extrusion_width: float | None = None
+    """The slicer's line width (FDM; None: the process has no extrusion lines)."""
+    file: str = ""
+    """The ``processes.yaml`` it was read from (error messages name it)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,6 +227,8 @@ def load_processes(templates_dirs: Iterable[Path] | None = None) -> dict[str, Pr
                                   else float(p["max_overhang_deg"])),
                 max_bridge_mm=None if p.get("max_bridge_mm") is None else float(p["max_bridge_mm"]),
                 support_material=str(p.get("support_material", "")),
+                extrusion_width=None if p.get("extrusion_width") is None else float(p["extrusion_width"]),
+                file=str(path),
             )
             if not out[name].sources:
                 raise KeyError(f"{name}.source")

@@ -67,31 +67,25 @@ class SliceSettings:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
 
-def _process_data(name: str, templates_dirs: Iterable[Path] = ()) -> dict:
-    import yaml
-
-    from ..fabrication import DEFAULT_TEMPLATES_DIR, PROCESSES_FILE
-
-    dirs = [Path(d) for d in templates_dirs] + [DEFAULT_TEMPLATES_DIR]
-    path = next(d / PROCESSES_FILE for d in dirs if (d / PROCESSES_FILE).is_file())
-    procs = (yaml.safe_load(path.read_text()) or {}).get("processes") or {}
-    if name not in procs:
-        raise FabricationError(str(path), f"processes.{name}", "no such process")
-    return dict(procs[name]) | {"_file": str(path)}
-
-
 def slice_settings(asm: Any, templates_dirs: Iterable[Path] = ()) -> SliceSettings:
     """Settings of the plan ``asm`` (an :class:`pipeline.parts.Assembly`): its own layer height and
     bed where it carries them, the rest from its process's data."""
-    p = _process_data(asm.process, templates_dirs)
-    file = p["_file"]
+    from ..fabrication import load_processes
 
-    def num(key, default=None, positive=True):
-        v = p.get(key, default)
+    procs = load_processes(templates_dirs)
+    if asm.process not in procs:
+        raise FabricationError(next(iter(procs.values())).file if procs else "processes.yaml",
+                               f"processes.{asm.process}", "no such process", obj=asm)
+    p = procs[asm.process]
+
+    def num(key, default=None):
+        v = getattr(p, key)
+        v = default if v is None else v
         if v is None:
             return None
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (positive and not v > 0):
-            raise FabricationError(file, f"processes.{asm.process}.{key}", f"must be a number > 0 (got {v!r})")
+        if not v > 0:
+            raise FabricationError(p.file, f"processes.{asm.process}.{key}", f"must be a number > 0 (got {v!r})",
+                                   obj=p)
         return float(v)
 
     grid = getattr(asm, "grid", None)  # the layer grid every face of the plan lies on
@@ -99,7 +93,7 @@ def slice_settings(asm: Any, templates_dirs: Iterable[Path] = ()) -> SliceSettin
         layer, first = grid.layer_height, grid.first_layer_height
     else:
         layer = float(asm.layer_height) if getattr(asm, "layer_height", None) else num("layer_height")
-        first = num("first_layer_height", layer)
+        first = num("first_layer_height") or layer
     width = num("extrusion_width")
     perimeters = max(1, math.ceil(num("min_wall") / width - 1e-9)) if width else 1
     gaps = [c.radial for c in asm.clearance_pairs if c.radial > 0] + ([asm.clearance] if asm.clearance > 0 else [])
