@@ -221,6 +221,8 @@ class AccuracyModel:
             self.ref[j] = ls[0]
             self.offsets += [(j, ls[0], b, float(clearance.get(j, 0.0))) for b in ls[1:]]
         self.oi = {(j, b): k for k, (j, _, b, _) in enumerate(self.offsets)}
+        #: (joint, link) for every link at every joint: the placement error as each link is built with it
+        self.incidences = [(j, l) for j in self.joints for l in lk.joint_links[j]]
         self.c = np.array([o[3] for o in self.offsets])
         self.moving = [l for l in lk.link_names if l != self.ground]
         self._turned = {self.out} | {st.link for st in lk.steps if st.kind == "rigid"}
@@ -312,11 +314,15 @@ class AccuracyModel:
         return np.abs(self._point(theta, e, d) - Y0)
 
     # -- exact first-order sensitivities ---------------------------------------------------------
-    def linearize(self, theta: np.ndarray) -> dict:
+    def linearize(self, theta: np.ndarray, split: bool = False) -> dict:
         """At input angles theta (K,) rad: the loop-closure Jacobians (``Gq`` (K, n, n), ``Gp`` (K, n, P),
         ``Gth`` (K, n)), ``Ginv``, the sensitivities of the point in the ground frame ``Jp`` (K, 2, P)
         and ``Jth`` (K, 2), of the point before the ground frame's rotation ``JZ``, ``JZth``, the
-        lever ``Z`` (K, 2), the nominal link angles; exact (implicit differentiation)."""
+        lever ``Z`` (K, 2), the nominal link angles; exact (implicit differentiation).
+
+        ``split``: the placement columns are per incidence (joint j, link l) of :attr:`incidences`, for
+        the error in link l's build frame (``R(-Phi_l) e_j``), so they do not depend on the build pose:
+        the machine-frame sensitivity of joint j is ``sum_l Jp[:, :, (j, l)] R(-Phi_l)``."""
         lk, K = self.lk, len(theta)
         sol = lk.solve(np.asarray(theta, float)[:, None], self.br)
         if not np.all(sol.ok):
@@ -325,30 +331,40 @@ class AccuracyModel:
                                 self.range_deg)
         ang = sol.ang
         phi = {l: ang[:, lk.lidx[l]] for l in lk.link_names}
-        n, P, J = self.n, self.P, len(self.joints)
+        n, J = self.n, len(self.joints)
+        inc = {ji: k for k, ji in enumerate(self.incidences)}
+        ne = len(inc) if split else J  # placement columns: per incidence or per joint
+
+        def ecol(j, l):
+            return 2 * (inc[(j, l)] if split else self.ji[j])
+
+        def frame(l):  # R(-Phi_l), or the identity when split (the rotation is the caller's)
+            return np.eye(2) if split else _R(-self.Phi[l])
+
+        P = 2 * ne + 2 * len(self.offsets)
         Gq, Gp, Gth = np.zeros((K, n, n)), np.zeros((K, n, P)), np.zeros((K, n))
         I2 = np.eye(2)
         r = 0
         for k, (j, a, b, _) in enumerate(self.offsets):
-            jj = 2 * self.ji[j]
             for l, sg in ((b, 1.0), (a, -1.0)):
+                jj = ecol(j, l)
                 cs, sn = np.cos(phi[l]), np.sin(phi[l])
                 if l != self.ground:
                     m = 3 * self.mi[l]
                     Rs = _rot(cs, sn, self.shape[l][j])
                     Gq[:, r:r + 2, m] += sg * _perp(Rs)
                     Gq[:, r:r + 2, m + 1:m + 3] += sg * I2
-                dphi = phi[l] - self.Phi[l]
+                dphi = phi[l] - (0.0 if split else self.Phi[l])
                 c2, s2 = np.cos(dphi), np.sin(dphi)
                 Gp[:, r:r + 2, jj:jj + 2] += sg * np.stack([np.stack([c2, -s2], -1), np.stack([s2, c2], -1)], -2)
-            Gp[:, r:r + 2, 2 * J + 2 * k:2 * J + 2 * k + 2] -= I2
+            Gp[:, r:r + 2, 2 * ne + 2 * k:2 * ne + 2 * k + 2] -= I2
             r += 2
         Gq[:, r, 3 * self.mi[self.inp]] = 1.0
         Gth[:, r] = -1.0
         for l, sg in ((self.inp, 1.0), (self.ground, -1.0)):
-            row, j0, j1 = self._angle_row(l)
-            Gp[:, r, 2 * self.ji[j1]:2 * self.ji[j1] + 2] += sg * row
-            Gp[:, r, 2 * self.ji[j0]:2 * self.ji[j0] + 2] -= sg * row
+            row, j0, j1 = self._angle_row(l, frame(l))
+            Gp[:, r, ecol(j1, l):ecol(j1, l) + 2] += sg * row
+            Gp[:, r, ecol(j0, l):ecol(j0, l) + 2] -= sg * row
         try:
             Ginv = np.linalg.inv(Gq)
         except np.linalg.LinAlgError:
@@ -368,31 +384,35 @@ class AccuracyModel:
         else:
             X = np.broadcast_to(self.at, (K, 2))
             jo = self.first2[o][0]  # on the ground the point keeps its place relative to the frame
-        Zp[:, :, 2 * self.ji[g0]:2 * self.ji[g0] + 2] -= _R(-self.Phi[g])
+        Zp[:, :, ecol(g0, g):ecol(g0, g) + 2] -= frame(g)
         Z = X - self.shape[g][g0]
         JZ, JZth = Zq @ M + Zp, np.einsum("kan,kn->ka", Zq, Mth)
         Rg = _R(-self.alpha[g])
-        row, gj0, gj1 = self._angle_row(g)
+        row, gj0, gj1 = self._angle_row(g, frame(g))
         dal = np.zeros(P)
-        dal[2 * self.ji[gj1]:2 * self.ji[gj1] + 2] += row
-        dal[2 * self.ji[gj0]:2 * self.ji[gj0] + 2] -= row
+        dal[ecol(gj1, g):ecol(gj1, g) + 2] += row
+        dal[ecol(gj0, g):ecol(gj0, g) + 2] -= row
         RZ = Z @ Rg.T
         Jp = np.einsum("ab,kbp->kap", Rg, JZ) - _perp(RZ)[:, :, None] * dal[None, None, :]
         Jth = JZth @ Rg.T
+        # the placement columns the remainder reads: (joint, first column)
+        ecols = ([(j, ecol(j, l)) for (j, l) in self.incidences] if split else
+                 [(j, ecol(j, None)) for j in self.joints])
         return dict(theta=np.asarray(theta, float), Gq=Gq, Gp=Gp, Gth=Gth, Ginv=Ginv, M=M, Mth=Mth, Jp=Jp, Jth=Jth, JZ=JZ, JZth=JZth, Zq=Zq,
-                    Z=Z, phi=phi, dal=dal)
+                    Z=Z, phi=phi, dal=dal, ecols=ecols, c0=2 * ne, dal_norm=float(np.hypot(*row)))
 
     def _origin(self, sol, l, phi_l):
         j0 = self.first2[l][0]
         p0 = sol.pos[:, self.lk.jidx[j0]]
         return p0 - _rot(np.cos(phi_l), np.sin(phi_l), self.shape[l][j0])
 
-    def _angle_row(self, l):
-        """d alpha'_l / d e_{j1} (2,) (minus that for e_{j0}): the built first-to-second-joint angle."""
+    def _angle_row(self, l, frame=None):
+        """d alpha'_l / d e_{j1} (2,) (minus that for e_{j0}): the built first-to-second-joint angle
+        (``frame``: the map from the error to the link's build frame, default ``R(-Phi_l)``)."""
         j0, j1 = self.first2[l]
         v = self.shape[l][j1] - self.shape[l][j0]
         grad = np.array([-v[1], v[0]]) / float(v @ v)
-        return grad @ _R(-self.Phi[l]), j0, j1
+        return grad @ (_R(-self.Phi[l]) if frame is None else frame), j0, j1
 
     def _atan_rem(self, l, rho):
         """Bound on the second-order remainder of link l's built angle alpha'_l (rad)."""
@@ -458,6 +478,24 @@ class AccuracyModel:
         k = int(np.argmax(tot))
         return WorstCase(float(tot[k]), float(np.degrees(th[k])), float(f1[k]), float(tot[k] - f1[k]),
                          np.degrees(th), f1, tot - f1, U[np.argmax(h1, 1)], n_dirs, float(np.degrees(2 * half)))
+
+    def pose_terms(self, smax: float = 1.0, cell_deg: float = 0.5, n_dirs: int = 128) -> "PoseTerms":
+        """The worst case's pose-independent decomposition (:class:`PoseTerms`) for build poses whose
+        field scales are at most ``smax`` (the regions as given to this model are the unscaled ones)."""
+        th, half = self.cells(cell_deg)
+        lin = self.linearize(th, split=True)
+        t = (np.arange(n_dirs) + 0.5) * (2 * math.pi / n_dirs)
+        U = np.stack([np.cos(t), np.sin(t)], -1)
+        Jp = lin["Jp"]
+        W = np.stack([np.einsum("kab,ma->kmb", Jp[:, :, c:c + 2], U) for _, c in lin["ecols"]])  # (NI, K, M, 2)
+        cst = np.zeros((len(th), n_dirs))
+        for k, c in enumerate(self.c):
+            if c > 0:
+                V = np.einsum("kab,ma->kmb", Jp[:, :, lin["c0"] + 2 * k:lin["c0"] + 2 * k + 2], U)
+                cst += c * np.hypot(V[..., 0], V[..., 1])
+        lin["rho"] = self.rho * float(smax)
+        cst += self.remainder(lin, half, True, True).support(U)
+        return PoseTerms(self, th, U, W, cst, float(smax))
 
     def extreme_errors(self, Jp: np.ndarray, U: np.ndarray, use_e: bool = True, use_c: bool = True):
         """The admissible errors (K, J, 2), (K, O, 2) maximising <u, Jp p> for each u (K, 2)."""
@@ -532,17 +570,21 @@ class AccuracyModel:
 def _remainder_set(m: "AccuracyModel", lin: dict, half: float, use_e: bool, use_c: bool, max_iter: int) -> "_RemSet":
     """The remainder enclosure of :meth:`AccuracyModel.remainder` for one configuration (the module doc)."""
     K, n, J = lin["Gq"].shape[0], m.n, len(m.joints)
-    rho = m.rho if use_e else np.zeros(J)
+    # a split linearization (every incidence's error on its own, in a disc of radius lin["rho"]) bounds
+    # every build pose at once: the regions' orientation is not used
+    discs_only = "rho" in lin
+    rho = (lin["rho"] if discs_only else m.rho) if use_e else np.zeros(J)
     c = m.c if use_c else np.zeros(len(m.c))
     M, Mth, Ginv = lin["M"], lin["Mth"], lin["Ginv"]
+    c0 = lin["c0"]
     Bl = np.abs(Mth) * half  # (K, n) linear bound of |dq|
     if use_e:
-        for j in m.joints:
-            jj = 2 * m.ji[j]
-            Bl += m._sym_support(j, M[:, :, jj:jj + 2])
+        for j, jj in lin["ecols"]:
+            V = M[:, :, jj:jj + 2]
+            Bl += rho[m.ji[j]] * np.hypot(V[..., 0], V[..., 1]) if discs_only else m._sym_support(j, V)
     if use_c:
         for k in range(len(c)):
-            V = M[:, :, 2 * J + 2 * k:2 * J + 2 * k + 2]
+            V = M[:, :, c0 + 2 * k:c0 + 2 * k + 2]
             Bl += c[k] * np.hypot(V[..., 0], V[..., 1])
     npair = len(m.offsets)
     phi = lin["phi"]
@@ -642,22 +684,77 @@ def _remainder_set(m: "AccuracyModel", lin: dict, half: float, use_e: bool, use_
     dZl = np.hypot(lin["JZth"][:, 0], lin["JZth"][:, 1]) * half
     fro = np.sqrt((JZ ** 2).sum(1))  # (K, P) column norms
     if use_e:
-        for j in m.joints:
-            jj = 2 * m.ji[j]
+        for j, jj in lin["ecols"]:
             dZl += np.hypot(fro[:, jj], fro[:, jj + 1]) * rho[m.ji[j]]
     if use_c:
         for k in range(len(c)):
-            q = 2 * J + 2 * k
+            q = c0 + 2 * k
             dZl += np.hypot(fro[:, q], fro[:, q + 1]) * c[k]
     dZ = dZl + rZ
     dal = lin["dal"]
     g0, g1 = m.first2[m.ground]
     ra = m._atan_rem(m.ground, rho)
-    al = np.hypot(*dal[2 * m.ji[g1]:2 * m.ji[g1] + 2]) * (rho[m.ji[g0]] + rho[m.ji[g1]]) + ra
+    al = lin["dal_norm"] * (rho[m.ji[g0]] + rho[m.ji[g1]]) + ra
     Zn = np.hypot(lin["Z"][:, 0], lin["Z"][:, 1])
     # Y's own rotation by the built ground's angle error (norms: second order in the small al)
     return _RemSet(0.5 * al ** 2 * Zn + Zn * ra + al * dZ, seg, sym, discs)
 
+
+
+@dataclass
+class PoseTerms:
+    """The proved worst case as a function of the build pose (:meth:`AccuracyModel.pose_terms`).
+
+    In the split linearization every placement error enters through each link it is built into, in that
+    link's build frame: joint j's first-order sensitivity at a build pose is ``sum_l J_(j,l) R(-Phi_l)``
+    (``Phi_l`` the link's frame angle on the bed), so its support function at a direction u is
+    ``h_{S_j R_j}(sum_l R(Phi_l) W_(j,l))`` with ``W_(j,l) = J_(j,l)^T u`` (``W`` (NI, K, M, 2), cells
+    by directions) and ``S_j`` the field's scales at the joint. Everything else, the clearance's support
+    and the remainder's, is ``cst`` (K, M): the remainder enclosure computed for every incidence's error
+    on its own in a disc of radius ``smax rho_j`` (the regions turned any way and scaled up to ``smax``)
+    holds the remainder of every build pose whose scales are at most ``smax``. So
+
+        A(pose) = max_(k, m) [sum_j h_{S_j R_j}(sum_l R(Phi_l) W_(j,l)) + cst] / cos(pi / M)
+
+    is a proved upper bound of the deviation at that pose (the first order exactly that of
+    :meth:`AccuracyModel.worst_case`, the remainder a superset of its), at least its ``bound_mm``."""
+
+    model: Any
+    theta: np.ndarray
+    U: np.ndarray
+    W: np.ndarray
+    cst: np.ndarray
+    smax: float
+
+    @property
+    def scale(self) -> float:
+        return 1.0 / math.cos(math.pi / len(self.U))
+
+    def joint_incidences(self) -> list[tuple[str, list[int], list[str]]]:
+        """Per joint: its incidences' indices into ``W`` and their links."""
+        m = self.model
+        return [(j, [i for i, (jj, _) in enumerate(m.incidences) if jj == j],
+                 [l for jj, l in m.incidences if jj == j]) for j in m.joints]
+
+    def support_sum(self, Phi: Mapping[str, np.ndarray], S: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
+        """``sum_j h_{S_j R_j}(sum_l R(Phi_l) W_(j,l))`` (B, A) for poses with link angles ``Phi``
+        {link: (B,)} and scales ``S`` (B, J, 2), over the (cell, direction) pairs of ``W`` (NI, A, 2)."""
+        m = self.model
+        W = self.W.reshape(len(self.W), -1, 2) if W is None else W
+        out = 0.0
+        for j, idx, links in self.joint_incidences():
+            a = 0.0
+            for i, l in zip(idx, links):
+                c, s = np.cos(Phi[l])[:, None], np.sin(Phi[l])[:, None]
+                a = a + np.stack([c * W[i, :, 0] - s * W[i, :, 1], s * W[i, :, 0] + c * W[i, :, 1]], -1)
+            a = a * S[:, m.ji[j]][:, None, :]
+            out = out + m.regions[j].support(a)
+        return out
+
+    def value(self, Phi: Mapping[str, np.ndarray], S: np.ndarray) -> np.ndarray:
+        """A(pose) (B,) mm (the class doc)."""
+        F = self.support_sum(Phi, S) + self.cst.reshape(1, -1)
+        return F.max(1) * self.scale
 
 
 # ----------------------------------------------------------------------------------------------
@@ -686,11 +783,13 @@ def _ground_frame(lk, positions) -> np.ndarray:
     return ((W - w0) @ _R(phi) + s0)[None]
 
 
-def model_for(mech, positions: Mapping[str, Sequence[float]], fab=None, clearance=None) -> AccuracyModel:
+def model_for(mech, positions: Mapping[str, Sequence[float]], fab=None, clearance=None,
+              scaled: bool = True) -> AccuracyModel:
     """The :class:`AccuracyModel` of ``mech`` (which must have ``accuracy:``) built at ``positions``.
 
     Clearances from ``fab`` (a :class:`~pipeline.fabrication.Fabrication`; resolved from the spec when
-    None) unless ``clearance`` {joint: mm} is given. Range: ``accuracy.range_deg``, else
+    None) unless ``clearance`` {joint: mm} is given; ``scaled`` False: the regions as the spec gives
+    them, not scaled by the field at ``positions`` (for :meth:`AccuracyModel.pose_terms`). Range: ``accuracy.range_deg``, else
     ``motion.range_deg``, else the whole reachable range of the build's circuit."""
     from .kinematics import Linkage
 
@@ -721,7 +820,8 @@ def model_for(mech, positions: Mapping[str, Sequence[float]], fab=None, clearanc
 
             fab = fabrication.resolve(mech, check=False)
         clearance = {j: float(f.params.radial_clearance) for j, f in fab.joints.items()}
-    return AccuracyModel(lk, br, positions, _scaled_regions(mech, positions), clearance, acc.link, acc.at, rng)
+    regions = _scaled_regions(mech, positions) if scaled else dict(mech.regions)
+    return AccuracyModel(lk, br, positions, regions, clearance, acc.link, acc.at, rng)
 
 
 @dataclass(frozen=True)

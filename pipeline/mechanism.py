@@ -68,11 +68,12 @@ class Prismatic(BaseModel):
 
 
 class Objective(BaseModel):
-    """``kind`` in sum | max | weighted; ``weights`` for every link (1 unless given)."""
+    """``kind`` in sum | max | weighted (link variability) | accuracy | accuracy_p997 (the output point,
+    :mod:`pipeline.optimizer.accuracy`); ``weights`` for every link (1 unless given)."""
 
     model_config = ConfigDict(frozen=True)
 
-    kind: Literal["sum", "max", "weighted"]
+    kind: Literal["sum", "max", "weighted", "accuracy", "accuracy_p997"]
     weights: dict[str, float]
 
 

@@ -27,6 +27,7 @@ Defaults (documented, never silent guesses):
   ``min_joint_spacing`` 0, ``layer_non_crossing`` true (links sharing a layer may not cross).
 - ``objective``: ``kind`` sum. ``weights`` may be given only with ``kind: weighted``; a link without
   a weight weighs 1. :attr:`Objective.weights` always holds every link (all 1 for sum and max).
+  ``accuracy`` and ``accuracy_p997`` need an ``accuracy:`` section.
 - ``motion.relative_to``: the ground link; ``motion.joint``: the joint the input link shares with
   it (which must then be unique); ``motion.range_deg``: None (decided later from the kinematics).
 - ``accuracy``: absent means no accuracy report; ``accuracy.point.at`` is in the link's ``shape``
@@ -637,6 +638,9 @@ class _Builder:
         branch = self.branch(joint_names)
         motion = self.motion(links, ground)
         accuracy = self.accuracy(links, prismatic)
+        if objective.kind.startswith("accuracy") and accuracy is None:
+            self.fail("objective.kind", f"{objective.kind} minimises the output point's deviation: name the point "
+                      "(accuracy: {point: {link: L, at: [x, y]}})")
         pose = self.pose(joint_names, links)
         if pose is not None:
             for pj in prismatic.values():

@@ -483,10 +483,12 @@ class ConstraintsSpec(_Strict):
 
 
 class ObjectiveSpec(_Strict):
-    """What to minimise: sum (paper eq. 6), max, or weighted sum of link variabilities."""
+    """What to minimise: sum (paper eq. 6), max, or weighted sum of link variabilities; or the output
+    point's proved worst-case deviation (accuracy) or its Monte Carlo p99.7 (accuracy_p997), both needing
+    an accuracy: section."""
 
-    kind: Annotated[Literal["sum", "max", "weighted"],
-                    BeforeValidator(_choice("sum", "max", "weighted"))] = "sum"
+    kind: Annotated[Literal["sum", "max", "weighted", "accuracy", "accuracy_p997"],
+                    BeforeValidator(_choice("sum", "max", "weighted", "accuracy", "accuracy_p997"))] = "sum"
     weights: Optional[Annotated[dict[str, Weight], BeforeValidator(_mapping)]] = Field(
         None, description="only with kind weighted; a link without a weight weighs 1")
 

@@ -31,8 +31,9 @@ from __future__ import annotations
 
 from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, ScaleError
 from .pose import evaluate_pose, pose_json
+from .output_accuracy import AccuracyProblem, problem_for
 from .problem import Problem
 from .search import Result, circuit_domains, optimize, parametrization, search_symmetries
 
-__all__ = ["optimize", "Result", "Problem", "evaluate_pose", "pose_json", "ScaleError", "TWO_PI",
+__all__ = ["optimize", "Result", "Problem", "AccuracyProblem", "problem_for", "evaluate_pose", "pose_json", "ScaleError", "TWO_PI",
            "DEFAULT_TIME_LIMIT", "circuit_domains", "search_symmetries", "parametrization"]

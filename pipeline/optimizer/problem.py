@@ -314,8 +314,12 @@ class Problem:
         return val
 
     # -------------------------------------------------------------- boxes
-    def evaluate_boxes(self, lo, hi, br):
-        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
+    def box_frame(self, lo, hi, br):
+        """What every objective's box bound starts from, for boxes [lo, hi] of one branch set: the interval
+        kinematics ``iv`` and its ``status``, the link frame-angle intervals ``ang_lo``/``ang_hi``, the
+        joint boxes in the linkage frame (``plo``/``phi_``) and on the bed (``blo``/``bhi``), the centres
+        ``cq`` and their configurations (``cs``, ``cok``, ``cpos``, ``a_c``), and the constraints'
+        classification ``bad`` (surely infeasible) and ``good`` (surely feasible)."""
         B = lo.shape[0]
         th_lo, th_hi = lo[:, 1:1 + self.m], hi[:, 1:1 + self.m]
         iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int))
@@ -342,21 +346,34 @@ class Problem:
         bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre)
         bad |= status == 0
         good &= status == 1
+        return dict(iv=iv, status=status, ang_lo=ang_lo, ang_hi=ang_hi, plo=plo, phi_=phi_, blo=blo, bhi=bhi,
+                    cq=cq, cs=cs, cok=cok, cpos=cpos, a_c=a_c, bad=bad, good=good)
+
+    def clipped_scales(self, blo, bhi):
+        """The field's scale ranges (s_lo, s_hi (B, J, 2)) over joint boxes (B, J, 2) clipped to the bed
+        less its margin (a feasible pose has every joint there; an empty clip is already infeasible), and
+        the clipped boxes."""
+        B = blo.shape[0]
+        X, Y = self.bed
+        inner_lo = np.array([self.margin, self.margin])
+        inner_hi = np.array([X - self.margin, Y - self.margin])
+        clo = np.clip(blo, inner_lo, inner_hi)
+        chi = np.clip(bhi, inner_lo, inner_hi)
+        s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
+        return s_lo.reshape(B, -1, 2), s_hi.reshape(B, -1, 2), clo, chi
+
+    def evaluate_boxes(self, lo, hi, br):
+        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
+        B = lo.shape[0]
+        fr = self.box_frame(lo, hi, br)
+        iv, status, ang_lo, ang_hi, blo, bhi = (fr[k] for k in ("iv", "status", "ang_lo", "ang_hi", "blo", "bhi"))
+        cq, cok, cpos, a_c, bad, good = (fr[k] for k in ("cq", "cok", "cpos", "a_c", "bad", "good"))
         # objective lower bound (first order) and, with a uniform field, the centres' values
         per_link = np.zeros((B, len(self.links)))
         value_c = np.zeros((B, len(self.links)))
         if not self.uniform:
-            # bound tightening: a feasible pose has every joint inside the bed less its margin, so the
-            # scales range over the joint boxes clipped to that rectangle (an empty clip is infeasible
-            # and already classified as such)
-            X, Y = self.bed
-            inner_lo = np.array([self.margin, self.margin])
-            inner_hi = np.array([X - self.margin, Y - self.margin])
-            clo = np.clip(blo, inner_lo, inner_hi)
-            chi = np.clip(bhi, inner_lo, inner_hi)
-            s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
-            s_lo = s_lo.reshape(B, -1, 2)
-            s_hi = s_hi.reshape(B, -1, 2)
+            # bound tightening: the scales range over the joint boxes clipped to the bed less its margin
+            s_lo, s_hi, clo, chi = self.clipped_scales(blo, bhi)
         pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
         for p in self.pairs:
             a_lo = ang_lo[:, p.link_index] + lo[:, 0] + p.offset

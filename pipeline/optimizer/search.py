@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import InfeasibleError, KinematicsError
 from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries
 from .pose import SPEC_FIELD, pose_json
+from .output_accuracy import P997_STOP, p997_search, problem_for
 from .problem import Problem
 
 __all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization"]
@@ -75,7 +76,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         lk = linkage or parametrization(mech, Linkage)
     except KinematicsError as err:  # name the file, like every other bad-input message
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
-    P = Problem(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
+    P = problem_for(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit
@@ -283,6 +284,11 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     certified = certified or res_gap <= gap  # the polish may close the gap
     if certified:
         stop = "gap reached"
+    if P.kind == "accuracy_p997":  # statistical: local search from the certified worst-case optimum
+        order = np.argsort(UBX)[:3]
+        starts = [(q, bi)] + [(0.5 * (LO[k] + HI[k]), int(BR[k])) for k in order if np.isfinite(UBX[k])]
+        q, bi, ub = p997_search(P, starts, (P.dhi - P.dlo) * 1e-2)
+        glb, res_gap, certified, stop = 0.0, 1.0, False, P997_STOP
     pos = _final_positions(P, q, P.branch_sets[bi])
     res = Result(mech, P, q, P.branch_sets[bi], ub * P.wscale, glb * P.wscale, res_gap, certified, pos, nbox,
                  time.perf_counter() - t0, stop=stop)
@@ -301,7 +307,8 @@ def search_symmetries(P: Problem) -> list:
       mirror image is the same link), the branch free and no working range: the mirror image of a pose
       about the x axis is a pose (all dyad signs flipped) with the same variabilities and constraint
       values, so the branch sets whose first dyad sign is -1 need no search (a full-turn working range is
-      its own mirror image; a partial one is not, and keeps every branch).
+      its own mirror image; a partial one is not, and keeps every branch). Not for the output point's
+      accuracy (its point need not lie on its link's axis).
     Single links keep the whole circle (every optimal orientation is listed)."""
     if not P.uniform or P.m == 0:
         return []
@@ -311,6 +318,7 @@ def search_symmetries(P: Problem) -> list:
         out.append("half-turn")
     binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
     if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
+            and not P.kind.startswith("accuracy")
             and (P.motion_range_deg is None or P.motion_range_deg[1] - P.motion_range_deg[0] >= 360.0)):
         out.append("mirror")
     return out
@@ -387,6 +395,8 @@ def parametrization(mech, Linkage):
     """The linkage with inputs chosen for the search: for a Grashof four-bar, a link that fully rotates
     (its input angle then has no toggle, where the angles' Lipschitz constants blow up)."""
     lk = Linkage.from_mechanism(mech)
+    if mech.objective.kind.startswith("accuracy"):  # the accuracy model's input is the spec's
+        return lk
     g = lk.grashof() if lk.n_inputs == 1 else None
     if g is not None and g.cranks and getattr(mech, "branch", None) is None and lk.inputs[0].link not in g.cranks:
         lk = Linkage.from_mechanism(mech, prefer_inputs=[g.cranks[0]])
