@@ -54,8 +54,9 @@ import numpy as np
 
 from .errors import PipelineError
 
-__all__ = ["AccuracyError", "AccuracyModel", "WorstCase", "MonteCarlo", "Analysis", "model_for", "analyse",
-           "sample_region", "accuracy_json", "accuracy_text", "accuracy_section", "BUILD_SAMPLES"]
+__all__ = ["AccuracyError", "AccuracyModel", "WorstCase", "MonteCarlo", "Analysis", "PoseTerms", "model_for",
+           "analyse", "sample_region", "accuracy_json", "accuracy_text", "accuracy_section", "variability_comparison",
+           "BUILD_SAMPLES"]
 
 #: Monte Carlo samples of the ``accuracy`` section a build writes into ``pose.json`` (seed 0).
 BUILD_SAMPLES = 10_000
@@ -307,6 +308,86 @@ class AccuracyModel:
         g0, _ = self.first2[g]
         return (Xo - sp[g][g0]) * np.conj(dirn(g))
 
+    def _deviation_real(self, theta: np.ndarray, e: np.ndarray, d: np.ndarray, Y0: np.ndarray) -> np.ndarray:
+        """:meth:`deviation` (N, K) for angles theta (K,), errors e (N, J, 2), d (N, O, 2) and the nominal
+        point Y0 (K,) complex, in real arithmetic: every (N, K) quantity a pair of float64 arrays, every
+        per-sample constant (N, 1) computed once. The same formulas as :meth:`_point` (the dyad's
+        ``C - P = (D / |D|)(x + i h)`` reused for the links' rotations), so equal to it to rounding."""
+        sh = self.built_shapes(e)
+        sp = {l: {j: (v[:, :1], v[:, 1:]) for j, v in s_.items()} for l, s_ in sh.items()}
+        dx, dy = d[..., 0], d[..., 1]
+
+        def off(j, l):
+            k = self.oi.get((j, l))
+            return (0.0, 0.0) if k is None else (dx[:, k:k + 1], dy[:, k:k + 1])
+
+        def mul(a, b):
+            return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
+
+        def dirn(l):  # unit first-to-second-joint vector (N, 1) of the built link
+            j0, j1 = self.first2[l]
+            vx, vy = sp[l][j1][0] - sp[l][j0][0], sp[l][j1][1] - sp[l][j0][1]
+            r = np.hypot(vx, vy)
+            return vx / r, vy / r
+
+        g = self.ground
+        X = dict(sp[g])
+        rot = {}
+        th = (np.cos(theta)[None], np.sin(theta)[None])
+        for st in self.lk.steps:
+            if st.kind == "input":
+                ug, ul = dirn(g), dirn(st.link)
+                da = self.alpha[st.link] - self.alpha[g]
+                o = mul((math.cos(da), math.sin(da)), mul(ug, (ul[0], -ul[1])))  # / unit = * conj
+                rot[st.link] = mul(th, o)
+            elif st.kind == "dyad":
+                i = self.lk.dyads.index(st)
+                la, lb, jc = st.link_a, st.link_b, st.joint
+                va = (sp[la][jc][0] - sp[la][st.p][0], sp[la][jc][1] - sp[la][st.p][1])
+                vb = (sp[lb][jc][0] - sp[lb][st.q][0], sp[lb][jc][1] - sp[lb][st.q][1])
+                a2, b2 = va[0] ** 2 + va[1] ** 2, vb[0] ** 2 + vb[1] ** 2
+                o1, o2, o3, o4 = off(st.p, la), off(jc, la), off(st.q, lb), off(jc, lb)
+                P = (X[st.p][0] + (o1[0] - o2[0]), X[st.p][1] + (o1[1] - o2[1]))
+                Q = (X[st.q][0] + (o3[0] - o4[0]), X[st.q][1] + (o3[1] - o4[1]))
+                Dx, Dy = Q[0] - P[0], Q[1] - P[1]
+                dd2 = Dx * Dx + Dy * Dy
+                inv = 1.0 / np.sqrt(dd2)
+                x = (a2 - b2 + dd2) * (0.5 * inv)
+                with np.errstate(invalid="ignore"):
+                    h = np.sqrt(a2 - x * x)  # NaN where the built dyad does not close
+                if self.br[i] < 0:
+                    h = -h
+                x *= inv
+                h *= inv
+                u = (Dx * x - Dy * h, Dx * h + Dy * x)  # C - P
+                C = (P[0] + u[0], P[1] + u[1])
+                X[jc] = C
+                for l, rel, v, r2 in ((la, u, va, a2), (lb, None, vb, b2)):
+                    if l in self._turned:  # else its angle places nothing later
+                        rel = rel if rel is not None else (C[0] - Q[0], C[1] - Q[1])
+                        rot[l] = mul(rel, (v[0] / r2, -v[1] / r2))
+            else:
+                jb = st.base[0]
+                ob = off(jb, st.link)
+                base = (X[jb][0] + ob[0], X[jb][1] + ob[1])
+                for jt in st.joints:
+                    w = mul(rot[st.link], (sp[st.link][jt][0] - sp[st.link][jb][0],
+                                           sp[st.link][jt][1] - sp[st.link][jb][1]))
+                    ot = off(jt, st.link)
+                    X[jt] = (base[0] + w[0] - ot[0], base[1] + w[1] - ot[1])
+        o = self.out
+        j0 = self.first2[o][0]
+        oo = off(j0, o)
+        w = mul(rot[o], (self.at[0] - sp[o][j0][0], self.at[1] - sp[o][j0][1])) if o != g else (
+            self.at[0] - sp[o][j0][0], self.at[1] - sp[o][j0][1])
+        # |(Xo - O_g) conj(u_g) - Y0| = |Xo - O_g - Y0 u_g| (|u_g| = 1)
+        g0, _ = self.first2[g]
+        ug = dirn(g)
+        Yu = mul((Y0.real[None], Y0.imag[None]), ug)
+        ex = X[j0][0] + (oo[0] - sp[g][g0][0]) + w[0] - Yu[0]
+        ey = X[j0][1] + (oo[1] - sp[g][g0][1]) + w[1] - Yu[1]
+        return np.hypot(ex, ey, out=ex)
+
     def deviation(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None,
                   nominal: np.ndarray | None = None) -> np.ndarray:
         """|built - designed| (N, K) mm at theta (K,) rad; ``nominal`` = :meth:`point` with no error."""
@@ -539,27 +620,31 @@ class AccuracyModel:
         return e, np.stack([r * np.cos(t), r * np.sin(t)], -1)
 
     def monte_carlo(self, samples: int = 10_000, seed: int = 0, n_angles: int = 360,
-                    chunk_configs: int = 400_000, curves: bool = False) -> MonteCarlo:
+                    chunk_configs: int = 32_768, curves: bool = False) -> MonteCarlo:
         """Seeded Monte Carlo: each sample's largest deviation over ``n_angles`` angles of the range,
-        every built linkage solved exactly. ``curves``: also the per-angle p50/p95/p99.7/max."""
+        every built linkage solved exactly. ``curves``: also the per-angle p50/p95/p99.7/max.
+
+        Speed: the samples are solved in blocks of about ``chunk_configs`` configurations (samples x
+        angles; small enough that a block's arrays stay in cache) in real float64 arithmetic
+        (:meth:`_deviation_real`); the draws do not depend on the blocks."""
         if samples < 1:
             raise AccuracyError(f"--samples: must be >= 1 (got {samples})", samples)
         rng = np.random.default_rng(seed)
         e, d = self.draw(samples, rng)
         lo, hi = self.range_deg
         th = np.radians(np.linspace(lo, hi, n_angles))
-        Y0 = self.point(th)
+        Y0 = self._point(th)[0]
         step = max(1, chunk_configs // n_angles)
         per = np.empty(samples)
         allv = np.empty((samples, n_angles)) if curves else None
         for s in range(0, samples, step):
-            dev = self.deviation(th, e[s:s + step], d[s:s + step], nominal=Y0)
-            if np.isnan(dev).any():
-                raise AccuracyError("a built sample does not close on the build's branch (a toggle in the range?)",
-                                    self.range_deg)
-            per[s:s + step] = dev.max(1)
+            dev = self._deviation_real(th, e[s:s + step], d[s:s + step], Y0)
+            per[s:s + step] = dev.max(1)  # NaN (a sample that does not close) propagates
             if curves:
                 allv[s:s + step] = dev
+        if np.isnan(per).any():
+            raise AccuracyError("a built sample does not close on the build's branch (a toggle in the range?)",
+                                self.range_deg)
         cv = {}
         if curves:
             cv = {"p50": np.quantile(allv, 0.5, 0), "p95": np.quantile(allv, 0.95, 0),
@@ -888,6 +973,36 @@ def accuracy_section(mech, positions, fab=None, samples: int = BUILD_SAMPLES, se
         acc = mech.accuracy
         return {"point": {"link": acc.link, "at": [_r(v) for v in acc.at]}, "error": str(e),
                 "monte_carlo": {"samples": samples, "seed": seed}}
+
+
+def _figures(acc: dict) -> dict:
+    keys = ("worst_case_mm", "placement_mm", "clearance_mm", "lower_bound_mm", "error")
+    out = {k: acc[k] for k in keys if k in acc}
+    if "p997_mm" in (acc.get("monte_carlo") or {}):
+        out["p997_mm"] = acc["monte_carlo"]["p997_mm"]
+    return out
+
+
+def variability_comparison(mech, pose: dict, fab, margin: float, same_layer=(), deadline=None) -> dict:
+    """pose.json's ``comparison`` for an accuracy objective: the chosen pose beside the pose chosen for
+    link variability (the default ``sum`` objective, searched with the same margin and layers), each with
+    its joints, its links' variabilities and their sum, and its accuracy figures (:func:`accuracy_section`)."""
+    from .mechanism import Objective
+    from .optimizer import evaluate_pose, optimize
+
+    vm = mech.model_copy(update={"objective": Objective(kind="sum", weights={n: 1.0 for n in mech.links})})
+    vres = optimize(vm, margin=margin, same_layer=same_layer, time_limit=None, deadline=deadline)
+
+    def entry(positions, acc):
+        ev = evaluate_pose(vres.problem, positions)
+        return {"joints": {j: [float(x), float(y)] for j, (x, y) in positions.items()},
+                "variability_sum_mm": _r(ev["objective"]),
+                "links_mm": {l: _r(e["variability"]) for l, e in ev["links"].items()}, "accuracy": _figures(acc)}
+
+    chosen = {j: tuple(v) for j, v in pose["joints"].items()}
+    return {"chosen": {"objective": mech.objective.kind, **entry(chosen, pose["accuracy"])},
+            "variability_optimal": {"objective": "sum", "certified": bool(vres.certified), "gap": float(vres.gap),
+                                    **entry(vres.positions, accuracy_section(mech, vres.positions, fab))}}
 
 
 def accuracy_text(name: str, js: dict) -> str:

@@ -129,6 +129,12 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         from .accuracy import accuracy_section
 
         pose["accuracy"] = steps.run("accuracy", accuracy_section, mech, res.positions, fab)
+        if mech.objective.kind.startswith("accuracy"):  # the pose chosen for link variability beside it
+            from .accuracy import variability_comparison
+            from .layers import same_layer_pairs
+
+            pose["comparison"] = steps.run("compare", variability_comparison, mech, pose, fab, outline_r,
+                                           same_layer_pairs(mech, fab), deadline)
     if require_certified and not res.certified:
         raise NotCertifiedError(f"{spec_path}: the search stopped at gap {res.gap:.2e} before certifying "
                                 f"the optimum (gap {gap:g} asked); no output written (--require-certified)", res)

@@ -53,7 +53,8 @@ SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
-          "accuracy": "accuracy.png", "accuracy_paths": "accuracy_paths.png", "model": "model.png"}
+          "accuracy": "accuracy.png", "accuracy_paths": "accuracy_paths.png", "model": "model.png",
+          "pose_variability": "pose_variability.png"}
 
 
 # ====================================================================================== document
@@ -153,11 +154,22 @@ def build_margin(mech, pose: Mapping | None = None) -> float:
         return spec_m
 
 
+def _objective_words(kind: str) -> str:
+    if kind == "accuracy":
+        return ("accuracy: the output point's proved worst-case deviation over the range, with a remainder bound that "
+                "holds for every build pose (pipeline.optimizer.output_accuracy; pose.json's accuracy gives the pose's "
+                "own, tighter worst case)")
+    if kind == "accuracy_p997":
+        return ("accuracy_p997: the output point's Monte Carlo 99.7 % deviation (common random numbers), found by local "
+                "search: statistical, NOT certified")
+    return f"{kind} of the link-length variabilities (D_max - D_min, paper eq. 6), ground link included"
+
+
 def _problem(mech, margin: float | None = None):
     from .kinematics import Linkage
-    from .optimizer import Problem, parametrization as _parametrization
+    from .optimizer import parametrization as _parametrization, problem_for
 
-    return Problem(mech, _parametrization(mech, Linkage), margin=margin)
+    return problem_for(mech, _parametrization(mech, Linkage), margin=margin)
 
 
 # ====================================================================================== naive poses
@@ -387,8 +399,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
                         + f", sha256 {mech.spec_hash[:16]}...")],
         [_t("process"), _t(f"{process}; bed {mech.bed[0]:g} x {mech.bed[1]:g} mm; default tolerance region "
                            f"{json.dumps(default_region) if default_region else '-'}; field {field_kind}")],
-        [_t("objective"), _t(f"{obj.get('kind', P.kind)} of the link-length variabilities (D_max - D_min, paper eq. 6), "
-                             "ground link included")],
+        [_t("objective"), _t(_objective_words(obj.get("kind", P.kind)))],
         [_t("chosen pose"), _t(f"psi {ps.get('psi_deg', 0):.4f} deg"
                                + "".join(f", {k} {v:.4f} deg" for k, v in (ps.get("inputs_deg") or {}).items())
                                + (f", branch {ps['branch']}" if ps.get("branch") else "")
@@ -557,6 +568,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
         _accuracy_section(S, N, pose["accuracy"])
         if "error" not in pose["accuracy"]:
             _accuracy_plot(S, mech, pose, d, draw, name)
+        if isinstance(pose.get("comparison"), Mapping):
+            _comparison_section(S, N, mech, pose, d, draw, name)
         tm["accuracy"] = time.perf_counter() - t
     else:
         S.blocks.append("Not computed: the spec names no output point (accuracy: {point: {link: L, at: [x, y]}}).")
@@ -675,6 +688,39 @@ def _accuracy_section(S: Section, N: _Numbers, acc: Mapping) -> None:
     S.blocks.append(Table(["figure", "deviation", "how"], rows,
                           "Monte Carlo: placement errors uniform in their regions, each clearance offset uniform in "
                           "its disc and held in the ground frame over the motion; every sample solved exactly."))
+
+
+def _comparison_section(S: Section, N: _Numbers, mech, pose: Mapping, d: Path, draw: bool, name: str) -> None:
+    """pose.json["comparison"]: the pose chosen for accuracy beside the pose chosen for link variability."""
+    from . import plots
+
+    cmp_ = pose["comparison"]
+    ch, vo = cmp_["chosen"], cmp_["variability_optimal"]
+    o = pose.get("objective") or {}
+    S.blocks.append(f"The pose chosen for accuracy (objective {ch['objective']}, "
+                    + ("certified" if o.get("certified") else f"NOT certified: {o.get('stop', '')}")
+                    + ") beside the pose chosen for link variability (objective sum, "
+                    + ("certified" if vo.get("certified") else f"NOT certified, gap {_fmt(vo.get('gap'), 3)}")
+                    + "). Every figure of both is computed the same way at its own pose.")
+    rows = []
+    for key, label in (("worst_case_mm", "worst case (proved)"), ("placement_mm", "placement alone"),
+                       ("clearance_mm", "clearance alone"), ("lower_bound_mm", "accuracy lower bound"),
+                       ("p997_mm", "Monte Carlo 99.7 %")):
+        if key in ch["accuracy"] or key in vo["accuracy"]:
+            rows.append([_t(label), N.cell(f"comparison.chosen.{key}", ch["accuracy"].get(key), 4, " mm"),
+                         N.cell(f"comparison.variability_optimal.{key}", vo["accuracy"].get(key), 4, " mm")])
+    rows.append([_t("sum of link variabilities"), N.cell("comparison.chosen.variability_sum_mm", ch["variability_sum_mm"], 4, " mm"),
+                 N.cell("comparison.variability_optimal.variability_sum_mm", vo["variability_sum_mm"], 4, " mm")])
+    for l in ch["links_mm"]:
+        rows.append([_t(f"variability of {l}"), _t(f"{_fmt(ch['links_mm'][l], 4)} mm"),
+                     _t(f"{_fmt(vo['links_mm'].get(l), 4)} mm")])
+    S.blocks.append(Table(["figure", "pose chosen for accuracy", "pose chosen for link variability"], rows))
+    if draw:
+        mag = plots.pose_magnification(mech, pose["joints"])
+        plots.plot_pose(mech, {j: tuple(v) for j, v in vo["joints"].items()}, d / IMAGES["pose_variability"],
+                        magnification=mag, title=f"{name}: the pose chosen for link variability")
+    S.blocks.append(Image(IMAGES["pose"], "the chosen (accuracy) pose"))
+    S.blocks.append(Image(IMAGES["pose_variability"], "the pose chosen for link variability, same magnification"))
 
 
 def _accuracy_plot(S: Section, mech, pose: Mapping, d: Path, draw: bool, name: str, samples: int = 2000) -> None:

@@ -362,3 +362,138 @@ def test_a_build_says_not_certified_rather_than_failing_or_guessing(watt):
     sec = A.accuracy_section(mech, m.positions, samples=100)  # FDM clearance 0.3 mm: not certifiable
     assert set(sec) == {"point", "error", "monte_carlo"} and "does not contract" in sec["error"]
     assert "NOT certified" in A.accuracy_text("watt", sec)
+
+
+# ---------------------------------------------------------------------------------------------------
+# objective: {kind: accuracy}: the build pose chosen for the output point (pipeline.optimizer.output_accuracy)
+
+def _acc_mech(name="fourbar.yaml", kind="accuracy", field=None):
+    raw = _raw(name)
+    raw["objective"] = {"kind": kind}
+    if field is not None:
+        raw["process"]["field"] = field
+    return load_spec_data(raw, ROOT / "models" / name)
+
+
+def _problem(mech):
+    from pipeline.optimizer import problem_for
+    from pipeline.optimizer.search import parametrization
+    from pipeline.kinematics import Linkage
+
+    return problem_for(mech, parametrization(mech, Linkage))
+
+
+RADIAL = {"radial": {"center": [100, 100], "rate": 0.004}}
+
+
+@pytest.mark.parametrize("kind", ["accuracy", "accuracy_p997"])
+def test_an_accuracy_objective_without_an_accuracy_section_is_one_line_naming_objective_kind(tmp_path, kind):
+    f = tmp_path / "noacc.yaml"
+    f.write_text(_bare_text().replace("objective: {kind: sum}", f"objective: {{kind: {kind}}}"))
+    with pytest.raises(SpecError) as ei:
+        load_spec(f)
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith(f"{f}: objective.kind: "), msg
+    assert "accuracy:" in msg
+
+
+def test_split_sensitivities_rotated_are_the_poses_and_the_objective_bounds_the_worst_case(fourbar):
+    mech, pos, m = fourbar
+    th, _ = m.cells(0.5)
+    l0, l1 = m.linearize(th), m.linearize(th, split=True)
+    for j in m.joints:
+        tot = sum(l1["Jp"][:, :, 2 * i:2 * i + 2] @ A._R(-m.Phi[l])
+                  for i, (jj, l) in enumerate(m.incidences) if jj == j)
+        assert np.abs(tot - l0["Jp"][:, :, 2 * m.ji[j]:2 * m.ji[j] + 2]).max() < 1e-12
+    pt = m.pose_terms()
+    Phi = {l: np.array([m.Phi[l]]) for l in m.lk.link_names}
+    S = np.ones((1, len(m.joints), 2))
+    wc = m.worst_case()
+    h1, _ = m.first_order(l0["Jp"], True, False, 128)  # the placement part of the first order
+    F = pt.support_sum(Phi, S).reshape(h1.shape)
+    assert np.abs(F - h1).max() < 1e-12
+    assert pt.value(Phi, S)[0] >= wc.bound_mm - 1e-12  # the remainder for every pose holds this one's
+
+
+@pytest.mark.parametrize("field", [None, RADIAL])
+def test_the_box_lower_bound_is_never_above_sampled_values_in_random_boxes(field):
+    mech = _acc_mech(field=field)
+    P = _problem(mech)
+    rng = np.random.default_rng(3)
+    B = 40
+    for br in P.branch_sets:
+        c = P.dlo + rng.uniform(0, 1, (B, P.D)) * (P.dhi - P.dlo)
+        w = rng.uniform(0.002, 0.3, (B, P.D)) * (P.dhi - P.dlo)
+        lo, hi = np.maximum(c - w, P.dlo), np.minimum(c + w, P.dhi)
+        lb, bad, good, ubx = P.evaluate_boxes(lo, hi, br)
+        checked = 0
+        for b in range(B):
+            q = lo[b] + rng.uniform(0, 1, (64, P.D)) * (hi[b] - lo[b])
+            pos, ok = P.poses(q, br)
+            if ok.any():
+                v = P.accuracy_values(pos[ok])
+                v = v[np.isfinite(v)]
+                if len(v):
+                    checked += 1
+                    assert lb[b] <= v.min() + 1e-12, (b, lb[b], v.min())
+        assert checked >= B // 4
+
+
+@pytest.fixture(scope="module")
+def acc_optimum():
+    from pipeline.optimizer import optimize
+
+    mech = _acc_mech()
+    return mech, optimize(mech, gap=1e-4, time_limit=300)
+
+
+def test_the_accuracy_optimum_is_certified_and_a_dense_grid_finds_nothing_below_its_bound(acc_optimum):
+    mech, res = acc_optimum
+    assert res.certified and res.gap <= 1e-4
+    js = res.to_json()
+    assert js["objective"]["kind"] == "accuracy" and js["objective"]["certified"]
+    P = res.problem
+    g = np.stack(np.meshgrid(np.linspace(0, 2 * math.pi, 90, endpoint=False),
+                             np.linspace(0, 2 * math.pi, 90, endpoint=False)), -1).reshape(-1, 2)
+    for br in P.branch_sets:
+        v = P.evaluate_points(g, br)
+        assert np.nanmin(v) >= res.lower_bound * (1 - 1e-12)
+    # the value is the objective at the reported pose
+    pos = np.array([[res.positions[j] for j in P.joints]])
+    assert P.accuracy_values(pos)[0] == pytest.approx(res.value, rel=1e-12)
+
+
+@pytest.mark.parametrize("field", [None, {"linear": {"gradient": [0.002, 0], "origin": [0, 0]}}])
+def test_the_accuracy_optimal_pose_is_never_worse_for_accuracy_than_the_variability_optimal_one(field, acc_optimum):
+    from pipeline.optimizer import optimize
+
+    if field is None:
+        mech, res = acc_optimum
+    else:
+        mech = _acc_mech(field=field)
+        res = optimize(mech, gap=1e-4, time_limit=300)
+    assert res.certified
+    vmech = load_spec_data({**_raw(), **({"process": {**_raw()["process"], "field": field}} if field else {})}, FOURBAR)
+    vres = optimize(vmech)
+    P = res.problem
+    at_var = P.accuracy_values(np.array([[vres.positions[j] for j in P.joints]]))[0]
+    assert res.value <= at_var * (1 + 1e-4)
+    assert res.lower_bound <= at_var
+    # and the proved worst case pose.json reports (the pose's own remainder) follows
+    wa = A.model_for(mech, res.positions).worst_case().bound_mm
+    wv = A.model_for(mech, vres.positions).worst_case().bound_mm
+    assert wa <= wv * (1 + 1e-4)
+
+
+def test_p997_local_search_uses_common_random_numbers_and_only_improves(acc_optimum):
+    from pipeline.optimizer import output_accuracy as OA
+
+    mech, res = acc_optimum
+    P = _problem(_acc_mech(kind="accuracy_p997"))
+    bi = P.branch_sets.index(tuple(res.branches))
+    pos = np.array([[res.positions[j] for j in P.joints]])
+    v0 = P.accuracy_values(pos, True)[0]
+    assert P.accuracy_values(pos, True)[0] == v0  # the same draws every time
+    q, b, v = OA.p997_search(P, [(res.q, bi)], (P.dhi - P.dlo) * 1e-2, iters=2)
+    assert v <= v0
+    assert P.objective_at(pos)[0][0] == v0  # pose.json's value: the p99.7 at the pose
