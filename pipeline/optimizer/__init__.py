@@ -7,7 +7,8 @@ position of the ground frame's origin (eliminated exactly under a linear field w
 searched (one of each mirror pair where :func:`search_symmetries` proves them equivalent).
 
 Objective (paper eq. 6): per link, the sum over its joint pairs of ``D_max - D_min``; then sum, max or a
-weighted sum over all links (ground included).
+weighted sum over all links (ground included). Or the output point's proved worst-case deviation
+(``accuracy``) or its Monte Carlo p99.7 (``accuracy_p997``): :mod:`.output_accuracy`.
 
 Lower bounds over a box of pose variables (the best of them is kept; each is proved):
 * the kinematics' conservative interval extension (joint boxes, link frame-angle intervals),
