@@ -311,15 +311,13 @@ class AccuracyModel:
     def _deviation_real(self, theta: np.ndarray, e: np.ndarray, d: np.ndarray, Y0: np.ndarray) -> np.ndarray:
         """:meth:`deviation` (N, K) for angles theta (K,), errors e (N, J, 2), d (N, O, 2) and the nominal
         point Y0 (K,) complex, in real arithmetic: every (N, K) quantity a pair of float64 arrays, every
-        per-sample constant (N, 1) computed once. The same formulas as :meth:`_point` (the dyad's
-        ``C - P = (D / |D|)(x + i h)`` reused for the links' rotations), so equal to it to rounding."""
+        per-sample constant (N, 1) computed once. The same linkage as :meth:`_point`, solved directly in
+        the built ground's frame (origin its first joint, x along it: the rigid motion that
+        :meth:`_point` applies last, applied to the ground's joints and the offsets first), with each
+        link's rotation kept as a product ``V k`` of an (N, K) and a per-sample factor (multiplied out
+        only where a point needs it) and the dyad's closure in ``1 / |D|^2``; equal to it to rounding."""
         sh = self.built_shapes(e)
         sp = {l: {j: (v[:, :1], v[:, 1:]) for j, v in s_.items()} for l, s_ in sh.items()}
-        dx, dy = d[..., 0], d[..., 1]
-
-        def off(j, l):
-            k = self.oi.get((j, l))
-            return (0.0, 0.0) if k is None else (dx[:, k:k + 1], dy[:, k:k + 1])
 
         def mul(a, b):
             return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
@@ -331,15 +329,29 @@ class AccuracyModel:
             return vx / r, vy / r
 
         g = self.ground
-        X = dict(sp[g])
-        rot = {}
+        g0, _ = self.first2[g]
+        ug = dirn(g)
+        cg = (ug[0], -ug[1])  # into the built ground's frame
+        dx, dy = mul((d[..., 0], d[..., 1]), cg)
+
+        def off(j, l):
+            k = self.oi.get((j, l))
+            return (0.0, 0.0) if k is None else (dx[:, k:k + 1], dy[:, k:k + 1])
+
+        X = {j: mul((v[0] - sp[g][g0][0], v[1] - sp[g][g0][1]), cg) for j, v in sp[g].items()}
+        rot = {g: ((1.0, 0.0), cg)}  # rotation = V * k: V (N, K) or (1, K), k (N, 1)
         th = (np.cos(theta)[None], np.sin(theta)[None])
+
+        def turn(l, v):  # rot[l] v for a per-sample vector v (N, 1)
+            V, k = rot[l]
+            return mul(V, mul(k, v))
+
         for st in self.lk.steps:
             if st.kind == "input":
-                ug, ul = dirn(g), dirn(st.link)
+                ul = dirn(st.link)
                 da = self.alpha[st.link] - self.alpha[g]
-                o = mul((math.cos(da), math.sin(da)), mul(ug, (ul[0], -ul[1])))  # / unit = * conj
-                rot[st.link] = mul(th, o)
+                # built input-to-ground angle as designed: theta * (designed / built) relative angle
+                rot[st.link] = (th, mul((math.cos(da), math.sin(da)), (ul[0], -ul[1])))  # ug cg = 1
             elif st.kind == "dyad":
                 i = self.lk.dyads.index(st)
                 la, lb, jc = st.link_a, st.link_b, st.joint
@@ -350,42 +362,35 @@ class AccuracyModel:
                 P = (X[st.p][0] + (o1[0] - o2[0]), X[st.p][1] + (o1[1] - o2[1]))
                 Q = (X[st.q][0] + (o3[0] - o4[0]), X[st.q][1] + (o3[1] - o4[1]))
                 Dx, Dy = Q[0] - P[0], Q[1] - P[1]
-                dd2 = Dx * Dx + Dy * Dy
-                inv = 1.0 / np.sqrt(dd2)
-                x = (a2 - b2 + dd2) * (0.5 * inv)
+                r = 1.0 / (Dx * Dx + Dy * Dy)
+                xs = (0.5 * (a2 - b2)) * r + 0.5  # x / |D|, x = (a^2 - b^2 + |D|^2) / (2 |D|)
                 with np.errstate(invalid="ignore"):
-                    h = np.sqrt(a2 - x * x)  # NaN where the built dyad does not close
+                    hs = np.sqrt(a2 * r - xs * xs)  # h / |D|; NaN where the built dyad does not close
                 if self.br[i] < 0:
-                    h = -h
-                x *= inv
-                h *= inv
-                u = (Dx * x - Dy * h, Dx * h + Dy * x)  # C - P
+                    hs = -hs
+                u = (Dx * xs - Dy * hs, Dx * hs + Dy * xs)  # C - P
                 C = (P[0] + u[0], P[1] + u[1])
                 X[jc] = C
                 for l, rel, v, r2 in ((la, u, va, a2), (lb, None, vb, b2)):
                     if l in self._turned:  # else its angle places nothing later
                         rel = rel if rel is not None else (C[0] - Q[0], C[1] - Q[1])
-                        rot[l] = mul(rel, (v[0] / r2, -v[1] / r2))
+                        rot[l] = (rel, (v[0] / r2, -v[1] / r2))
             else:
                 jb = st.base[0]
                 ob = off(jb, st.link)
                 base = (X[jb][0] + ob[0], X[jb][1] + ob[1])
                 for jt in st.joints:
-                    w = mul(rot[st.link], (sp[st.link][jt][0] - sp[st.link][jb][0],
-                                           sp[st.link][jt][1] - sp[st.link][jb][1]))
+                    w = turn(st.link, (sp[st.link][jt][0] - sp[st.link][jb][0], sp[st.link][jt][1] - sp[st.link][jb][1]))
                     ot = off(jt, st.link)
-                    X[jt] = (base[0] + w[0] - ot[0], base[1] + w[1] - ot[1])
+                    X[jt] = (w[0] + (base[0] - ot[0]), w[1] + (base[1] - ot[1]))
         o = self.out
         j0 = self.first2[o][0]
         oo = off(j0, o)
-        w = mul(rot[o], (self.at[0] - sp[o][j0][0], self.at[1] - sp[o][j0][1])) if o != g else (
-            self.at[0] - sp[o][j0][0], self.at[1] - sp[o][j0][1])
-        # |(Xo - O_g) conj(u_g) - Y0| = |Xo - O_g - Y0 u_g| (|u_g| = 1)
-        g0, _ = self.first2[g]
-        ug = dirn(g)
-        Yu = mul((Y0.real[None], Y0.imag[None]), ug)
-        ex = X[j0][0] + (oo[0] - sp[g][g0][0]) + w[0] - Yu[0]
-        ey = X[j0][1] + (oo[1] - sp[g][g0][1]) + w[1] - Yu[1]
+        w = turn(o, (self.at[0] - sp[o][j0][0], self.at[1] - sp[o][j0][1]))
+        ex = w[0] + X[j0][0]
+        ex += oo[0] - Y0.real[None]
+        ey = w[1] + X[j0][1]
+        ey += oo[1] - Y0.imag[None]
         return np.hypot(ex, ey, out=ex)
 
     def deviation(self, theta: np.ndarray, e: np.ndarray | None = None, d: np.ndarray | None = None,

@@ -326,7 +326,7 @@ BAD = [
     ("spacing-negative", m_set("constraints.min_joint_spacing", -0.5),
      "constraints.min_joint_spacing: must be in [0, 100000] mm (got -0.5)"),
     ("objective-kind", m_set("objective.kind", "summ"),
-     "objective.kind: must be one of sum, max, weighted (got 'summ'); did you mean 'sum'?"),
+     "objective.kind: must be one of sum, max, weighted, accuracy, accuracy_p997 (got 'summ'); did you mean 'sum'?"),
     ("weights-without-weighted", m_set("objective.weights", {"crank": 2}),
      "objective.weights: only with kind 'weighted' (kind is 'sum')"),
     ("weights-unknown-link", m_set("objective", {"kind": "weighted", "weights": {"crnak": 2}}),
