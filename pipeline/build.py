@@ -222,6 +222,7 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
 
 
 def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
+    from .optimizer.pose import not_certified_text
     from .slicer.roundtrip import summary_line
 
     o = pose["objective"]
@@ -242,8 +243,7 @@ def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     lines = [
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
-        *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
-                                         "certifying the optimum; the pose is the best found, not proved optimal"]),
+        *([] if o.get("certified") else ["  " + not_certified_text(o)]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
         f"  {summary_line(checks.get('slice'))}",
         f"  files: {', '.join(top)}",

@@ -119,8 +119,9 @@ def _deadline(v: float) -> float:
 
 
 def _not_certified(o: dict) -> str:
-    return (f"NOT certified: the search stopped at gap {o['gap']:.2e} before certifying the optimum; "
-            "the pose is the best found, not proved optimal")
+    from .optimizer.pose import not_certified_text
+
+    return not_certified_text(o)
 
 
 def _gap(v: float) -> float:

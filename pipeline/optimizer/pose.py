@@ -5,7 +5,15 @@ import numpy as np
 
 from .problem import Problem
 
-__all__ = ["SPEC_FIELD", "evaluate_pose", "pose_json"]
+__all__ = ["SPEC_FIELD", "evaluate_pose", "pose_json", "not_certified_text"]
+
+
+def not_certified_text(o: dict) -> str:
+    """The line saying why pose.json's ``objective`` ``o`` is not certified."""
+    if o.get("kind") == "accuracy_p997":
+        return f"NOT certified: {o.get('stop')}; the pose is the best found"
+    return (f"NOT certified: the search stopped at gap {o['gap']:.2e} before certifying the optimum; "
+            "the pose is the best found, not proved optimal")
 
 SPEC_FIELD = {
     "min_link_angle": "constraints.min_link_angle_deg",
