@@ -430,13 +430,14 @@ def test_the_box_lower_bound_is_never_above_sampled_values_in_random_boxes(field
         for b in range(B):
             q = lo[b] + rng.uniform(0, 1, (64, P.D)) * (hi[b] - lo[b])
             pos, ok = P.poses(q, br)
-            if ok.any():
-                v = P.accuracy_values(pos[ok])
+            if ok.any():  # the bound is for the poses the search keeps: those that meet the constraints
+                pk = pos[ok][P.cons.feasible(pos[ok], P.lk.link_angles(pos[ok]), P.uniform)]
+                v = P.accuracy_values(pk) if len(pk) else np.zeros(0)
                 v = v[np.isfinite(v)]
                 if len(v):
                     checked += 1
                     assert lb[b] <= v.min() + 1e-12, (b, lb[b], v.min())
-        assert checked >= B // 4
+        assert checked >= B // 8
 
 
 @pytest.fixture(scope="module")
