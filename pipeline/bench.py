@@ -483,7 +483,7 @@ def accuracy_benchmarks(samples: int = 100_000, angles: int = 360) -> None:
           f"{mc.quantile(0.95):.4f}, p99.7 {mc.quantile(0.997):.4f}, max {mc.per_sample.max():.4f} mm "
           f"(<= worst case: {mc.per_sample.max() <= wc.bound_mm})")
     acc = mech.model_copy(update={"objective": mech.objective.model_copy(update={"kind": "accuracy"})})
-    t_opt, ra = _time(lambda: optimize(acc), repeat=1)
+    t_opt, ra = _time(lambda: optimize(acc, clearance=accuracy.joint_clearances(acc)), repeat=1)
     wa = accuracy.model_for(acc, ra.positions).worst_case().bound_mm
     print(f"{'pose for it':>14}: objective accuracy {ra.value:.6f} mm ({'certified' if ra.certified else 'NOT certified'}, "
           f"gap {ra.gap:.1e}, {ra.boxes} boxes) in {t_opt:.1f} s; worst case there {wa:.4f} mm against "

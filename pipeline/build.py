@@ -191,11 +191,13 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 def search_pose(mech, fab, gap: float, deadline: float | None, progress=None):
     """``(Result, outline radius)``: the build's pose search; every outline must lie inside the bed, so
     the joints keep at least the largest outline radius from the edges."""
+    from .accuracy import objective_clearances
     from .layers import same_layer_pairs
     from .optimizer import optimize
 
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = optimize(mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab), time_limit=None,
+                   clearance=objective_clearances(mech, fab),
                    deadline=deadline, progress=progress)
     return res, outline_r
 

@@ -131,6 +131,7 @@ def _gap(v: float) -> float:
 
 
 def cmd_optimize(args) -> int:
+    from .accuracy import objective_clearances
     from .layers import same_layer_pairs
     from .optimizer import optimize
     from .spec import load_spec
@@ -140,7 +141,7 @@ def cmd_optimize(args) -> int:
     mech = load_spec(args.spec)
     steps = StepTimer(args.quiet or args.json, args.verbose)
     res = steps.run("optimize", optimize, mech, gap=_gap(args.gap), same_layer=same_layer_pairs(mech),
-                    time_limit=None, deadline=_deadline(args.time_limit),
+                    clearance=objective_clearances(mech), time_limit=None, deadline=_deadline(args.time_limit),
                     progress=steps.progress("optimize"))
     js = res.to_json()
     code = EXIT_NOT_CERTIFIED if args.require_certified and not js["objective"]["certified"] else 0

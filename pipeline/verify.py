@@ -434,6 +434,7 @@ def _manifest_check(out: Output, c: _Check) -> None:
 
 def _pose_check(out: Output, c: _Check, tol: float) -> None:
     from .kinematics import Linkage
+    from .accuracy import objective_clearances
     from .optimizer import evaluate_pose, problem_for
     from .parts import rigid_fit
 
@@ -468,7 +469,7 @@ def _pose_check(out: Output, c: _Check, tol: float) -> None:
             c.fail(f"plan.json: joints.{j}: not the pose's joint {j}")
     margin = out.pose.get("bed_margin_mm")
     margin = float(margin) if isinstance(margin, (int, float)) and not isinstance(margin, bool) else None
-    P = problem_for(mech, Linkage.from_mechanism(mech), margin=margin)
+    P = problem_for(mech, Linkage.from_mechanism(mech), objective_clearances(mech), margin=margin)
     ev = evaluate_pose(P, {j: tuple(v) for j, v in joints.items()})
     for k, v in ev["constraints"].items():
         if not v["satisfied"]:

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from pipeline import accuracy as A
+from pipeline import accuracy_model as AM
 from pipeline.errors import SpecError
 from pipeline.regions import make_region
 from pipeline.spec import load_spec, load_spec_data
@@ -309,7 +310,7 @@ def test_a_range_the_linkage_cannot_make_is_refused_in_one_line(fourbar):
 
     mech, pos, m = fourbar
     lk = Linkage.from_mechanism(mech, prefer_inputs=["rocker"])  # the rocker driven over a whole turn
-    g = A._ground_frame(lk, pos)
+    g = AM._ground_frame(lk, pos)
     bad = A.AccuracyModel(lk, lk.branch_of(g)[0], pos, m.regions, {}, "coupler", m.at, (0, 360))
     with pytest.raises(A.AccuracyError) as ei:
         bad.worst_case()
@@ -380,7 +381,7 @@ def _problem(mech):
     from pipeline.optimizer.search import parametrization
     from pipeline.kinematics import Linkage
 
-    return problem_for(mech, parametrization(mech, Linkage))
+    return problem_for(mech, parametrization(mech, Linkage), A.joint_clearances(mech))
 
 
 RADIAL = {"radial": {"center": [100, 100], "rate": 0.004}}
@@ -402,7 +403,7 @@ def test_split_sensitivities_rotated_are_the_poses_and_the_objective_bounds_the_
     th, _ = m.cells(0.5)
     l0, l1 = m.linearize(th), m.linearize(th, split=True)
     for j in m.joints:
-        tot = sum(l1["Jp"][:, :, 2 * i:2 * i + 2] @ A._R(-m.Phi[l])
+        tot = sum(l1["Jp"][:, :, 2 * i:2 * i + 2] @ AM._R(-m.Phi[l])
                   for i, (jj, l) in enumerate(m.incidences) if jj == j)
         assert np.abs(tot - l0["Jp"][:, :, 2 * m.ji[j]:2 * m.ji[j] + 2]).max() < 1e-12
     pt = m.pose_terms()
@@ -445,7 +446,7 @@ def acc_optimum():
     from pipeline.optimizer import optimize
 
     mech = _acc_mech()
-    return mech, optimize(mech, gap=1e-4, time_limit=300)
+    return mech, optimize(mech, gap=1e-4, time_limit=300, clearance=A.joint_clearances(mech))
 
 
 def test_the_accuracy_optimum_is_certified_and_a_dense_grid_finds_nothing_below_its_bound(acc_optimum):
@@ -472,7 +473,7 @@ def test_the_accuracy_optimal_pose_is_never_worse_for_accuracy_than_the_variabil
         mech, res = acc_optimum
     else:
         mech = _acc_mech(field=field)
-        res = optimize(mech, gap=1e-4, time_limit=300)
+        res = optimize(mech, gap=1e-4, time_limit=300, clearance=A.joint_clearances(mech))
     assert res.certified
     vmech = load_spec_data({**_raw(), **({"process": {**_raw()["process"], "field": field}} if field else {})}, FOURBAR)
     vres = optimize(vmech)

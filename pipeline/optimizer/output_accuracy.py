@@ -56,11 +56,12 @@ from .problem import Problem
 __all__ = ["AccuracyProblem", "problem_for", "p997_search", "P997_SAMPLES", "P997_ANGLES", "P997_STOP"]
 
 
-def problem_for(mech, linkage, **kw) -> Problem:
+def problem_for(mech, linkage, clearance=None, **kw) -> Problem:
     """The :class:`~.problem.Problem` of the spec's objective: :class:`AccuracyProblem` for the output
-    point's accuracy, else the links' variability."""
+    point's accuracy (``clearance``: the joints' radial clearances {joint: mm}, data from the caller, as the
+    fabrication decides them: :func:`pipeline.accuracy.joint_clearances`), else the links' variability."""
     if mech.objective.kind in ("accuracy", "accuracy_p997"):
-        return AccuracyProblem(mech, linkage, **kw)
+        return AccuracyProblem(mech, linkage, clearance=clearance, **kw)
     return Problem(mech, linkage, **kw)
 
 #: Monte Carlo samples and angles per pose of the ``accuracy_p997`` objective (seed 0)
@@ -158,15 +159,17 @@ class AccuracyProblem(Problem):
     """The :class:`~.problem.Problem` of ``objective: {kind: accuracy | accuracy_p997}`` (module doc).
     The links' variabilities stay as the report's figures (``objective_at``'s per-link values)."""
 
-    def __init__(self, mech, linkage, **kw):
-        super().__init__(mech, linkage, **kw)
-        self.wscale = 1.0  # values in mm throughout (the variability's weight normalisation does not apply)
-        self.weights = np.ones(len(self.links))
-        from .. import fabrication
-        from ..accuracy import AccuracyError, model_for
+    def __init__(self, mech, linkage, clearance=None, **kw):
+        from ..accuracy_model import AccuracyError, build_model
         from .bounds import region_symmetries
 
-        self.fab = fabrication.resolve(mech, check=False)
+        if clearance is None:
+            raise AccuracyError(f"{mech.source}: objective.kind: {mech.objective.kind} needs the joints' radial "
+                                "clearances (optimize(clearance=...), from the fabrication)", mech.name)
+        super().__init__(mech, linkage, **kw)
+        self.clearance = {j: float(c) for j, c in clearance.items()}
+        self.wscale = 1.0  # values in mm throughout (the variability's weight normalisation does not apply)
+        self.weights = np.ones(len(self.links))
         symmetric = all(region_symmetries(mech.regions[j])[0] for j in self.joints)
         self.terms, first_err = [], None
         for br in self.branch_sets:
@@ -175,7 +178,7 @@ class AccuracyProblem(Problem):
                 self.terms.append(None)
                 continue
             try:
-                m = model_for(mech, pos, self.fab, scaled=False)
+                m = build_model(mech, pos, self.clearance, scaled=False)
                 if tuple(int(v) for v in m.br) != tuple(br):
                     raise AccuracyError("the accuracy model's branch is not the search's", br)
                 self.terms.append(_Terms(m.pose_terms(smax=self.smax_bed), symmetric))
@@ -230,11 +233,11 @@ class AccuracyProblem(Problem):
         return val
 
     def _p997(self, p) -> float:
-        from ..accuracy import AccuracyError, model_for
+        from ..accuracy_model import AccuracyError, build_model
 
         positions = {j: tuple(p[k]) for k, j in enumerate(self.joints)}
         try:
-            mc = model_for(self.mech, positions, self.fab).monte_carlo(P997_SAMPLES, 0, n_angles=P997_ANGLES)
+            mc = build_model(self.mech, positions, self.clearance).monte_carlo(P997_SAMPLES, 0, n_angles=P997_ANGLES)
         except AccuracyError:
             return math.inf
         return mc.quantile(0.997)

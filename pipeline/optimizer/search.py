@@ -41,7 +41,7 @@ class Result:
 def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = None, same_layer=(),
              max_boxes: int = 50_000_000, batch: int = 512, time_limit: float | None = DEFAULT_TIME_LIMIT,
              deadline: float | None = None, progress=None, symmetries: bool = True,
-             workers: int | None = None) -> Result:
+             workers: int | None = None, clearance=None) -> Result:
     """Certified global minimum of the objective over all feasible build poses of ``mech``.
 
     ``gap``: the relative optimality gap to certify. ``margin`` raises the bed margin (the build passes
@@ -49,7 +49,9 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
     clearance)] pairs of links printed in one layer, which must keep ``clearance`` between their outlines
     (hulls of discs of radius r at their joints), as data from the caller (the fabrication decides them:
     :func:`pipeline.layers.same_layer_pairs`); none by default. ``progress(best, lower_bound, boxes)`` is called
-    after every round (for progress bars). Raises InfeasibleError when no pose is feasible (``proved``
+    after every round (for progress bars). ``clearance``: the joints' radial clearances {joint: mm}, which
+    the accuracy objectives need (data from the caller, like ``same_layer``:
+    :func:`pipeline.accuracy.joint_clearances`). Raises InfeasibleError when no pose is feasible (``proved``
     True when the search showed every box infeasible, False when a limit stopped it first) and ScaleError
     when double precision cannot carry the requested gap at the spec's magnitudes. ``symmetries``: use the
     exact symmetries of :func:`search_symmetries` to search less (False: search everything). ``workers``:
@@ -76,7 +78,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         lk = linkage or parametrization(mech, Linkage)
     except KinematicsError as err:  # name the file, like every other bad-input message
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
-    P = problem_for(mech, lk, margin=margin, same_layer=same_layer, gap=gap)
+    P = problem_for(mech, lk, clearance, margin=margin, same_layer=same_layer, gap=gap)
     all_optima = P.m == 0 and P.uniform
     D = P.D
     # initial grid, per branch set over the input domain that keeps the working range on its circuit

@@ -33,12 +33,14 @@ class Task:
 def optimize_variant(mech, gap: float, time_limit: float = 120.0):
     """The certified pose of one variant: the same call as ``pipeline optimize SPEC --gap G --time-limit S``
     (the links the spec puts in one layer are passed in as data, as that command does)."""
+    from ..accuracy import objective_clearances
     from ..layers import same_layer_pairs
     from ..optimizer import optimize
 
     # workers=1: the sweep runs the variants in parallel already (one process per core); the
     # optimizer's own box pool would multiply the processes
-    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech), time_limit=time_limit, workers=1)
+    return optimize(mech, gap=gap, same_layer=same_layer_pairs(mech), time_limit=time_limit, workers=1,
+                    clearance=objective_clearances(mech))
 
 
 def _one_line(err: BaseException) -> str:

@@ -161,7 +161,8 @@ def _pareto_figure(vals: np.ndarray, front: np.ndarray, names: list[str], path: 
 
 def write_sweep_report(out: str | Path, *, sweep: Sweep | None = None, table=None, by: str | None = None) -> Path:
     """Write ``out/sweep.html`` from the sweep's results (and ``sweep.json``); returns its path."""
-    from ..report import Cell, Document, Image, Section, Table, _atomic_write, to_html
+    from ..document import Cell, Document, Image, Section, Table, to_html
+    from ..report import _atomic_write
 
     out = Path(out)
     table = read_results(out) if table is None else table
