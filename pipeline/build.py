@@ -129,6 +129,12 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
         from .accuracy import accuracy_section
 
         pose["accuracy"] = steps.run("accuracy", accuracy_section, mech, res.positions, fab)
+        if mech.objective.kind.startswith("accuracy"):  # the pose chosen for link variability beside it
+            from .accuracy import variability_comparison
+            from .layers import same_layer_pairs
+
+            pose["comparison"] = steps.run("compare", variability_comparison, mech, pose, fab, outline_r,
+                                           same_layer_pairs(mech, fab), deadline)
     if require_certified and not res.certified:
         raise NotCertifiedError(f"{spec_path}: the search stopped at gap {res.gap:.2e} before certifying "
                                 f"the optimum (gap {gap:g} asked); no output written (--require-certified)", res)
@@ -185,11 +191,13 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
 def search_pose(mech, fab, gap: float, deadline: float | None, progress=None):
     """``(Result, outline radius)``: the build's pose search; every outline must lie inside the bed, so
     the joints keep at least the largest outline radius from the edges."""
+    from .accuracy import objective_clearances
     from .layers import same_layer_pairs
     from .optimizer import optimize
 
     outline_r = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = optimize(mech, gap, margin=outline_r, same_layer=same_layer_pairs(mech, fab), time_limit=None,
+                   clearance=objective_clearances(mech, fab),
                    deadline=deadline, progress=progress)
     return res, outline_r
 
@@ -216,6 +224,7 @@ def _final_manifest(asm, d: Path, name: str) -> dict:
 
 
 def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
+    from .optimizer.pose import not_certified_text
     from .slicer.roundtrip import summary_line
 
     o = pose["objective"]
@@ -236,8 +245,7 @@ def _summary(mech, pose, checks, out: Path, manifest, asm=None) -> str:
     lines = [
         f"built {mech.name} -> {out}/",
         f"  objective {o['value']:.6f} mm, certified lower bound {o['lower_bound']:.6f} mm (gap {o['gap']:.1e})",
-        *([] if o.get("certified") else [f"  NOT certified: the search stopped at gap {o['gap']:.1e} before "
-                                         "certifying the optimum; the pose is the best found, not proved optimal"]),
+        *([] if o.get("certified") else ["  " + not_certified_text(o)]),
         f"  clearance in the pose: min gap {g(st)}; across the motion: {g(sw)}{contacts}; verdict {checks['verdict']}",
         f"  {summary_line(checks.get('slice'))}",
         f"  files: {', '.join(top)}",

@@ -30,13 +30,10 @@ joints ``links.<link>.pairs.<i>-<j>.<...>`` and ``links.<link>.variability``),
 """
 from __future__ import annotations
 
-import base64
 import hashlib
-import html
 import json
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -44,6 +41,7 @@ import numpy as np
 
 from . import jsonio
 from .errors import PipelineError
+from .document import Cell, Document, Image, Section, Table, to_html, to_markdown
 from .outputs import load_output_plan as _load_plan, load_output_spec as _load_spec, read_json as _read_json
 
 __all__ = ["write_report", "report_document", "naive_poses", "stretched_pose", "Document", "SECTIONS"]
@@ -53,47 +51,8 @@ SECTIONS = ("summary", "links", "variability", "pose", "constraints", "objective
 """HTML ids of the report's sections, in order."""
 
 IMAGES = {"variability": "variability.png", "pose": "pose.png", "clearance": "clearance.png",
-          "accuracy": "accuracy.png", "accuracy_paths": "accuracy_paths.png", "model": "model.png"}
-
-
-# ====================================================================================== document
-@dataclass
-class Cell:
-    text: str
-    key: str | None = None
-    value: Any = None
-    href: str | None = None
-
-
-@dataclass
-class Table:
-    headers: list[str]
-    rows: list[list[Cell]]
-    caption: str = ""
-
-
-@dataclass
-class Image:
-    file: str
-    alt: str
-    caption: str = ""
-
-
-@dataclass
-class Section:
-    id: str
-    title: str
-    blocks: list = field(default_factory=list)  # str (paragraph) | Table | Image | list[str] (bullets)
-
-
-@dataclass
-class Document:
-    title: str
-    sections: list[Section]
-    numbers: dict
-
-    def section(self, sid: str) -> Section:
-        return next(s for s in self.sections if s.id == sid)
+          "accuracy": "accuracy.png", "accuracy_paths": "accuracy_paths.png", "model": "model.png",
+          "pose_variability": "pose_variability.png"}
 
 
 def _fmt(x: Any, nd: int = 6) -> str:
@@ -153,11 +112,24 @@ def build_margin(mech, pose: Mapping | None = None) -> float:
         return spec_m
 
 
+def _objective_words(kind: str) -> str:
+    if kind == "accuracy":
+        return ("accuracy: the output point's proved worst-case deviation over the range, with a remainder bound that "
+                "holds for every build pose (pipeline.optimizer.output_accuracy; pose.json's accuracy gives the pose's "
+                "own, tighter worst case)")
+    if kind == "accuracy_p997":
+        return ("accuracy_p997: the output point's Monte Carlo 99.7 % deviation (common random numbers), found by local "
+                "search: statistical, NOT certified")
+    return f"{kind} of the link-length variabilities (D_max - D_min, paper eq. 6), ground link included"
+
+
 def _problem(mech, margin: float | None = None):
     from .kinematics import Linkage
-    from .optimizer import Problem, parametrization as _parametrization
+    from .optimizer import parametrization as _parametrization, problem_for
 
-    return Problem(mech, _parametrization(mech, Linkage), margin=margin)
+    from .accuracy import objective_clearances
+
+    return problem_for(mech, _parametrization(mech, Linkage), objective_clearances(mech), margin=margin)
 
 
 # ====================================================================================== naive poses
@@ -387,8 +359,7 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
                         + f", sha256 {mech.spec_hash[:16]}...")],
         [_t("process"), _t(f"{process}; bed {mech.bed[0]:g} x {mech.bed[1]:g} mm; default tolerance region "
                            f"{json.dumps(default_region) if default_region else '-'}; field {field_kind}")],
-        [_t("objective"), _t(f"{obj.get('kind', P.kind)} of the link-length variabilities (D_max - D_min, paper eq. 6), "
-                             "ground link included")],
+        [_t("objective"), _t(_objective_words(obj.get("kind", P.kind)))],
         [_t("chosen pose"), _t(f"psi {ps.get('psi_deg', 0):.4f} deg"
                                + "".join(f", {k} {v:.4f} deg" for k, v in (ps.get("inputs_deg") or {}).items())
                                + (f", branch {ps['branch']}" if ps.get("branch") else "")
@@ -557,6 +528,8 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
         _accuracy_section(S, N, pose["accuracy"])
         if "error" not in pose["accuracy"]:
             _accuracy_plot(S, mech, pose, d, draw, name)
+        if isinstance(pose.get("comparison"), Mapping):
+            _comparison_section(S, N, mech, pose, d, draw, name)
         tm["accuracy"] = time.perf_counter() - t
     else:
         S.blocks.append("Not computed: the spec names no output point (accuracy: {point: {link: L, at: [x, y]}}).")
@@ -675,6 +648,39 @@ def _accuracy_section(S: Section, N: _Numbers, acc: Mapping) -> None:
     S.blocks.append(Table(["figure", "deviation", "how"], rows,
                           "Monte Carlo: placement errors uniform in their regions, each clearance offset uniform in "
                           "its disc and held in the ground frame over the motion; every sample solved exactly."))
+
+
+def _comparison_section(S: Section, N: _Numbers, mech, pose: Mapping, d: Path, draw: bool, name: str) -> None:
+    """pose.json["comparison"]: the pose chosen for accuracy beside the pose chosen for link variability."""
+    from . import plots
+
+    cmp_ = pose["comparison"]
+    ch, vo = cmp_["chosen"], cmp_["variability_optimal"]
+    o = pose.get("objective") or {}
+    S.blocks.append(f"The pose chosen for accuracy (objective {ch['objective']}, "
+                    + ("certified" if o.get("certified") else f"NOT certified: {o.get('stop', '')}")
+                    + ") beside the pose chosen for link variability (objective sum, "
+                    + ("certified" if vo.get("certified") else f"NOT certified, gap {_fmt(vo.get('gap'), 3)}")
+                    + "). Every figure of both is computed the same way at its own pose.")
+    rows = []
+    for key, label in (("worst_case_mm", "worst case (proved)"), ("placement_mm", "placement alone"),
+                       ("clearance_mm", "clearance alone"), ("lower_bound_mm", "accuracy lower bound"),
+                       ("p997_mm", "Monte Carlo 99.7 %")):
+        if key in ch["accuracy"] or key in vo["accuracy"]:
+            rows.append([_t(label), N.cell(f"comparison.chosen.{key}", ch["accuracy"].get(key), 4, " mm"),
+                         N.cell(f"comparison.variability_optimal.{key}", vo["accuracy"].get(key), 4, " mm")])
+    rows.append([_t("sum of link variabilities"), N.cell("comparison.chosen.variability_sum_mm", ch["variability_sum_mm"], 4, " mm"),
+                 N.cell("comparison.variability_optimal.variability_sum_mm", vo["variability_sum_mm"], 4, " mm")])
+    for l in ch["links_mm"]:
+        rows.append([_t(f"variability of {l}"), _t(f"{_fmt(ch['links_mm'][l], 4)} mm"),
+                     _t(f"{_fmt(vo['links_mm'].get(l), 4)} mm")])
+    S.blocks.append(Table(["figure", "pose chosen for accuracy", "pose chosen for link variability"], rows))
+    if draw:
+        mag = plots.pose_magnification(mech, pose["joints"])
+        plots.plot_pose(mech, {j: tuple(v) for j, v in vo["joints"].items()}, d / IMAGES["pose_variability"],
+                        magnification=mag, title=f"{name}: the pose chosen for link variability")
+    S.blocks.append(Image(IMAGES["pose"], "the chosen (accuracy) pose"))
+    S.blocks.append(Image(IMAGES["pose_variability"], "the pose chosen for link variability, same magnification"))
 
 
 def _accuracy_plot(S: Section, mech, pose: Mapping, d: Path, draw: bool, name: str, samples: int = 2000) -> None:
@@ -838,95 +844,6 @@ def _clearance_section(S: Section, N: _Numbers, checks: dict | None, mech, asm, 
         N.cell("clearance.curve.min_gap", float(np.min(curve["min_gap"])))
     else:
         S.blocks.append("No gap curve: the mechanism has no single-input motion to sweep, or no plan was found.")
-
-
-# ====================================================================================== rendering
-_CSS = """body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
-padding:0 1em;color:#222;line-height:1.45}h1{font-size:1.6em}h2{font-size:1.25em;border-bottom:1px solid #ccc;
-padding-bottom:.2em;margin-top:1.8em}table{border-collapse:collapse;margin:.6em 0;font-size:.9em}
-td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top}th{background:#f4f4f4}
-td[data-key]{font-variant-numeric:tabular-nums;text-align:right}caption{caption-side:bottom;font-size:.85em;
-color:#555;text-align:left;padding-top:.3em}img{max-width:100%;height:auto;border:1px solid #eee}
-nav a{margin-right:.8em}"""
-
-
-def _html_cell(c: Cell, tag: str = "td") -> str:
-    attrs = ""
-    if c.key is not None:
-        attrs = f' data-key="{html.escape(c.key)}" data-value="{html.escape(repr(c.value))}"'
-    body = html.escape(c.text)
-    if c.href:
-        body = f'<a href="{html.escape(c.href)}">{body}</a>'
-    return f"<{tag}{attrs}>{body}</{tag}>"
-
-
-def to_html(doc: Document, img_dir: Path) -> str:
-    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>{html.escape(doc.title)}</title>", f"<style>{_CSS}</style></head><body>",
-           f"<h1>{html.escape(doc.title)}</h1>",
-           "<nav>" + "".join(f'<a href="#{s.id}">{html.escape(s.title.split(" (")[0])}</a>' for s in doc.sections) + "</nav>"]
-    for s in doc.sections:
-        out.append(f'<section id="{s.id}"><h2>{html.escape(s.title)}</h2>')
-        for b in s.blocks:
-            if isinstance(b, str):
-                if b:
-                    out.append(f"<p>{html.escape(b)}</p>")
-            elif isinstance(b, Table):
-                out.append("<table>")
-                if b.caption:
-                    out.append(f"<caption>{html.escape(b.caption)}</caption>")
-                if any(b.headers):
-                    out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in b.headers) + "</tr>")
-                for r in b.rows:
-                    out.append("<tr>" + "".join(_html_cell(c) for c in r) + "</tr>")
-                out.append("</table>")
-            elif isinstance(b, Image):
-                p = img_dir / b.file
-                if p.exists():
-                    data = base64.b64encode(p.read_bytes()).decode()
-                    out.append(f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(b.alt)}" '
-                               f'data-file="{html.escape(b.file)}">'
-                               + (f"<figcaption>{html.escape(b.caption)}</figcaption>" if b.caption else "") + "</figure>")
-            elif isinstance(b, list):
-                out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in b) + "</ul>")
-        out.append("</section>")
-    nums = jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str).replace("</", "<\\/")
-    out.append(f'<script type="application/json" id="numbers">{nums}</script>')
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
-
-
-def _md_escape(s: str) -> str:
-    return s.replace("|", "\\|").replace("\n", " ")
-
-
-def to_markdown(doc: Document) -> str:
-    out = [f"# {doc.title}", ""]
-    out.append(" · ".join(f"[{s.title.split(' (')[0]}](#{s.id})" for s in doc.sections))
-    out.append("")
-    for s in doc.sections:
-        out += [f'<a id="{s.id}"></a>', "", f"## {s.title}", ""]
-        for b in s.blocks:
-            if isinstance(b, str):
-                if b:
-                    out += [b, ""]
-            elif isinstance(b, Table):
-                hdr = [h or " " for h in b.headers]
-                out.append("| " + " | ".join(_md_escape(h) for h in hdr) + " |")
-                out.append("|" + "|".join("---" for _ in hdr) + "|")
-                for r in b.rows:
-                    cells = [f"[{_md_escape(c.text)}]({c.href})" if c.href else _md_escape(c.text) for c in r]
-                    out.append("| " + " | ".join(cells) + " |")
-                if b.caption:
-                    out += ["", f"*{b.caption}*"]
-                out.append("")
-            elif isinstance(b, Image):
-                out += [f"![{b.alt}]({b.file})", ""]
-            elif isinstance(b, list):
-                out += [f"- {x}" for x in b] + [""]
-    out += ["## Numbers (machine-readable)", "", "```json",
-            jsonio.dumps(doc.numbers, indent=1, allow_nan=False, default=str), "```", ""]
-    return "\n".join(out)
 
 
 def _finite(obj):

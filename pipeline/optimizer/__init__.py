@@ -7,7 +7,8 @@ position of the ground frame's origin (eliminated exactly under a linear field w
 searched (one of each mirror pair where :func:`search_symmetries` proves them equivalent).
 
 Objective (paper eq. 6): per link, the sum over its joint pairs of ``D_max - D_min``; then sum, max or a
-weighted sum over all links (ground included).
+weighted sum over all links (ground included). Or the output point's proved worst-case deviation
+(``accuracy``) or its Monte Carlo p99.7 (``accuracy_p997``): :mod:`.output_accuracy`.
 
 Lower bounds over a box of pose variables (the best of them is kept; each is proved):
 * the kinematics' conservative interval extension (joint boxes, link frame-angle intervals),
@@ -31,8 +32,9 @@ from __future__ import annotations
 
 from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, ScaleError
 from .pose import evaluate_pose, pose_json
+from .output_accuracy import AccuracyProblem, problem_for
 from .problem import Problem
 from .search import Result, circuit_domains, optimize, parametrization, search_symmetries
 
-__all__ = ["optimize", "Result", "Problem", "evaluate_pose", "pose_json", "ScaleError", "TWO_PI",
+__all__ = ["optimize", "Result", "Problem", "AccuracyProblem", "problem_for", "evaluate_pose", "pose_json", "ScaleError", "TWO_PI",
            "DEFAULT_TIME_LIMIT", "circuit_domains", "search_symmetries", "parametrization"]
