@@ -7,7 +7,8 @@ runs out (then the grid's shortfall is printed). Nothing here is asserted: it pr
 Random families (issue 11): for each of :data:`FAMILIES`, a fixed seeded set (``--n``, default 30) of specs
 (:func:`random_spec`): the share certified, the median and maximum optimizer time, and a dense grid over
 the pose variables in the same run (its time, and counts of grid points beating the lower bound or of
-optima worse than the grid: both must be 0). ``--families fourbar,watt`` runs part of it, ``--only-random``
+optima worse than the grid: both must be 0), and the median and maximum box counts of the searches (a
+figure that the machine's load does not change; the times do). ``--families fourbar,watt`` runs part of it, ``--only-random``
 skips the rest.
 """
 from __future__ import annotations
@@ -278,7 +279,7 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
     print(f"\n== random specs: {n} per family, time limit {time_limit:g} s, against a dense grid ==")
     with tempfile.TemporaryDirectory() as d:
         for fam in families:
-            times, cert, infeas, worse, below, t_grid, gaps = [], 0, 0, 0, 0, [], []
+            times, cert, infeas, worse, below, t_grid, gaps, boxes = [], 0, 0, 0, 0, [], [], []
             for seed in range(n):
                 spec = random_spec(fam, seed)
                 path = Path(d) / f"{fam}_{seed}.yaml"
@@ -299,6 +300,7 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                 times.append(time.perf_counter() - t)
                 cert += bool(res.certified)
                 gaps.append(res.gap)
+                boxes.append(res.boxes)
                 P = res.problem
                 per = max(8, int(round(grid_points ** (1.0 / P.D))))
                 t = time.perf_counter()
@@ -308,7 +310,8 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                 below += g < res.lower_bound
             tm = np.array(times)
             print(f"{fam:>14}: certified {cert}/{n} ({100.0 * cert / n:.0f} %, {infeas} proved/unproved infeasible), "
-                  f"time median {np.median(tm):.2f} s max {tm.max():.2f} s; worst gap {max(gaps) if gaps else 0:.1e}; "
+                  f"time median {np.median(tm):.2f} s max {tm.max():.2f} s; boxes median "
+                  f"{int(np.median(boxes)) if boxes else 0} max {max(boxes) if boxes else 0}; worst gap {max(gaps) if gaps else 0:.1e}; "
                   f"grid {np.median(t_grid) if t_grid else 0:.2f} s median (ratio grid/optimizer "
                   f"{(np.median(t_grid) / np.median(tm)) if t_grid else 0:.2f}x); optimum worse than grid: {worse}, "
                   f"grid below the lower bound: {below}", flush=True)

@@ -23,6 +23,13 @@ def _problem(tmp_path, seed):
     return Problem(mech, parametrization(mech, Linkage))
 
 
+def _random_box(P, rng, e_lo, e_hi):
+    """A random box of pose variables, its relative widths 10^U(e_lo, e_hi) per variable, in the domain."""
+    c = rng.uniform(P.dlo, P.dhi)
+    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(e_lo, e_hi, P.D)
+    return np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+
+
 def _linear_bound(P, lo, hi, br):
     """evaluate_boxes' bound with every box given the field's linear scale terms."""
     orig = P._second_order
@@ -49,9 +56,7 @@ def test_never_above_sampled_values(tmp_path, seed):
     checked = 0
     for br in P.branch_sets:
         for _ in range(80):
-            c = rng.uniform(P.dlo, P.dhi)
-            w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -0.6, P.D)
-            lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+            lo, hi = _random_box(P, rng, -4, -0.6)
             lb, bad = _linear_bound(P, lo[None], hi[None], br)
             if bad[0] or not np.isfinite(lb[0]):
                 continue
@@ -157,3 +162,57 @@ def test_the_cheap_bound_takes_its_curvature_from_the_centres_scales(tmp_path, s
         assert _centre_k(P, p, above, above)[0] > p.wit.K
         huge = np.full((1, 2), 10.0 * p.length / (P.rho[p.i] + P.rho[p.j]))
         assert _centre_k(P, p, huge, huge)[0] == np.inf
+
+
+@pytest.mark.parametrize("family,seed", [("fourbar", 5), ("fourbar_field", 1), ("fourbar_field", 2)])
+def test_subdivided_pair_bound_never_above_sampled_values(tmp_path, family, seed):
+    """Problem._subdivided (the first-order bound of boxes with toggles, over pieces of each pair's
+    direction interval) is never above the pair's variability sampled over the interval at the same
+    scales, for intervals of every width; more pieces never give less on a fine interval's pieces."""
+    p = tmp_path / f"s{seed}.yaml"
+    p.write_text(yaml.safe_dump(random_spec(family, seed), sort_keys=False))
+    mech = load_spec(p)
+    P = Problem(mech, parametrization(mech, Linkage))
+    rng = np.random.default_rng(seed)
+    n = 60
+    for pr in P.pairs:
+        a_lo = rng.uniform(0, 2 * np.pi, n)
+        a_hi = a_lo + 10.0 ** rng.uniform(-4, 0.5, n)
+        si = sj = None
+        if not P.uniform:
+            smin, smax = P.field.scale_range(np.zeros((1, 2)), np.array([P.bed]))
+            si, sj = (rng.uniform(smin[0], smax[0], (n, 2)) for _ in range(2))
+        lb = P._subdivided(pr, a_lo, a_hi, si, sj, pieces=4)
+        t = np.linspace(0, 1, 401)
+        ang = (a_lo[:, None] + t * (a_hi - a_lo)[:, None]).ravel()
+        d = pr.length * np.stack([np.cos(ang), np.sin(ang)], -1)
+        rep = (lambda s: None if s is None else np.repeat(s, len(t), axis=0))
+        dmin, dmax, _ = P.pair_values(pr, d, rep(si), rep(sj))
+        v = (dmax - dmin).reshape(n, len(t)).min(axis=1)
+        assert np.all(lb <= v), (pr.link, np.max(lb - v))
+        # refined: the bound's loss shrinks with the pieces (within the sampled minimum's reach)
+        lb16 = P._subdivided(pr, a_lo, a_hi, si, sj, pieces=16)
+        assert np.all(lb16 <= v)
+        assert np.all(v - lb16 <= 0.5 * pr.lip * (a_hi - a_lo) / 16 + (v - lb) + 1e-12)
+
+
+def test_toggle_boxes_bound_never_above_sampled_values(tmp_path):
+    """evaluate_boxes' lower bound on boxes where some configuration does not close (status 2, where the
+    subdivided first-order bound applies) is never above the objective sampled at feasible poses."""
+    P = _problem(tmp_path, 2)  # grid field, a non-Grashof four-bar (toggles)
+    rng = np.random.default_rng(7)
+    checked = 0
+    for br in P.branch_sets:
+        for _ in range(120):
+            lo, hi = _random_box(P, rng, -3, -0.8)
+            iv = P.lk.intervals(lo[None, 1:2], hi[None, 1:2], np.asarray(br, int))
+            if int(np.asarray(iv.status)[0]) != 2:
+                continue
+            lb, bad, _, _ = P.evaluate_boxes(lo[None], hi[None], br)
+            q = rng.uniform(lo, hi, (1500, P.D))
+            v = P.evaluate_points(q, br, internal=True)
+            if bad[0] or not np.isfinite(v).any():
+                continue
+            checked += 1
+            assert lb[0] <= v.min(), (lo, hi, lb[0], v.min())
+    assert checked >= 10

@@ -19,6 +19,14 @@ FIELD_TIGHT = 1e-3
 bound is within this share of the centre's value and the scales' Hausdorff penalty is at least half of
 what it loses (a speed choice only: both bounds are valid)."""
 
+SUBDIVIDE = 4
+"""Pieces of each pair's angle interval in the first-order bound of boxes where some configuration does
+not close (:meth:`Problem._subdivided`; speed only: any count gives a valid bound)."""
+
+FIELD_CUT_TIGHT = 1e-2
+"""Also where the cheaper bounds do not prune the box (the search's ``cut``) and are within this share of
+the centre's value (speed only)."""
+
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
 class Pair:
@@ -314,8 +322,10 @@ class Problem:
         return val
 
     # -------------------------------------------------------------- boxes
-    def evaluate_boxes(self, lo, hi, br):
-        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
+    def evaluate_boxes(self, lo, hi, br, cut: float = math.inf):
+        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set.
+        ``cut``: the search prunes boxes whose bound exceeds it; the dearer bounds are computed only
+        for boxes the cheaper ones do not prune (speed only: every bound is valid whatever ``cut`` is)."""
         B = lo.shape[0]
         th_lo, th_hi = lo[:, 1:1 + self.m], hi[:, 1:1 + self.m]
         iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int))
@@ -358,6 +368,12 @@ class Problem:
             s_lo = s_lo.reshape(B, -1, 2)
             s_hi = s_hi.reshape(B, -1, 2)
         pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
+        # boxes where some configuration does not close (toggles): the second-order bound does not apply
+        # there, so the first-order one is refined over SUBDIVIDE pieces of each pair's angle interval
+        part = np.flatnonzero(status == 2) if SUBDIVIDE > 1 else np.zeros(0, int)
+
+        def pen_k(pen):
+            return pen[part] if np.ndim(pen) else pen
         for p in self.pairs:
             a_lo = ang_lo[:, p.link_index] + lo[:, 0] + p.offset
             a_hi = ang_hi[:, p.link_index] + hi[:, 0] + p.offset
@@ -382,6 +398,10 @@ class Problem:
             dmin, dmax, err = self.pair_values(p, d, si, sj)
             value_c[:, p.link_index] += dmax - dmin
             lb = dmax - dmin - 2 * err - p.round - p.lip * h - pen
+            if len(part):
+                lb[part] = np.maximum(lb[part], self._subdivided(p, a_lo[part], a_hi[part],
+                                                                 None if si is None else si[part],
+                                                                 None if sj is None else sj[part]) - pen_k(pen))
             if self.uniform:
                 lb = np.where(h >= math.pi, p.global_lb, np.maximum(lb, p.global_lb))
             else:
@@ -410,7 +430,9 @@ class Problem:
             # Hausdorff penalty is most of what it loses (speed only)
             vc = self._combine(value_c)
             loss = vc - lb2
-            k = np.flatnonzero(np.isfinite(lb2) & (loss <= FIELD_TIGHT * np.abs(vc)) & (pen_tot >= 0.5 * loss))
+            k = np.flatnonzero(np.isfinite(lb2) & (pen_tot >= 0.5 * loss)
+                               & ((loss <= FIELD_TIGHT * np.abs(vc))
+                                  | ((np.maximum(lb1, lb2) <= cut) & (loss <= FIELD_CUT_TIGHT * np.abs(vc)))))
             if len(k):
                 lb2[k] = np.maximum(lb2[k], self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
@@ -427,6 +449,29 @@ class Problem:
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         return lb1, bad, good, ubx
+
+    def _subdivided(self, p: Pair, a_lo, a_hi, si=None, sj=None, pieces: int | None = None):
+        """A lower bound (n,) of pair p's variability over the direction intervals [a_lo, a_hi] (n,) at
+        the scales si, sj (n, 2) (None: uniform), before any scale penalty: the interval in ``pieces``
+        equal parts (default ``SUBDIVIDE``), each bounded from its midpoint.
+
+        Proof. Let w = (a_hi - a_lo) / pieces and c_k = a_lo + (k + 1/2) w. Every phi of the interval lies
+        in a piece, within w / 2 of its c_k. V_p is ``p.lip``-Lipschitz in the direction (uniform field:
+        ``distances.angle_lipschitz``; under a field, 2 L rho / (L - rho) with rho from the bed's
+        largest scale, which bounds si, sj: they are scales of points of the bed), so
+        V_p(phi) >= V_p(c_k) - lip w / 2 >= min_k [dmax_k - dmin_k - 2 err_k] - lip w / 2, the computed
+        distances being within err_k of the exact ones; the pair's rounding budget is subtracted. An
+        interval of 2 pi or more leaves the bound 0 (<= V_p)."""
+        K = int(SUBDIVIDE if pieces is None else pieces)
+        n = len(a_lo)
+        w = (a_hi - a_lo) / K
+        ang = (a_lo[:, None] + (np.arange(K) + 0.5) * w[:, None]).ravel()
+        d = p.length * np.stack([np.cos(ang), np.sin(ang)], -1)
+        rep = (lambda s: None if s is None else np.repeat(s, K, axis=0))
+        dmin, dmax, err = self.pair_values(p, d, rep(si), rep(sj))
+        v = (dmax - dmin - 2 * err).reshape(n, K).min(axis=1)
+        out = v - p.round - 0.5 * p.lip * w
+        return np.where(a_hi - a_lo >= TWO_PI, 0.0, out)
 
     def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
                       linear_scales=True):
