@@ -267,7 +267,8 @@ def grid_best(P, n: int):
     return best
 
 
-def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, grid_points: int = 40000):
+def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, grid_points: int = 40000,
+                    max_boxes: int | None = None):
     """For each family, n seeded random specs: share certified, median and max time, and a dense grid
     (about ``grid_points`` poses per branch set) in the same run: its time, and whether any grid point
     beats the certified lower bound or the optimum is worse than the grid's best (both must never happen)."""
@@ -276,7 +277,8 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
     from .errors import InfeasibleError, PipelineError
     from .spec import load_spec
 
-    print(f"\n== random specs: {n} per family, time limit {time_limit:g} s, against a dense grid ==")
+    box_limit = "" if max_boxes is None else f", box limit {max_boxes}"
+    print(f"\n== random specs: {n} per family, time limit {time_limit:g} s{box_limit}, against a dense grid ==")
     with tempfile.TemporaryDirectory() as d:
         for fam in families:
             times, cert, infeas, worse, below, t_grid, gaps, boxes = [], 0, 0, 0, 0, [], [], []
@@ -291,7 +293,8 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                     continue
                 t = time.perf_counter()
                 try:
-                    res = optimize(mech, time_limit=time_limit)
+                    res = optimize(mech, time_limit=time_limit,
+                                   **({} if max_boxes is None else {"max_boxes": max_boxes}))
                 except InfeasibleError as err:
                     times.append(time.perf_counter() - t)
                     infeas += 1
@@ -407,6 +410,8 @@ def main(argv=None) -> int:
                     help="comma-separated random spec families (empty: none); default all")
     ap.add_argument("--n", type=int, default=30, help="random specs per family (default 30)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="optimizer time limit per spec (s)")
+    ap.add_argument("--max-boxes", type=int, default=None,
+                    help="box limit per random spec (a load-independent budget on a shared machine)")
     ap.add_argument("--only-random", action="store_true", help="only the random spec families")
     ap.add_argument("--only", choices=["sweep", "accuracy"], default=None, help="run only this section")
     ap.add_argument("--sweep-variants", type=int, default=200, help="variants of the four-bar sweep (200; 0 leaves it out)")
@@ -421,7 +426,7 @@ def main(argv=None) -> int:
         return 0
     fams = [f for f in args.families.split(",") if f]
     if fams:
-        random_families(fams, args.n, args.time_limit)
+        random_families(fams, args.n, args.time_limit, max_boxes=args.max_boxes)
     if args.only_random:
         return 0
     rows = []

@@ -216,3 +216,39 @@ def test_toggle_boxes_bound_never_above_sampled_values(tmp_path):
             checked += 1
             assert lb[0] <= v.min(), (lo, hi, lb[0], v.min())
     assert checked >= 10
+
+
+def test_grid_linearization_bounds_the_scales_on_boxes_across_cell_lines():
+    """field_order.grid_linearization: |s(P) - s(c) - G.(P - c)| <= C0 for points P sampled in boxes of
+    every size around c, most of them straddling the grid's cell lines (uneven cells), and the bound is
+    nearly attained (it is the exact bilinear deviation on the box corners)."""
+    from pipeline.fields import make_field
+    from pipeline.optimizer.field_order import grid_linearization
+
+    rng = np.random.default_rng(0)
+    f = make_field({"grid": {"x": [0, 100, 200], "y": [0, 70, 200],
+                             "sx": rng.uniform(0.8, 1.5, (3, 3)).tolist(), "sy": rng.uniform(0.8, 1.5, (3, 3)).tolist()}})
+    n = 300
+    c = rng.uniform(0, 200, (n, 1, 2))
+    w = 10 ** rng.uniform(0, 2.3, (n, 1, 2))
+    blo = np.clip(c - rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
+    bhi = np.clip(c + rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
+    G, C = grid_linearization(f, c, blo, bhi, np.maximum(c - blo, bhi - c))
+    assert np.isfinite(C).all()
+    straddle = 0
+    worst = 0.0
+    for k in range(n):
+        P = blo[k, 0] + rng.uniform(0, 1, (2000, 2)) * (bhi[k, 0] - blo[k, 0])
+        P[:4] = [[blo[k, 0, 0], blo[k, 0, 1]], [blo[k, 0, 0], bhi[k, 0, 1]], [bhi[k, 0, 0], blo[k, 0, 1]],
+                 [bhi[k, 0, 0], bhi[k, 0, 1]]]
+        dev = f.scale(P) - f.scale(c[k, 0]) - np.einsum("ex,px->pe", G[k, 0], P - c[k, 0])
+        assert np.all(np.abs(dev) <= C[k, 0] + 1e-15)
+        worst = max(worst, float(np.max(np.abs(dev).max(0) / np.maximum(C[k, 0], 1e-300))))
+        straddle += bool(((blo[k, 0, 0] < 100) & (bhi[k, 0, 0] > 100)) | ((blo[k, 0, 1] < 70) & (bhi[k, 0, 1] > 70)))
+    assert straddle >= n // 4
+    assert worst >= 0.9
+    # a box leaving the grid's rectangle gets no bound (the clamped field is not bilinear there)
+    g2 = make_field({"grid": {"x": [10, 100, 190], "y": [0, 70, 200], "sx": f.sx.tolist(), "sy": f.sy.tolist()}})
+    _, C2 = grid_linearization(g2, np.array([[[50.0, 50.0]]]), np.array([[[0.0, 40.0]]]), np.array([[[60.0, 60.0]]]),
+                               np.array([[[50.0, 10.0]]]))
+    assert np.isinf(C2).all()

@@ -30,9 +30,10 @@ The argument (one joint pair p = (i, j) of a link, weights W >= 0 over links; se
   T dS >= T grad.DP - |T| C (both signs of T):
   linear field: exact, C = 0; radial: |w + D| - |w| >= n.D and <= n.D + |D|^2 / (2|w|), C = |rate|
   Dmax^2 / (2|w|) (w = P_k(c) - centre, used where |w| > 2 Dmax; nearer the centre, the cone tip, a
-  subgradient bound: :func:`cone`); grid: bilinear within one cell holding
-  the joint's (clipped) box and its centre position, exact up to e Dx Dy, C = |e| Dx Dy; otherwise
-  ("crude") grad = 0 and C = ds_{k,e}.
+  subgradient bound: :func:`cone`); grid: bilinear within the cell of the joint's centre position,
+  exact up to e Dx Dy, C = |e| Dx Dy, plus, for a (clipped) box straddling cell lines, the largest
+  difference of the neighbouring cells' bilinear polynomials from the centre cell's over the box
+  (:func:`grid_linearization`); outside the grid's rectangle ("crude") grad = 0 and C = ds_{k,e}.
 * The joint's displacement DP_k = P_k(q) - P_k(c) is linear in the placement: along a chain of pairs
   from a ground joint (root), P_k = o + R(psi) p_root + sum_e sigma_e L_e u(phi_e), so
   DP_k = do + dpsi perp(R p_root) + sum_e sigma_e L_e u'(phi_e,c) dphi_e + rho_k, with
@@ -53,7 +54,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["chains", "scale_linearization", "cone"]
+__all__ = ["chains", "scale_linearization", "cone", "grid_linearization"]
+
+GRID_CELLS = 256
+"""Grids of at most this many cells bound a joint box straddling cell lines cell by cell
+(:func:`grid_linearization`); larger ones keep the crude penalty there (speed only)."""
 
 
 def chains(P):
@@ -107,28 +112,71 @@ def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
         C = np.where(lin, abs(k) * (eps + dabs ** 2 / (2.0 * rs)), ds.max(-1))[..., None]
         return G, C, (~lin, w)
     if kind == "grid":
-        f = P.field
-        x, y, v = f.x, f.y, f._v
-        blo = np.minimum(clo, bed)
-        bhi = np.maximum(chi, bed)
-        jx = np.clip(np.searchsorted(x, blo[..., 0], side="right") - 1, 0, len(x) - 2)
-        iy = np.clip(np.searchsorted(y, blo[..., 1], side="right") - 1, 0, len(y) - 2)
-        inside = ((blo[..., 0] >= x[jx]) & (bhi[..., 0] <= x[jx + 1])
-                  & (blo[..., 1] >= y[iy]) & (bhi[..., 1] <= y[iy + 1]))
-        dx = (x[jx + 1] - x[jx])[..., None]
-        dy = (y[iy + 1] - y[iy])[..., None]
-        v00, v01, v10, v11 = v[iy, jx], v[iy, jx + 1], v[iy + 1, jx], v[iy + 1, jx + 1]  # (n, J, 2 axes)
-        wx = ((bed[..., 0:1] - x[jx][..., None]) / dx)
-        wy = ((bed[..., 1:2] - y[iy][..., None]) / dy)
-        gx = ((1 - wy) * (v01 - v00) + wy * (v11 - v10)) / dx
-        gy = ((1 - wx) * (v10 - v00) + wx * (v11 - v01)) / dy
-        e = (v11 - v10 - v01 + v00) / (dx * dy)
-        G = np.stack([gx, gy], -1)  # (n, J, 2 axes, 2)
-        Cl = np.hypot(gx, gy) * eps[..., None] + np.abs(e) * (dax[..., 0] * dax[..., 1])[..., None]
-        G = np.where(inside[..., None, None], G, 0.0)
-        C = np.where(inside[..., None], Cl, ds)
+        G, C = grid_linearization(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), dax)
+        fin = np.isfinite(C)
+        G = np.where(fin[..., None], G, 0.0)  # crude where no bound: no gradient, the whole change
+        C = np.where(fin, C + np.hypot(G[..., 0], G[..., 1]) * eps[..., None], ds)
         return G, C, None
     raise ValueError(f"no scale linearisation for a {kind!r} field")
+
+
+def grid_linearization(f, c, blo, bhi, dax):
+    """Grid field: per point c (n, J, 2) and its box [blo, bhi] (holding c; ``dax`` (n, J, 2) the largest
+    |P - c| per axis over it), the gradient G (n, J, 2 axes, 2) of the scales at c and C0 (n, J, 2) with
+    |s_e(P) - s_e(c) - G_e.(P - c)| <= C0_e for every P of the box; C0 is inf where the box leaves the
+    grid's rectangle (the clamped field is not bilinear there) or the grid has more than ``GRID_CELLS``
+    cells.
+
+    Proof. Let b_Q be the bilinear polynomial of cell Q (extended to the plane) and Q_c the cell of c,
+    so s(c) = b_c(c) and, b_c being bilinear, b_c(P) = s(c) + G.(P - c) + e_c (Px - cx)(Py - cy) exactly
+    with G = grad b_c(c) and e_c its cross coefficient. For P in a cell Q, s(P) = b_Q(P), so
+    s(P) - s(c) - G.(P - c) = e_c (Px - cx)(Py - cy) + (b_Q - b_c)(P), at most |e_c| dax_x dax_y + the
+    largest |b_Q - b_c| over the box's part in Q in absolute value. b_Q - b_c is bilinear, and a
+    bilinear function's extremes over a rectangle lie at its corners: the corners of box and Q
+    suffice. (Inside one cell this is the exact |e| Dx Dy term; across a cell line it grows with how
+    far the box reaches past the line, where b_Q and b_c agree.)"""
+    x, y, v = f.x, f.y, f._v
+    nx, ny = len(x) - 1, len(y) - 1
+    jx = np.clip(np.searchsorted(x, c[..., 0], side="right") - 1, 0, nx - 1)
+    iy = np.clip(np.searchsorted(y, c[..., 1], side="right") - 1, 0, ny - 1)
+
+    def bil(i, j, px, py):  # b of cell (i, j) at points (px, py): (..., 2 axes)
+        dx, dy = x[j + 1] - x[j], y[i + 1] - y[i]
+        u = ((px - x[j]) / dx)[..., None]
+        w = ((py - y[i]) / dy)[..., None]
+        return ((1 - w) * ((1 - u) * v[i, j] + u * v[i, j + 1]) + w * ((1 - u) * v[i + 1, j] + u * v[i + 1, j + 1]))
+
+    dx = (x[jx + 1] - x[jx])[..., None]
+    dy = (y[iy + 1] - y[iy])[..., None]
+    v00, v01, v10, v11 = v[iy, jx], v[iy, jx + 1], v[iy + 1, jx], v[iy + 1, jx + 1]  # (n, J, 2 axes)
+    wx = (c[..., 0:1] - x[jx][..., None]) / dx
+    wy = (c[..., 1:2] - y[iy][..., None]) / dy
+    gx = ((1 - wy) * (v01 - v00) + wy * (v11 - v10)) / dx
+    gy = ((1 - wx) * (v10 - v00) + wx * (v11 - v01)) / dy
+    e = (v11 - v10 - v01 + v00) / (dx * dy)
+    G = np.stack([gx, gy], -1)
+    C = np.abs(e) * (dax[..., 0] * dax[..., 1])[..., None]
+    ingrid = (blo[..., 0] >= x[0]) & (bhi[..., 0] <= x[-1]) & (blo[..., 1] >= y[0]) & (bhi[..., 1] <= y[-1])
+    one = ((blo[..., 0] >= x[jx]) & (bhi[..., 0] <= x[jx + 1]) & (blo[..., 1] >= y[iy]) & (bhi[..., 1] <= y[iy + 1]))
+    strad = ingrid & ~one
+    if strad.any():
+        if nx * ny > GRID_CELLS:
+            return G, np.where(one[..., None], C, np.inf)
+        k = np.nonzero(strad)
+        lo_, hi_, ic, jc = blo[k], bhi[k], iy[k], jx[k]
+        extra = np.zeros((len(ic), 2))
+        for i in range(ny):
+            for j in range(nx):
+                x0, x1 = np.maximum(lo_[:, 0], x[j]), np.minimum(hi_[:, 0], x[j + 1])
+                y0, y1 = np.maximum(lo_[:, 1], y[i]), np.minimum(hi_[:, 1], y[i + 1])
+                hit = (x0 <= x1) & (y0 <= y1) & ~((ic == i) & (jc == j))
+                if not hit.any():
+                    continue
+                for px, py in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+                    dif = np.abs(bil(i, j, px, py) - bil(ic, jc, px, py))
+                    extra = np.where(hit[:, None], np.maximum(extra, dif), extra)
+        C[k] = C[k] + extra
+    return G, np.where((one | strad)[..., None], C, np.inf)
 
 
 def cone(P, T, tau, Cf, near, w, eps):
