@@ -48,8 +48,7 @@ boxes clipped to that rectangle bound their positions.
 
 Cost: the recomputed witnesses and the per-joint terms make this bound dearer than the Hausdorff one,
 so :meth:`Problem.evaluate_boxes` computes it only for boxes where the cheaper bound is already nearly
-tight (``problem.FIELD_TIGHT``), or does not prune the box and is within ``problem.FIELD_CUT_TIGHT``,
-and keeps the larger of the two (both valid).
+tight (``problem.FIELD_TIGHT``) and keeps the larger of the two (both valid).
 """
 from __future__ import annotations
 

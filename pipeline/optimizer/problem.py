@@ -23,10 +23,6 @@ SUBDIVIDE = 4
 """Pieces of each pair's angle interval in the first-order bound of boxes where some configuration does
 not close (:meth:`Problem._subdivided`; speed only: any count gives a valid bound)."""
 
-FIELD_CUT_TIGHT = 1e-2
-"""Also where the cheaper bounds do not prune the box (the search's ``cut``) and are within this share of
-the centre's value (speed only)."""
-
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
 class Pair:
@@ -322,10 +318,8 @@ class Problem:
         return val
 
     # -------------------------------------------------------------- boxes
-    def evaluate_boxes(self, lo, hi, br, cut: float = math.inf):
-        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set.
-        ``cut``: the search prunes boxes whose bound exceeds it; the dearer bounds are computed only
-        for boxes the cheaper ones do not prune (speed only: every bound is valid whatever ``cut`` is)."""
+    def evaluate_boxes(self, lo, hi, br):
+        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
         B = lo.shape[0]
         th_lo, th_hi = lo[:, 1:1 + self.m], hi[:, 1:1 + self.m]
         iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int))
@@ -430,9 +424,7 @@ class Problem:
             # Hausdorff penalty is most of what it loses (speed only)
             vc = self._combine(value_c)
             loss = vc - lb2
-            k = np.flatnonzero(np.isfinite(lb2) & (pen_tot >= 0.5 * loss)
-                               & ((loss <= FIELD_TIGHT * np.abs(vc))
-                                  | ((np.maximum(lb1, lb2) <= cut) & (loss <= FIELD_CUT_TIGHT * np.abs(vc)))))
+            k = np.flatnonzero(np.isfinite(lb2) & (loss <= FIELD_TIGHT * np.abs(vc)) & (pen_tot >= 0.5 * loss))
             if len(k):
                 lb2[k] = np.maximum(lb2[k], self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),

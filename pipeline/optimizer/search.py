@@ -145,15 +145,15 @@ class _Pool:
         finally:
             _WORKER_PROBLEM = None
 
-    def eval(self, P: Problem, LO, HI, BR, cut: float = math.inf):
+    def eval(self, P: Problem, LO, HI, BR):
         if self.n <= 1 or len(LO) < self.min_boxes:
-            return _eval(P, LO, HI, BR, cut)
+            return _eval(P, LO, HI, BR)
         if self.pool is None:
             self._start()
             if self.pool is None:
-                return _eval(P, LO, HI, BR, cut)
+                return _eval(P, LO, HI, BR)
         parts = np.array_split(np.arange(len(LO)), self.n)
-        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k], cut) for k in parts])
+        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
         return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
 
     def close(self):
@@ -198,7 +198,6 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     certified = False
     stop = ""
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
-    cut = math.inf  # boxes whose lower bound exceeds it are pruned (the incumbent less half the gap)
     scale_checked = P.uniform
     last_round = 0.0
     while True:
@@ -253,7 +252,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
-        lb2, ubx2 = pool.eval(P, lo2, hi2, br2, cut)
+        lb2, ubx2 = pool.eval(P, lo2, hi2, br2)
         nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
@@ -394,17 +393,15 @@ def parametrization(mech, Linkage):
     return lk
 
 
-def _eval(P: Problem, LO, HI, BR, cut: float = math.inf):
-    """Lower bound (inf when surely infeasible) and centre value (inf when infeasible) of boxes.
-    ``cut``: the search prunes boxes whose bound exceeds it (a speed hint for the dearer bounds only:
-    every returned bound is valid whatever it is)."""
+def _eval(P: Problem, LO, HI, BR):
+    """Lower bound (inf when surely infeasible) and centre value (inf when infeasible) of boxes."""
     LB = np.full(len(LO), np.inf)
     UBX = np.full(len(LO), np.inf)
     for bi, br in enumerate(P.branch_sets):
         idx = np.flatnonzero(BR == bi)
         if not len(idx):
             continue
-        lb, bad, good, ubx = P.evaluate_boxes(LO[idx], HI[idx], br, cut=cut)
+        lb, bad, good, ubx = P.evaluate_boxes(LO[idx], HI[idx], br)
         lb = np.where(bad, np.inf, lb)
         LB[idx] = lb
         live = idx[~bad]
