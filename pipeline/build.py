@@ -16,7 +16,7 @@ from . import jsonio
 from .errors import WRITE_ERRNOS, CheckError, NotCertifiedError
 from .outdir import Output, OutputError
 
-__all__ = ["build", "BuildSummary", "StepTimer", "search_pose"]
+__all__ = ["build", "BuildSummary", "StepTimer", "search_pose", "rail_positions"]
 
 
 @dataclass
@@ -79,8 +79,8 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
     steps = StepTimer(quiet, verbose)
     spec_path = Path(spec_path)
     mech = steps.run("spec", load_spec, spec_path)
-    refuse_prismatic(mech)
     fab = steps.run("fabrication", fabrication.resolve, mech, templates)
+    refuse_prismatic(mech, fab)
     out = Path(out) if out is not None else Path("out") / mech.name
     slot = Output(out, notify=(lambda msg: None) if quiet else _note)
     tmp = slot.open()  # the location checked, and the temporary directory made, before the work
@@ -98,16 +98,32 @@ def build(spec_path, out=None, gap: float = 1e-6, templates=(), allow_interferen
 
 
 
-def refuse_prismatic(mech) -> None:
-    """Refuse (FabricationError, exit 2, naming the joint's field) a mechanism with a prismatic joint:
-    rails, slider blocks and their clearance checks are not built yet (``pipeline optimize`` works)."""
+def refuse_prismatic(mech, fab) -> None:
+    """Refuse (FabricationError, exit 2, naming the field) the prismatic joints not built: a slide
+    printed with an SDM insert at its joint (the slide is print-in-place only)."""
     from .errors import FabricationError
 
     for name in mech.prismatic:
-        raise FabricationError(mech.source, f"joints.{name}.type",
-                               "fabrication of prismatic joints is not built yet (no rail or slider "
-                               "block templates, no clearance checks along the stroke); `pipeline "
-                               "optimize` finds and certifies its build pose", obj=mech)
+        jf = fab.joints.get(name)
+        if jf is not None and jf.kind != "pin":
+            raise FabricationError(mech.source, jf.origin.get("kind", "fabrication.joint.kind"),
+                                   f"joint {name} is prismatic: its slide is built print-in-place with a pin "
+                                   f"on the block only (kind {jf.kind!r}: no SDM slide insert yet)", obj=mech)
+
+
+def rail_positions(mech, positions, pose: dict) -> dict:
+    """The pose's joints and, with prismatic joints, each rail's axis in bed coordinates (from the
+    pose's bed rotation ``psi_deg``), recorded in ``pose["prismatic"][j]["axis_bed"]``."""
+    import math
+
+    from .parts import axis_key, rail_axes
+
+    if not mech.prismatic:
+        return positions
+    axes = rail_axes(mech, positions, math.radians(float(pose["pose"]["psi_deg"])))
+    for j in mech.prismatic:
+        pose.setdefault("prismatic", {}).setdefault(j, {})["axis_bed"] = [list(p) for p in axes[axis_key(j)]]
+    return {**positions, **axes}
 
 
 def _note(msg: str) -> None:
@@ -136,7 +152,7 @@ def _build_into(slot: Output, tmp: Path, steps: StepTimer, spec_path: Path, mech
     pose["spec_hash"] = mech.spec_hash
     pose["bed_margin_mm"] = max(float(mech.constraints.bed_margin), outline_r)
     pose["templates"] = [str(Path(t).resolve()) for t in templates]
-    positions = res.positions
+    positions = rail_positions(mech, res.positions, pose)
     linkage = res.problem.lk
     branches = list(res.branches)
     if mech.input_link is not None and mech.input_link not in (i.link for i in linkage.inputs):

@@ -121,6 +121,8 @@ class Fabrication:
     templates_dirs: tuple[Path, ...]
     file: str = "<spec>"
     grid: LayerGrid | None = None
+    slides: dict = dataclasses.field(default_factory=dict)
+    """Prismatic joints: joint -> :class:`JointFab` of the ``slide`` template (rail and block)."""
     """The slicer's layer grid (process layer heights, or the spec's ``fabrication.layer_height`` /
     ``first_layer_height``); every face of the plan lies on it."""
 
@@ -134,18 +136,18 @@ class Fabrication:
     @property
     def clearance(self) -> float:
         """In-plane gap required between parts that are not designed to touch."""
-        vals = [j.params.radial_clearance for j in self.joints.values()]
+        vals = [j.params.radial_clearance for j in (*self.joints.values(), *self.slides.values())]
         return max(vals) if vals else self.process.radial_clearance
 
     @property
     def axial_gap(self) -> float:
         """Gap between consecutive layers."""
-        vals = [j.params.axial_clearance for j in self.joints.values()]
+        vals = [j.params.axial_clearance for j in (*self.joints.values(), *self.slides.values())]
         return max(vals) if vals else self.process.axial_clearance
 
     @property
     def min_clearance(self) -> float:
-        vals = [v for j in self.joints.values()
+        vals = [v for j in (*self.joints.values(), *self.slides.values())
                 for v in (j.params.radial_clearance, j.params.axial_clearance)]
         return min(vals) if vals else min(self.process.radial_clearance, self.process.axial_clearance)
 
@@ -197,7 +199,7 @@ def load_processes(templates_dirs: Iterable[Path] | None = None) -> dict[str, Pr
     try:
         for name, p in raw["processes"].items():
             rc, ac, ce = p["radial_clearance"], p["axial_clearance"], p["chord_error"]
-            jd = {k: dict(p.get(k) or {}) for k in ("pin", "insert")}
+            jd = {k: dict(p.get(k) or {}) for k in ("pin", "insert", "slide")}
             for k in jd:
                 jd[k].setdefault("radial_clearance", float(rc["default"]))
                 jd[k].setdefault("axial_clearance", float(ac["default"]))
@@ -457,6 +459,8 @@ def resolve(
                                    f"{str(err).splitlines()[0] if str(err) else ''}") from err
         joints[j] = JointFab(j, kind, mpath, params, feature, origin)
 
+    slides = _slides(mech, proc, bundled, file, _get(fs, "slide"))
+
     # ---- layers ----------------------------------------------------------------------------------
     lay = _get(fs, "layers", "auto")
     if lay is None or lay == "auto":
@@ -477,7 +481,7 @@ def resolve(
         raise FabricationError(file, "fabrication.layers",
                                f"must be 'auto' or a layer number per link (got {lay!r})")
 
-    fab = Fabrication(proc, links, joints, layers, 0.0, dirs, file, _grid(fs, proc, file))
+    fab = Fabrication(proc, links, joints, layers, 0.0, dirs, file, _grid(fs, proc, file), slides)
     rule = proc.chord_fraction * fab.min_clearance
     ce = _get(fs, "chord_error")
     if ce is None:
@@ -492,6 +496,53 @@ def resolve(
     if check:
         validate(mech, fab)
     return fab
+
+
+def _slides(mech: Any, proc: Process, dirs: tuple, file: str, spec: Any) -> dict[str, JointFab]:
+    """The ``slide`` template of every prismatic joint: process defaults (``slide`` of
+    processes.yaml, else its clearances) < ``fabrication.slide``."""
+    out: dict[str, JointFab] = {}
+    for j in getattr(mech, "prismatic", None) or {}:
+        mod, mpath = load_template("slide", dirs, file, "fabrication.slide", kind="slide")
+        fields = {f.name for f in dataclasses.fields(mod.Params)}
+        where = f"process {proc.name} ({PROCESSES_FILE})"
+        vals: dict[str, tuple[Any, str]] = {k: (v, where) for k, v in (
+            ("radial_clearance", proc.radial_clearance), ("axial_clearance", proc.axial_clearance))}
+        vals.update({k: (v, where) for k, v in proc.joint_defaults.get("slide", {}).items() if k in fields})
+        vals.update({k: (v, f"fabrication.slide.{k}") for k, v in _as_dict(spec).items() if v is not None})
+        params, origin = _make_params(mod, "slide", vals, file)
+        out[j] = JointFab(j, "slide", mpath, params, mod.make(params, proc.min_wall), origin)
+    return out
+
+
+def _validate_slides(mech: Any, fab: Fabrication) -> None:
+    """Process minima of every slide, and a neck (the block link's width) that carries its pin."""
+    file, proc = fab.file, fab.process
+    for j, sf in fab.slides.items():
+        p, f, o = sf.params, sf.feature, sf.origin
+        where = lambda k: o.get(k, f"fabrication.slide.{k}")  # noqa: E731
+        for k, lo in (("radial_clearance", proc.radial_clearance_min),
+                      ("axial_clearance", proc.axial_clearance_min)):
+            if getattr(p, k) < lo - 1e-12:
+                raise FabricationError(file, where(k), f"slide {j}: {k} {getattr(p, k):g} mm is below the "
+                                       f"{proc.name} minimum {lo:g} mm")
+        for k in ("overlap", "wall"):
+            if getattr(f, k) < proc.min_wall - 1e-12:
+                raise FabricationError(file, where(k), f"slide {j}: {k} {getattr(f, k):g} mm is below the "
+                                       f"{proc.name} min_wall {proc.min_wall:g} mm")
+        if 2 * f.corner_r > min(f.wall, f.block_len) + 1e-12:
+            raise FabricationError(file, where("corner_r"), f"slide {j}: corner_r {f.corner_r:g} mm is more "
+                                   f"than half the wall {f.wall:g} mm")
+        block = mech.prismatic[j].block
+        neck = fab.links[block].instance.boss_r[j]
+        pin = fab.joints[j].feature
+        if len(_joint_links(mech)[j]) > 1 and neck < pin.owner_r - 1e-12:
+            raise FabricationError(file, fab.links[block].origin.get("width", "fabrication.link.width"),
+                                   f"slide {j}: the block {block}'s neck (width {2 * neck:g} mm) is narrower "
+                                   f"than the pin it carries ({2 * pin.owner_r:g} mm)")
+        if f.block_len < 2 * neck - 1e-12:
+            raise FabricationError(file, where("block_len"), f"slide {j}: block_len {f.block_len:g} mm is "
+                                   f"shorter than the block's neck width {2 * neck:g} mm")
 
 
 def _grid(fs: Any, proc: Process, file: str) -> LayerGrid:
@@ -543,6 +594,7 @@ def validate(
     bound (the most links meeting at one joint)."""
     file, proc = fab.file, fab.process
     jl = _joint_links(mech)
+    _validate_slides(mech, fab)
 
     for name, lf in fab.links.items():
         t = lf.params.thickness

@@ -29,6 +29,8 @@ __all__ = [
     "max_layers_for_height",
     "plan_layers",
     "same_layer_pairs",
+    "rail_order",
+    "rail_columns",
 ]
 
 
@@ -51,6 +53,7 @@ def assign_layers(
     file: str = "<spec>",
     score: Callable[[dict[str, int]], float] | None = None,
     candidates: int = MAX_CANDIDATES,
+    order: Iterable[tuple[str, str]] = (),
 ) -> dict[str, int]:
     """Minimum colouring of the conflict graph (layers 0..k-1, k minimal), exact by backtracking.
 
@@ -59,7 +62,8 @@ def assign_layers(
     Ties keep the order of ``links`` (pass the ground link first to put it on the bed); with
     ``score`` (e.g. the support the colouring needs, :func:`pipeline.supports.support_score`), the
     lowest-scoring of the first ``candidates`` minimal colourings in search order is taken (ties:
-    the first), so the choice costs nothing in the number of layers.
+    the first), so the choice costs nothing in the number of layers. ``order``: pairs ``(lower,
+    upper)`` whose layers must rise (a slider block above its rail, the links it carries above it).
     """
     links = list(links)
     fixed = dict(fixed or {})
@@ -72,6 +76,7 @@ def assign_layers(
         adj[a].add(b)
         adj[b].add(a)
     cols = [c for c in columns if c.blockers]
+    order = [tuple(p) for p in order]
     for l, v in fixed.items():
         if l not in adj:
             raise FabricationError(file, f"fabrication.layers.{l}", f"{l!r} is not a link")
@@ -92,6 +97,9 @@ def assign_layers(
             for b in c.blockers:
                 if b in lay and lo <= lay[b] <= hi:
                     return f"link {b} would cross the pin or cap column of joint {c.joint}"
+        for lo_, hi_ in order:
+            if lo_ in lay and hi_ in lay and not lay[lo_] < lay[hi_]:
+                return f"link {hi_} must be on a layer above {lo_} (a slider block and its rail)"
         return None
 
     if fixed:
@@ -102,7 +110,7 @@ def assign_layers(
     free.sort(key=lambda l: (-len(adj[l]), idx[l]))
     n = len(links)
     k_lo = max([v + 1 for v in fixed.values()] + [1 if links else 0])
-    k_hi = max_layers if max_layers is not None else n + sum(c.above for c in cols) + k_lo
+    k_hi = max_layers if max_layers is not None else n + sum(c.above for c in cols) + k_lo + len(order)
     for k in range(k_lo, max(k_lo, k_hi) + 1):
         lay = dict(fixed)
 
@@ -116,7 +124,7 @@ def assign_layers(
             l = free[i]
             taken = {lay[m] for m in adj[l] if m in lay}
             # colours are interchangeable only without columns and score (stack order matters)
-            for c in range(k if cols or score is not None else min(k, top + 2)):
+            for c in range(k if cols or order or score is not None else min(k, top + 2)):
                 if c in taken:
                     continue
                 lay[l] = c
@@ -188,6 +196,31 @@ def column_constraints(mech: Any, positions: Mapping[str, Sequence[float]], fab:
     return cols
 
 
+def rail_order(mech: Any) -> list[tuple[str, str]]:
+    """``(lower, upper)`` layer pairs of the prismatic joints: the block above its rail (its floor),
+    every other link at the joint above the block (the block carries the pin)."""
+    out = []
+    for j, pj in (getattr(mech, "prismatic", None) or {}).items():
+        out.append((pj.rail, pj.block))
+        out.extend((pj.block, l) for l in mech.joint_links(j) if l != pj.block)
+    return out
+
+
+def rail_columns(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any) -> list[Column]:
+    """Per prismatic joint: the links that come within clearance of its rail in this pose may not
+    lie between the rail's layer and the block's (the rail's walls rise through them)."""
+    from .parts import rail_footprints
+
+    outl = link_outlines(mech, positions, fab)
+    cols = []
+    for j, foot in rail_footprints(mech, positions, fab).items():
+        pj = mech.prismatic[j]
+        blockers = frozenset(l for l in mech.links if l not in (pj.rail, pj.block)
+                             and profile_distance(outl[l], foot) < fab.clearance - 1e-12)
+        cols.append(Column(j, frozenset((pj.rail, pj.block)), blockers, 0))
+    return cols
+
+
 def max_layers_for_height(fab: Any) -> int:
     """Most layers of the thickest link that fit the process height with gaps and caps."""
     from .fabrication import stack_height
@@ -218,8 +251,8 @@ def plan_layers(
         links.insert(0, g)
     return assign_layers(
         links, conflicts, fixed, max_layers_for_height(fab),
-        columns=column_constraints(mech, positions, fab), file=_file(mech),
-        score=support_score(mech, positions, fab),
+        columns=column_constraints(mech, positions, fab) + rail_columns(mech, positions, fab),
+        file=_file(mech), score=support_score(mech, positions, fab), order=rail_order(mech),
     )
 
 

@@ -31,6 +31,7 @@ A hull of discs is the union of the convex polygon of its tangent points and its
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Literal, Sequence
 
@@ -52,6 +53,10 @@ __all__ = [
     "plan_parts",
     "link_frames",
     "link_outlines",
+    "rail_footprints",
+    "rail_axes",
+    "axis_key",
+    "slide_layout",
     "layer_indices",
     "profile_distance",
     "point_profile_distance",
@@ -464,6 +469,15 @@ class Assembly:
     """Designed vs as-built heights: ``{"links": {l: {...}}, "joints": {j: {...}}, "layer_gap": {...}}``."""
     supports: dict = field(default_factory=dict)
     """What prints over air and the supports that hold it (:func:`pipeline.supports.analyse`)."""
+    rails: dict = field(default_factory=dict)
+    """Prismatic joints: ``{joint: {rail, block, axis (bed, two points), stroke, block_len}}``."""
+
+    def pose(self) -> dict:
+        """The joints, and each rail's axis in bed coordinates (:func:`axis_key`): what the checks'
+        kinematics fit the ground to (a ground with one joint turns with its rail)."""
+        out = dict(self.joints)
+        out.update({axis_key(j): tuple(map(tuple, r["axis"])) for j, r in self.rails.items()})
+        return out
 
     @property
     def grid(self) -> LayerGrid | None:
@@ -503,6 +517,7 @@ class Assembly:
             "layer_grid": self.layer_grid,
             "as_built": self.as_built,
             "supports": self.supports,
+            "rails": self.rails,
         }
 
     @classmethod
@@ -547,6 +562,7 @@ class Assembly:
             layer_grid=obj.get("layer_grid"),
             as_built=obj.get("as_built", {}),
             supports=obj.get("supports", {}),
+            rails=obj.get("rails", {}),
         )
 
 
@@ -567,16 +583,55 @@ def rigid_fit(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndar
     return rot, wc - rot @ lc
 
 
+def axis_key(joint: str) -> str:
+    """Key of a prismatic joint's rail axis (two bed points) in a pose's positions."""
+    return f"{joint}@axis"
+
+
+def rail_axes(mech: Any, positions: dict, psi: float) -> dict[str, tuple]:
+    """``{axis_key(j): (a0, a1)}``: each rail's axis in bed coordinates; a rail of one joint is the
+    ground, turned by the pose's bed rotation ``psi`` (radians)."""
+    out = {}
+    for j, pj in (getattr(mech, "prismatic", None) or {}).items():
+        ln = mech.links[pj.rail]
+        loc = np.array([ln.shape[k] for k in ln.joints], dtype=float)
+        bed = np.array([positions[k] for k in ln.joints], dtype=float)
+        if len(loc) > 1:
+            rot, t = rigid_fit(loc, bed)
+        else:
+            c, s_ = math.cos(psi), math.sin(psi)
+            rot = np.array([[c, -s_], [s_, c]])
+            t = bed[0] - rot @ loc[0]
+        a = np.asarray(pj.axis, dtype=float) @ rot.T + t
+        out[axis_key(j)] = (tuple(map(float, a[0])), tuple(map(float, a[1])))
+    return out
+
+
 def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rigid transform (rot (2,2), t (2,)) of each link's local frame into bed coordinates
-    (least squares over its joints, exact for a consistent pose)."""
+    (least squares over its joints, exact for a consistent pose). A prismatic joint's rail is fitted
+    to its axis too (``positions[axis_key(j)]``, needed when the rail has one joint); its block turns
+    with the rail and carries the joint."""
     out = {}
+    prism = getattr(mech, "prismatic", None) or {}
+    blocks = {pj.block: pj for pj in prism.values()}
     for name, ln in mech.links.items():
+        if name in blocks:
+            continue
         js = list(ln.joints)
-        loc = np.array([ln.shape[j] for j in js], dtype=float)
-        bed = np.array([positions[j] for j in js], dtype=float)
+        loc = [ln.shape[j] for j in js]
+        bed = [positions[j] for j in js]
+        for j, pj in prism.items():
+            if pj.rail == name and axis_key(j) in positions:
+                loc.extend(pj.axis)
+                bed.extend(positions[axis_key(j)])
+            elif pj.rail == name and len(js) < 2:
+                raise FabricationError(_file(mech), f"joints.{j}.rail",
+                                       f"the pose gives no axis for the rail {name} (one joint) of prismatic "
+                                       f"joint {j}")
+        loc, bed = np.array(loc, dtype=float), np.array(bed, dtype=float)
         rot, t = rigid_fit(loc, bed)
-        resid = float(np.abs(loc @ rot.T + t - bed).max()) if len(js) > 1 else 0.0
+        resid = float(np.abs(loc @ rot.T + t - bed).max()) if len(loc) > 1 else 0.0
         scale = max(1.0, float(np.abs(loc).max()))
         if resid > 1e-6 * scale:
             raise FabricationError(
@@ -585,15 +640,64 @@ def link_frames(mech: Any, positions: dict[str, Sequence[float]]) -> dict[str, t
                 f"pose does not match the link's shape (joint error {resid:.3g} mm)",
             )
         out[name] = (rot, t)
+    for name, pj in blocks.items():
+        if pj.rail in blocks:
+            raise FabricationError(_file(mech), f"joints.{pj.joint}.rail",
+                                   f"a slider on a slider (rail {pj.rail} is a block) is not built")
+        rot = out[pj.rail][0]
+        out[name] = (rot, np.asarray(positions[pj.joint], dtype=float)
+                     - rot @ np.asarray(mech.links[name].shape[pj.joint], dtype=float))
     return out
 
 
+def _rect(a0, u, n, r: Any, rc: float) -> HullOfDiscs:
+    """A template rectangle (``t0..t1`` along ``u``, ``v0..v1`` along ``n`` from ``a0``), corners
+    rounded by ``rc``: the hull of its four corner discs (two when it is ``2 rc`` wide: a stadium)."""
+    rc = min(rc, 0.5 * (r.t1 - r.t0), 0.5 * (r.v1 - r.v0))
+    ts = sorted({r.t0 + rc, r.t1 - rc})
+    vs = sorted({r.v0 + rc, r.v1 - rc})
+    c = np.array([a0 + t * u + v * n for t in ts for v in vs])
+    return HullOfDiscs(c, np.full(len(c), rc))
+
+
+def slide_layout(mech: Any, fab: Any, frames: dict, positions: dict, j: str) -> dict:
+    """One prismatic joint in bed coordinates: axis origin ``a0``, direction ``u``, normal ``n``,
+    the joint ``c`` and the slide template's rectangles as hulls (``{name: (part, z, hull)}``)."""
+    pj = mech.prismatic[j]
+    sf = fab.slides[j]
+    rot, t = frames[pj.rail]
+    a = np.asarray(pj.axis, dtype=float) @ rot.T + t
+    u = (a[1] - a[0]) / np.hypot(*(a[1] - a[0]))
+    n = np.array([-u[1], u[0]])
+    c = np.asarray(positions[j], dtype=float)
+    neck = fab.links[pj.block].instance.boss_r[j]
+    mod = sys.modules[sf.feature.__class__.__module__]
+    rects = mod.sections(sf.feature, neck, *pj.stroke)
+    shapes = {r.name: (r.part, r.z, _rect(c if r.part == "block" else a[0], u, n, r, sf.feature.corner_r))
+              for r in rects}
+    return {"a0": a[0], "a1": a[1], "u": u, "n": n, "c": c, "neck": neck, "shapes": shapes}
+
+
 def link_outlines(mech: Any, positions: dict, fab: Any) -> dict[str, HullOfDiscs]:
-    """Each link's outline (template ``outline``, local frame) placed in bed coordinates."""
+    """Each link's outline (template ``outline``, local frame) placed in bed coordinates; a slider
+    block's is its flange (the slide template's), a rail link's the hull of its outline and its rails
+    (conservative: the layers keep every other link off the whole hull)."""
     frames = link_frames(mech, positions)
-    return {
-        name: fab.links[name].instance.outline.transformed(*frames[name]) for name in mech.links
-    }
+    out = {name: fab.links[name].instance.outline.transformed(*frames[name]) for name in mech.links}
+    for j, pj in (getattr(mech, "prismatic", None) or {}).items():
+        if j in getattr(fab, "slides", {}):
+            sh = slide_layout(mech, fab, frames, positions, j)["shapes"]
+            out[pj.block] = sh["flange"][2]
+            r, f = out[pj.rail], sh["floor"][2]
+            out[pj.rail] = HullOfDiscs(np.vstack([r.centers, f.centers]), np.concatenate([r.radii, f.radii]))
+    return out
+
+
+def rail_footprints(mech: Any, positions: dict, fab: Any) -> dict[str, HullOfDiscs]:
+    """Each prismatic joint's rail in plan (its floor: walls, stops and lips lie inside it)."""
+    frames = link_frames(mech, positions)
+    return {j: slide_layout(mech, fab, frames, positions, j)["shapes"]["floor"][2]
+            for j in (getattr(mech, "prismatic", None) or {}) if j in getattr(fab, "slides", {})}
 
 
 def layer_indices(
@@ -740,10 +844,15 @@ def plan_parts(
                 sequence.append({"joint": j, "part": bname, "machine_xy": list(c),
                                  "z_seat": zb0, "after_z": zb0})
 
+    rails, block_prisms = _plan_slides(mech, fab, frames, pos, zi, grid, wall, extra, pairs, as_built, file)
+
     parts: list[Part] = []
     for k, l in enumerate(links):
         z0, z1 = layer_z[l]
         tpl = fab.links[l].instance
+        if l in block_prisms:  # a slider block: flange and neck (the slide template), its pin and cap
+            parts.append(Part(l, "link", l, tuple(block_prisms[l] + extra[l]), PALETTE[k % len(PALETTE)]))
+            continue
         light = [h.transformed(*frames[l]) for h in tpl.holes]
         # split the link's thickness at every cut boundary, holes per slab
         zs = sorted({z0, z1, *[a for a, _, _ in cuts[l]], *[b for _, b, _ in cuts[l]]})
@@ -781,9 +890,60 @@ def plan_parts(
         layer_height=grid.layer_height,
         layer_grid=grid.to_json(),
         as_built=as_built,
+        rails=rails,
     )
     _check_plan(mech, asm, fab, file)
     return asm
+
+
+def _plan_slides(mech, fab, frames, pos, zi, grid: LayerGrid, wall: float, extra, pairs, as_built,
+                 file: str):
+    """The prisms of every prismatic joint (templates/slide.py): the rail's floor (its own layer),
+    walls, stops and lips into ``extra[rail]``; the block's flange and neck returned per block link;
+    the designed block/rail pair into ``pairs``. Returns ``(rails, {block: [prisms]})``."""
+    Z = grid.z
+    rails: dict = {}
+    blocks: dict[str, list[Prism]] = {}
+    for j, pj in (getattr(mech, "prismatic", None) or {}).items():
+        sf = fab.slides[j]
+        rl, bl = pj.rail, pj.block
+        where = f"fabrication.layers"
+        if zi[bl][0] <= zi[rl][1]:
+            raise FabricationError(file, where, f"the slider block {bl} of joint {j} must be on a layer above "
+                                   f"its rail {rl}")
+        lower = [l for l in mech.links if j in mech.links[l].joints and l != bl and zi[l][0] < zi[bl][1]]
+        if lower:
+            raise FabricationError(file, where, f"link {lower[0]} at joint {j} must be on a layer above the "
+                                   f"slider block {bl} (the block carries the pin)")
+        s0, s1 = zi[bl]
+        ng = grid.gap_layers(sf.params.axial_clearance, s0)
+        nf = (s1 - s0 - ng) // 2
+        zm = s0 + nf
+        for what, a, b in (("flange", s0, zm), ("lips over it", zm + ng, s1)):
+            if grid.dz(a, b) < wall - 1e-9:
+                raise FabricationError(file, fab.links[bl].origin.get("thickness", "fabrication.link.thickness"),
+                                       f"slide {j}: the block {bl} is too thin for a flange and lips of the "
+                                       f"{fab.process.name} min_wall {wall:g} mm with the axial clearance "
+                                       f"between them ({what}: {grid.dz(a, b):.3g} mm)")
+        zr = {"floor": (zi[rl][0], zi[rl][1]), "full": (zi[rl][1], s1), "lip": (zm + ng, s1),
+              "flange": (s0, zm), "neck": (zm, s1)}
+        lay = slide_layout(mech, fab, frames, pos, j)
+        blocks[bl] = []
+        for name, (part, z, hull) in lay["shapes"].items():
+            a, b = zr[z]
+            pr = Prism(Z(a), Z(b), hull)
+            (blocks[bl] if part == "block" else extra[rl]).append(pr)
+        axial = min(grid.dz(zi[rl][1], s0), grid.dz(zm, zm + ng))
+        pairs.append(ClearancePair(bl, rl, j, "slide", tuple(map(float, lay["c"])), float(lay["neck"]),
+                                   float(lay["neck"] + sf.feature.clearance), float(sf.feature.clearance),
+                                   axial, float(sf.params.axial_clearance)))
+        as_built["joints"].setdefault(j, {}).update(
+            {"slide_axial_designed": sf.params.axial_clearance, "slide_axial": axial,
+             "flange_thickness": grid.dz(s0, zm), "lip_thickness": grid.dz(zm + ng, s1)})
+        rails[j] = {"rail": rl, "block": bl, "axis": [list(map(float, lay["a0"])), list(map(float, lay["a1"]))],
+                    "stroke": [float(v) for v in pj.stroke], "block_len": float(sf.feature.block_len),
+                    "clearance": float(sf.feature.clearance)}
+    return rails, blocks
 
 
 def _check_plan(mech: Any, asm: Assembly, fab: Any, file: str) -> None:

@@ -371,6 +371,17 @@ class FabJoint(_Strict):
         return self
 
 
+class FabSlide(_Strict):
+    """Every prismatic joint's rail and block (templates/slide.py). None = the process default."""
+
+    radial_clearance: Optional[NonNegNum] = Field(None, description="block to rail per side, mm")
+    axial_clearance: Optional[NonNegNum] = Field(None, description="flange to floor and lips, mm")
+    block_len: Optional[PosNum] = Field(None, description="block length along the axis, mm")
+    overlap: Optional[PosNum] = Field(None, description="flange under each lip, mm")
+    wall: Optional[PosNum] = Field(None, description="rail walls and end stops, mm")
+    corner_r: Optional[PosNum] = None
+
+
 class FabLink(_Strict):
     """Defaults for every link's template; ``params`` are checked later by the template."""
 
@@ -400,6 +411,7 @@ class FabricationSpec(_Strict):
                        BeforeValidator(_choice(*PROCESSES))] = "fdm"
     link: FabLink = Field(default_factory=FabLink)
     joint: FabJoint = Field(default_factory=FabJoint)
+    slide: FabSlide = Field(default_factory=FabSlide, description="prismatic joints' rails and blocks")
     layers: Annotated[Union[Literal["auto"], dict[str, Annotated[int, Field(ge=0)]]],
                       BeforeValidator(_layers)] = Field(
         "auto", description="'auto' or a layer number per link, stacked bottom first")

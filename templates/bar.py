@@ -1,5 +1,8 @@
 """Template ``bar``: a binary link with rounded ends.
 
+One joint (a prismatic joint's slider block: the block itself is laid out by the ``slide`` joint
+template): a disc of radius ``width/2``, the boss carrying the block's pin.
+
 Outline: the hull of two discs of radius ``width/2`` centred on the two joints (stadium shape),
 extruded ``thickness`` (its layer span is ``(0, thickness)`` above the layer base). Built in the
 link's local frame from the link's joint coordinates.
@@ -61,15 +64,15 @@ class Bar:
 
 def make(shape: dict[str, tuple[float, float]], params: Params) -> Bar:
     joints = tuple(shape)
-    if len(joints) != 2:
-        raise ValueError(f"template bar needs exactly 2 joints, link has {len(joints)} (use plate)")
+    if len(joints) not in (1, 2):
+        raise ValueError(f"template bar needs 1 or 2 joints, link has {len(joints)} (use plate)")
     c = np.array([shape[j] for j in joints], dtype=float)
     r = params.width / 2
     return Bar(
         params=params,
         joints=joints,
-        outline=HullOfDiscs(c, np.full(2, r)),
+        outline=HullOfDiscs(c, np.full(len(c), r)),
         boss_r={j: r for j in joints},
         holes=(),
-        length=float(np.hypot(*(c[1] - c[0]))),
+        length=float(np.hypot(*(c[-1] - c[0]))),
     )

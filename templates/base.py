@@ -1,6 +1,7 @@
 """Template ``base``: the ground link, optionally wider for bed adhesion.
 
-Like ``bar`` (two joints) or ``plate`` (three or more): the hull of discs of radius
+Like ``bar`` (two joints) or ``plate`` (three or more); one joint (a ground whose other features
+are a prismatic joint's rail, laid out by the ``slide`` template): a disc: the hull of discs of radius
 ``(width + extra_width)/2`` about the joints, extruded ``thickness``.
 """
 from __future__ import annotations
@@ -55,8 +56,8 @@ class Base:
 
 def make(shape: dict[str, tuple[float, float]], params: Params) -> Base:
     joints = tuple(shape)
-    if len(joints) < 2:
-        raise ValueError("template base needs at least 2 joints")
+    if len(joints) < 1:
+        raise ValueError("template base needs at least 1 joint")
     c = np.array([shape[j] for j in joints], dtype=float)
     d = params.width + params.extra_width
     return Base(params, joints, HullOfDiscs(c, np.full(len(c), d / 2)),

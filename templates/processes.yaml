@@ -13,6 +13,8 @@
 #   support_material: what is removed after printing. extrusion_width: the slicer's line width (FDM).
 # max_height: build volume height (Z) of a typical machine of the process.
 # chord_error: the absolute mesh chord error is fraction * (smallest clearance used), capped at max.
+# slide: default parameters of a prismatic joint's rail and block (templates/slide.py; clearances
+#   default to radial_clearance/axial_clearance, walls and lip overlap to min_wall).
 # pin / insert: default joint parameters when the spec gives none; default_joint: the joint template
 # used when the spec names no kind.
 units: mm
@@ -34,7 +36,9 @@ processes:
     chord_error: {fraction: 0.1, max: 0.05}
     default_joint: pin
     pin: {pin_d: 5.0, cap_thickness: 1.2}
+    slide: {block_len: 14.0}                       # clearances: radial/axial_clearance above
     source:
+      - "slide (prismatic joints): the clearances are the print-in-place ones of the sources below (a sliding fit is printed like a rotating one); lip overlap and walls default to min_wall; block_len 14 mm is this project's design choice (about 1.4 x the 10 mm block width, against racking in the slot), not a published figure"
       - "Prusa Research knowledge base, 'Supports': overhangs up to about 45 deg print without supports; PrusaSlicer defaults: support contact Z distance 0.2 mm (one layer at 0.2 mm), first layer height 0.2 mm"
       - "Hubs (Protolabs Network), 'Key design considerations for 3D printing' (FDM column): overhangs up to 45 deg and horizontal bridges up to 10 mm without support"
       - "PrusaSlicer 2.5 documentation, 'Extrusion width': auto width 1.125 x nozzle diameter (0.45 mm for 0.4 mm)"

@@ -126,6 +126,9 @@ class _Rules:
         if zsep:
             ax = [float(c.axial) for c in pairs if c.axial is not None]
             return max(min(ax) if ax else self.axial, self.floor_axial), "axial"
+        slides = [c for c in pairs if c.kind == "slide"]
+        if slides and not in_hole:  # a slider block in its rail: the slide's radial clearance
+            return max(min(float(c.radial) for c in slides), self.floor_radial), "radial"
         if in_hole and pairs:
             if centre is not None and len(pairs) > 1:
                 d = [np.hypot(*(np.asarray(c.center, float) - centre)) for c in pairs]

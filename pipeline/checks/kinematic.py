@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import clearance as cl
 from ..errors import CheckError
-from ..parts import rigid_fit
+from ..parts import axis_key, rigid_fit
 from .bodies import Body
 
 __all__: list[str] = []  # package-internal: used by .circuits, .swept and .motion_layers
@@ -33,8 +33,13 @@ class _Kin:
         self.k = names.index(input_link) if input_link is not None else 0
         g = linkage.ground
         gj = list(linkage.shape[g])
-        self.R, self.t = rigid_fit(np.array([linkage.shape[g][j] for j in gj]),
-                                 np.array([pose_bed[j] for j in gj], float))
+        loc = [linkage.shape[g][j] for j in gj]
+        bed = [pose_bed[j] for j in gj]
+        for j, pj in (getattr(linkage, "prismatic", None) or {}).items():
+            if pj.rail == g and axis_key(j) in pose_bed:  # a ground rail fixes the ground's rotation
+                loc.extend(pj.axis)
+                bed.extend(pose_bed[axis_key(j)])
+        self.R, self.t = rigid_fit(np.array(loc, float), np.array(bed, float))
         bed = np.array([pose_bed[j] for j in linkage.joints], float)
         self.pos_b = (bed - self.t) @ self.R  # ground frame
         ang = linkage.link_angles(self.pos_b[None])[0]

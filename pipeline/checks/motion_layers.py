@@ -14,7 +14,7 @@ from .. import clearance as cl
 from .bodies import Body, _scale
 from .swept import _sweep_bodies
 
-__all__ = ["swept_conflicts", "swept_columns", "motion_aware_layers"]
+__all__ = ["swept_conflicts", "swept_columns", "swept_rail_columns", "motion_aware_layers"]
 
 
 def _outline_bodies(mech: Any, positions, fab) -> list[Body]:
@@ -93,6 +93,37 @@ def swept_columns(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any,
                 if sp.part_a == disc.part and LB[p].min() < fab.clearance - 1e-9 * _scale(bodies):
                     block.add(sp.part_b)
         out.append(Column(c.joint, c.links, frozenset(block), c.above))
+    return out + swept_rail_columns(mech, positions, fab, linkage=L, branches=branches, motion=motion)
+
+
+def swept_rail_columns(mech: Any, positions: Mapping[str, Sequence[float]], fab: Any, *,
+                       linkage: Any = None, branches: Any = None, motion: Mapping | None = None):
+    """Motion-aware ``layers.rail_columns``: the links that come within clearance of a prismatic
+    joint's rail (moving with the rail link) anywhere in the motion, or cannot be certified apart."""
+    from ..kinematics import Linkage
+    from ..layers import Column, rail_columns
+    from ..parts import rail_footprints
+
+    L = linkage or Linkage.from_mechanism(mech)
+    cols = rail_columns(mech, positions, fab)
+    if L.n_inputs == 0 or not cols:
+        return cols
+    bodies = _outline_bodies(mech, positions, fab)
+    feet = rail_footprints(mech, positions, fab)
+    out = []
+    for c in cols:
+        pj = mech.prismatic[c.joint]
+        foot = Body(f"__rail_{c.joint}", pj.rail, 0, cl.as_shape(feet[c.joint]), [], 0.0, 1.0)
+        others = [b for b in bodies if b.link not in c.links]
+        block = set(c.blockers)
+        if others:
+            _, _, pairs, _, _, res = _sweep_bodies(mech, L, positions, [foot] + others, None,
+                                                   fab.clearance, branches, motion, same_z=True)
+            if res is not None:
+                for p, sp in enumerate(pairs):
+                    if sp.part_a == foot.part and res[4][p].min() < fab.clearance - 1e-9 * _scale(bodies):
+                        block.add(sp.part_b)
+        out.append(Column(c.joint, c.links, frozenset(block), 0))
     return out
 
 
@@ -119,6 +150,9 @@ def motion_aware_layers(mech: Any, positions: Mapping[str, Sequence[float]], fab
     file = str(mech.source)
     from .. import supports as sup
 
+    from ..layers import rail_order
+
     return assign_layers(links, conf, fixed, max_layers_for_height(fab), columns=cols, file=file,
-                         score=sup.support_score(mech, positions, fab))  # least support on ties
+                         score=sup.support_score(mech, positions, fab),  # least support on ties
+                         order=rail_order(mech))
 

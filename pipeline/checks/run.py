@@ -21,7 +21,7 @@ from .circuits import CircuitResult, circuit_check
 from .mesh import mesh_check
 from .motion_layers import motion_aware_layers
 from .static import static_check
-from .swept import swept_check
+from .swept import _pose, swept_check
 
 __all__ = ["check_assembly", "checks_json", "write_checks", "mesh_requirements", "benchmark"]
 
@@ -32,7 +32,7 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     st = static_check(asm)
     wb = mech.branch if working_branch == "spec" else working_branch
     try:
-        circ = (circuit_check(linkage, asm.joints, wb, mech.input_link)
+        circ = (circuit_check(linkage, _pose(asm), wb, mech.input_link)
                 if linkage.n_inputs else CircuitResult(True, [], [], [], [], None, [[]],
                                                        "no motion (mobility 0)"))
         circ_js = circ.to_json()

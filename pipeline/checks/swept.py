@@ -32,6 +32,7 @@ from .. import clearance as cl
 from ..errors import CheckError
 from .bodies import TOL, Body, _r, _Rules, _scale, contacts_summary, moving_bodies, worst_gap
 from .circuits import motion_range
+from ..parts import rigid_fit
 from .kinematic import _Kin, _Mover, _movers, _place
 
 __all__ = ["SweptResult", "swept_check", "swept_gap_curve"]
@@ -88,6 +89,7 @@ class _SPair:
     component: str
     shared: list  # shared joint indices of the two links
     same_link: bool
+    slide: tuple | None = None  # (dyad index, joint index, block is a?) for a slider block / its rail
 
 
 class _Sweeper:
@@ -100,6 +102,16 @@ class _Sweeper:
         # rounding magnified by the square root at a toggle (a pose built at a rocker's limit)
         self.ang_b = kin.L.link_angles(kin.pos_b[None])[0]
         self.samples = 0
+        # each slide dyad's axis (first point, direction) in the ground frame at the build pose
+        self._axis = {}
+        for d, dy in enumerate(kin.L.dyads):
+            pj = (getattr(kin.L, "prismatic", None) or {}).get(dy.joint)
+            if getattr(dy, "kind", "") in ("rrp", "rpr") and pj is not None:
+                js = list(kin.L.shape[pj.rail])
+                R, t = rigid_fit(np.array([kin.L.shape[pj.rail][j] for j in js], float),
+                                 kin.pos_b[[kin.L.jidx[j] for j in js]])
+                a = np.asarray(pj.axis, float) @ R.T + t
+                self._axis[d] = (a[0], (a[1] - a[0]) / np.hypot(*(a[1] - a[0])))
 
     def _solve(self, theta: np.ndarray):
         sol = self.kin.L.solve(self.kin.full(theta), self.signs)
@@ -160,10 +172,15 @@ class _Sweeper:
                 d = np.minimum(d, jbox[:, j] + r * dphi[:, mv.li])
             dbody.append(d)
         delta = np.empty_like(g)
+        placed = None
         for p, sp in enumerate(self.pairs):
             A, B = self.mv[sp.a], self.mv[sp.b]
             if sp.same_link:
                 delta[p] = 0.0
+                continue
+            if sp.slide is not None and enc.slide_lo is not None:
+                placed = {} if placed is None else placed
+                delta[p] = g[p] - self._slide_bound(sp, sol, enc, placed)
                 continue
             d = dbody[sp.a] + dbody[sp.b]
             for j in sp.shared:
@@ -171,6 +188,39 @@ class _Sweeper:
                 d = np.minimum(d, r * (dphi[:, A.li] + dphi[:, B.li]))
             delta[p] = d
         return m, g, delta
+
+    def _slide_bound(self, sp: _SPair, sol, enc, placed: dict) -> np.ndarray:
+        """Exact lower bound of a block/rail pair's gap over the intervals: the block moves relative to
+        its rail only along the axis, by the station range of the interval enclosure; the set it
+        sweeps is its hull of discs stretched along that segment (the discs at both ends), whose exact
+        signed distance to the rail's body bounds every configuration in the interval."""
+        d, jc, block_a = sp.slide
+        dang = sol.ang - self.ang_b[None]
+        for i in (sp.a, sp.b):
+            if i not in placed:
+                placed[i] = _place(self.kin, self.mv[i], sol.pos, dang)
+        ib, ir = (sp.a, sp.b) if block_a else (sp.b, sp.a)
+        cbk, crl = placed[ib][0], placed[ir][0]
+        dy = self.kin.L.dyads[d]
+        rail = self.mv[ir]
+        # the rail's axis at the midpoint: its build-pose axis (ground frame) moved with the rail link
+        a0, u0 = self._axis[d]
+        li = self.kin.L.lidx[dy.rail]
+        piv, tgt = self.kin.pos_b[rail.ref], sol.pos[:, rail.ref]
+        a0m = cl.rigid(a0[None], dang[:, li], piv, tgt)[:, 0]
+        c, s_ = np.cos(dang[:, li]), np.sin(dang[:, li])
+        um = np.stack([c * u0[0] - s_ * u0[1], s_ * u0[0] + c * u0[1]], axis=-1)
+        sm = np.einsum("kd,kd->k", sol.pos[:, jc] - a0m, um)
+        slo = np.minimum(enc.slide_lo[:, d], sm) - sm
+        shi = np.maximum(enc.slide_hi[:, d], sm) - sm
+        bad = ~(np.isfinite(slo) & np.isfinite(shi))
+        slo, shi = np.where(bad, 0.0, slo), np.where(bad, 0.0, shi)
+        shape = self.mv[ib].body.shape
+        st = cl.Shape(np.vstack([shape.centers, shape.centers]), np.concatenate([shape.radii, shape.radii]))
+        cs = np.concatenate([cbk + slo[:, None, None] * um[:, None], cbk + shi[:, None, None] * um[:, None]],
+                            axis=1)
+        # the rail body's profile without its holes: holes only remove material, so this is a lower bound
+        return np.where(bad, -np.inf, cl.hull_sd(cs, st.radii, crl, rail.body.shape.radii))
 
     def run(self, lo: float, hi: float, n0: int, min_step: float, max_rounds: int = 60):
         req = np.array([sp.req_xy for sp in self.pairs])[:, None]
@@ -210,6 +260,15 @@ class _Sweeper:
         return LO, HI, M, G, LB, SM[so], SG[:, so]
 
 
+def _slide_of(kin: _Kin, la: str, lb: str) -> tuple | None:
+    """``(dyad index, joint index, block is link a)`` when links ``la``, ``lb`` are a prismatic joint's
+    block and rail: their bodies move relative to each other by a translation along the axis only."""
+    for d, dy in enumerate(kin.L.dyads):
+        if getattr(dy, "kind", "") in ("rrp", "rpr") and {la, lb} == {dy.block, dy.rail}:
+            return d, kin.L.jidx[dy.joint], la == dy.block
+    return None
+
+
 def _swept_pairs(kin: _Kin, movers: list[_Mover], rules: _Rules | None, required: float | None,
                  tol: float, bodies_bed: Sequence[Body], same_z: bool = False):
     """Prism pairs to sweep, and the count of pairs certified for every configuration (axial gaps)."""
@@ -238,7 +297,8 @@ def _swept_pairs(kin: _Kin, movers: list[_Mover], rules: _Rules | None, required
                 req_xy = req
             la, lb = A.link, B.link
             shared = sorted(set(kin.link_joints[la]) & set(kin.link_joints[lb])) if la != lb else []
-            pairs.append(_SPair(i, j, A.part, B.part, req, req_xy, comp, shared, la == lb))
+            pairs.append(_SPair(i, j, A.part, B.part, req, req_xy, comp, shared, la == lb,
+                                _slide_of(kin, la, lb)))
     return pairs, constant
 
 
@@ -265,6 +325,12 @@ def _sweep_bodies(mech: Any, linkage: Any, pose_bed: Mapping[str, Sequence[float
     return kin, rngd, pairs, constant, sw, out
 
 
+def _pose(asm: Any) -> dict:
+    """The plan's joints with its rails' axes (``Assembly.pose``; a duck-typed plan without rails:
+    its joints)."""
+    return asm.pose() if hasattr(asm, "pose") else dict(asm.joints)
+
+
 def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
                 motion: Mapping | None = None, n0: int = 64, min_step: float = 1e-7,
                 clearance: float | None = None, axial: float | None = None,
@@ -282,7 +348,7 @@ def swept_check(mech: Any, linkage: Any, asm: Any, *, branches: Any = None,
     rules = _Rules.of(asm, clearance, axial)
     bodies_bed = moving_bodies(asm)
     kin, rngd, pairs, constant, sw, out = _sweep_bodies(
-        mech, linkage, asm.joints, bodies_bed, rules, None, branches, motion, n0, min_step, tol=tol)
+        mech, linkage, _pose(asm), bodies_bed, rules, None, branches, motion, n0, min_step, tol=tol)
     scale = _scale(bodies_bed)
     tol = tol * scale if tol == TOL else tol
     signs = [int(s) for s in kin.signs_b]
@@ -350,7 +416,7 @@ def swept_gap_curve(mech: Any, asm: Any, sw: Mapping | None = None, n: int = 721
         return None
     bodies_bed = moving_bodies(asm)
     rules = _Rules.of(asm)
-    kin = _Kin(L, asm.joints)
+    kin = _Kin(L, _pose(asm))
     scale = _scale(bodies_bed)
     tol = TOL * scale
     signs = kin.signs_b
