@@ -497,8 +497,11 @@ def _pose_and_plan(name):
     res = optimize(mech, margin=r)
     from .supports import add_supports
 
-    layers = motion_aware_layers(mech, res.positions, fab, linkage=res.problem.lk, branches=list(res.branches))
-    return mech, res, add_supports(plan_parts(mech, res.positions, layers, fab), fab.process)
+    from .build import rail_positions
+
+    pos = rail_positions(mech, res.positions, {"pose": {"psi_deg": math.degrees(float(res.q[0]))}})
+    layers = motion_aware_layers(mech, pos, fab, linkage=res.problem.lk, branches=list(res.branches))
+    return mech, res, add_supports(plan_parts(mech, pos, layers, fab), fab.process)
 
 
 def fabrication_benchmarks():
@@ -554,6 +557,7 @@ def fabrication_benchmarks():
         print(f"{name:>14}: static exact {t_static * 1e3:.1f} ms vs mesh check {t_mesh * 1e3:.0f} ms "
               f"(ratio {t_mesh / t_static:.0f}x); certified sweep {t_sw * 1e3:.1f} ms ({sw.n_samples} samples) vs "
               f"0.01 deg sampling {t_dense * 1e3:.0f} ms (ratio {t_dense / t_sw:.0f}x)")
+    slide_check_benchmark()
 
     print("\n== support analysis (nothing over air): design + verification vs the static check of the bare plan ==")
     import dataclasses
@@ -575,6 +579,23 @@ def fabrication_benchmarks():
               f"{info['residual_area']:.0f} mm^2 bridged (reach {info['max_reach']:.2f} mm)")
 
     slicer_benchmark(*plans["fourbar"])
+
+
+def slide_check_benchmark() -> float:
+    """The slider-crank's certified sweep (target < 1 s): its block/rail pairs bounded by the block's
+    hull stretched over each interval's station range; the static check and the stroke check beside it."""
+    from .checks import static_check, swept_check
+    from .checks.strokes import stroke_check
+
+    mech, res, asm = _pose_and_plan("slider_crank")
+    lk = res.problem.lk
+    t_static, _ = _time(lambda: static_check(asm), repeat=3)
+    t_sw, sw = _time(lambda: swept_check(mech, lk, asm), repeat=3)
+    t_st, _ = _time(lambda: stroke_check(mech, lk, asm), repeat=3)
+    print(f"{'slider_crank':>14}: certified sweep {t_sw * 1e3:.0f} ms ({sw.n_samples} samples, "
+          f"{len(sw.pairs)} part pairs, target < 1 s); static {t_static * 1e3:.1f} ms; stroke check "
+          f"{t_st * 1e3:.1f} ms; verdict {'pass' if sw.verdict else 'fail'}")
+    return t_sw
 
 
 def slicer_benchmark(mech, res, asm):

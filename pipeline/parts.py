@@ -660,7 +660,7 @@ def _rect(a0, u, n, r: Any, rc: float) -> HullOfDiscs:
     return HullOfDiscs(c, np.full(len(c), rc))
 
 
-def slide_layout(mech: Any, fab: Any, frames: dict, positions: dict, j: str) -> dict:
+def slide_layout(mech: Any, fab: Any, frames: dict, positions: dict, j: str, lip_layers: int = 1) -> dict:
     """One prismatic joint in bed coordinates: axis origin ``a0``, direction ``u``, normal ``n``,
     the joint ``c`` and the slide template's rectangles as hulls (``{name: (part, z, hull)}``)."""
     pj = mech.prismatic[j]
@@ -672,7 +672,7 @@ def slide_layout(mech: Any, fab: Any, frames: dict, positions: dict, j: str) -> 
     c = np.asarray(positions[j], dtype=float)
     neck = fab.links[pj.block].instance.boss_r[j]
     mod = sys.modules[sf.feature.__class__.__module__]
-    rects = mod.sections(sf.feature, neck, *pj.stroke)
+    rects = mod.sections(sf.feature, neck, *pj.stroke, ledge=_ledge(fab), lip_layers=lip_layers)
     shapes = {r.name: (r.part, r.z, _rect(c if r.part == "block" else a[0], u, n, r, sf.feature.corner_r))
               for r in rects}
     return {"a0": a[0], "a1": a[1], "u": u, "n": n, "c": c, "neck": neck, "shapes": shapes}
@@ -845,6 +845,11 @@ def plan_parts(
                                  "z_seat": zb0, "after_z": zb0})
 
     rails, block_prisms = _plan_slides(mech, fab, frames, pos, zi, grid, wall, extra, pairs, as_built, file)
+    for j, r in rails.items():  # a rail link is one solid: its layer's outline spans its joints and floor
+        floor = r.pop("_floor")
+        o = outlines[r["rail"]]
+        outlines[r["rail"]] = HullOfDiscs(np.vstack([o.centers, floor.centers]),
+                                          np.concatenate([o.radii, floor.radii]))
 
     parts: list[Part] = []
     for k, l in enumerate(links):
@@ -898,8 +903,8 @@ def plan_parts(
 
 def _plan_slides(mech, fab, frames, pos, zi, grid: LayerGrid, wall: float, extra, pairs, as_built,
                  file: str):
-    """The prisms of every prismatic joint (templates/slide.py): the rail's floor (its own layer),
-    walls, stops and lips into ``extra[rail]``; the block's flange and neck returned per block link;
+    """The prisms of every prismatic joint (templates/slide.py): the rail's walls, stops and lips
+    into ``extra[rail]`` (its floor, ``rails[j]["_floor"]``, widens the rail link's own layer); the block's flange and neck returned per block link;
     the designed block/rail pair into ``pairs``. Returns ``(rails, {block: [prisms]})``."""
     Z = grid.z
     rails: dict = {}
@@ -925,11 +930,23 @@ def _plan_slides(mech, fab, frames, pos, zi, grid: LayerGrid, wall: float, extra
                                        f"slide {j}: the block {bl} is too thin for a flange and lips of the "
                                        f"{fab.process.name} min_wall {wall:g} mm with the axial clearance "
                                        f"between them ({what}: {grid.dz(a, b):.3g} mm)")
-        zr = {"floor": (zi[rl][0], zi[rl][1]), "full": (zi[rl][1], s1), "lip": (zm + ng, s1),
-              "flange": (s0, zm), "neck": (zm, s1)}
-        lay = slide_layout(mech, fab, frames, pos, j)
+        lip0 = zm + ng
+        mod = sys.modules[sf.feature.__class__.__module__]
+        reach = mod.lip_reach(sf.feature, fab.links[bl].instance.boss_r[j])
+        ledge = _ledge(fab)
+        k = 1 if not math.isfinite(ledge) else max(1, math.ceil(reach / ledge - 1e-9))
+        if k > s1 - lip0:
+            raise FabricationError(file, fab.links[bl].origin.get("thickness", "fabrication.link.thickness"),
+                                   f"slide {j}: the block {bl} is too thin for lips reaching {reach:.3g} mm "
+                                   f"over the flange within the {fab.process.name} overhang limit "
+                                   f"({k} layers needed above the flange, {s1 - lip0} there)")
+        lay = slide_layout(mech, fab, frames, pos, j, k)
+        zr = {"floor": (zi[rl][0], zi[rl][1]), "full": (zi[rl][1], lip0), "flange": (s0, zm), "neck": (zm, s1)}
+        zr.update({f"lip{i}": (lip0 + i, lip0 + i + 1 if i < k - 1 else s1) for i in range(k)})
         blocks[bl] = []
         for name, (part, z, hull) in lay["shapes"].items():
+            if name == "floor":  # the rail link's own layer, widened over the floor (plan_parts)
+                continue
             a, b = zr[z]
             pr = Prism(Z(a), Z(b), hull)
             (blocks[bl] if part == "block" else extra[rl]).append(pr)
@@ -942,8 +959,16 @@ def _plan_slides(mech, fab, frames, pos, zi, grid: LayerGrid, wall: float, extra
              "flange_thickness": grid.dz(s0, zm), "lip_thickness": grid.dz(zm + ng, s1)})
         rails[j] = {"rail": rl, "block": bl, "axis": [list(map(float, lay["a0"])), list(map(float, lay["a1"]))],
                     "stroke": [float(v) for v in pj.stroke], "block_len": float(sf.feature.block_len),
-                    "clearance": float(sf.feature.clearance)}
+                    "clearance": float(sf.feature.clearance), "_floor": lay["shapes"]["floor"][2]}
     return rails, blocks
+
+
+def _ledge(fab: Any) -> float:
+    """The overhang printed over one layer without support, with a 10 % margin (inf: no limit)."""
+    proc = fab.process
+    if proc.max_overhang_deg is None or not proc.needs_support:
+        return math.inf
+    return 0.9 * fab.layer_grid.layer_height * math.tan(math.radians(min(proc.max_overhang_deg, 89.9)))
 
 
 def _check_plan(mech: Any, asm: Assembly, fab: Any, file: str) -> None:

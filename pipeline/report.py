@@ -230,7 +230,7 @@ def _extreme_pose(P, sense: int, ground_deg: float):
     pos = pos - centre + 0.5 * np.array(P.bed)
     positions = {j: (float(pos[k, 0]), float(pos[k, 1])) for k, j in enumerate(P.joints)}
     inputs = {getattr(inp, "link", f"input{k}"): float(np.degrees(x[k]) % 360) for k, inp in enumerate(P.lk.inputs)}
-    return positions, inputs, tuple(int(b) for b in br)
+    return positions, inputs, tuple(int(b) for b in br), rot
 
 
 def stretched_pose(P) -> dict | None:
@@ -239,7 +239,7 @@ def stretched_pose(P) -> dict | None:
     from their centroid, searched over the inputs on a grid and refined), the joints' bounding box on
     the bed centre. The constraints are not imposed: whether the pose meets them is reported."""
     r = _extreme_pose(P, +1, 0.0)
-    return None if r is None else {"positions": r[0], "inputs_deg": r[1], "branches": r[2]}
+    return None if r is None else {"positions": r[0], "inputs_deg": r[1], "branches": r[2], "psi": r[3]}
 
 
 def folded_pose(P) -> dict | None:
@@ -247,7 +247,7 @@ def folded_pose(P) -> dict | None:
     that bring the joints closest together (smallest joint spread), bounding box centred. The pose the
     paper says intuition suggests; usually ruled out by the link angle limits."""
     r = _extreme_pose(P, -1, 90.0)
-    return None if r is None else {"positions": r[0], "inputs_deg": r[1], "branches": r[2]}
+    return None if r is None else {"positions": r[0], "inputs_deg": r[1], "branches": r[2], "psi": r[3]}
 
 
 NAIVE = {
@@ -277,7 +277,7 @@ def naive_poses(mech, P=None) -> list[dict]:
     for name, pz in cands:
         if pz is None:
             continue
-        ev = evaluate_pose(P, pz["positions"])
+        ev = evaluate_pose(P, pz["positions"], pz.get("psi") if P.lk.prismatic else None)
         viol = [k for k, c in ev["constraints"].items() if not c["satisfied"]]
         label, definition = NAIVE[name]
         out.append({"name": name, "label": label, "definition": definition, "positions": pz["positions"],

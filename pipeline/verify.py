@@ -432,6 +432,16 @@ def _manifest_check(out: Output, c: _Check) -> None:
     c.detail["files_checked"] = len(files)
 
 
+def _pose_positions(out) -> dict:
+    """pose.json's joints and, with prismatic joints, each rail's axis re-derived from the pose's bed
+    rotation (the build's :func:`pipeline.build.rail_positions`; pose.json's own ``axis_bed`` is not
+    trusted)."""
+    from .build import rail_positions
+
+    joints = {j: tuple(v) for j, v in out.pose["joints"].items()}
+    return rail_positions(out.mech, joints, json.loads(json.dumps(out.pose)))
+
+
 def _pose_check(out: Output, c: _Check, tol: float) -> None:
     from .kinematics import Linkage
     from .optimizer import Problem, evaluate_pose
@@ -469,7 +479,9 @@ def _pose_check(out: Output, c: _Check, tol: float) -> None:
     margin = out.pose.get("bed_margin_mm")
     margin = float(margin) if isinstance(margin, (int, float)) and not isinstance(margin, bool) else None
     P = Problem(mech, Linkage.from_mechanism(mech), margin=margin)
-    ev = evaluate_pose(P, {j: tuple(v) for j, v in joints.items()})
+    psi = (out.pose.get("pose") or {}).get("psi_deg")
+    ev = evaluate_pose(P, {j: tuple(v) for j, v in joints.items()},
+                       math.radians(float(psi)) if mech.prismatic and isinstance(psi, (int, float)) else None)
     for k, v in ev["constraints"].items():
         if not v["satisfied"]:
             c.fail(f"pose.json: constraint {k}: {v['value']:.6g} {v['sense']} {v['limit']:.6g} violated at the pose")
@@ -522,7 +534,7 @@ def _replan_check(out: Output, c: _Check, tol: float) -> None:
         return
     try:
         fab = resolve(out.mech)
-        again = plan_parts(out.mech, {j: tuple(v) for j, v in out.pose["joints"].items()}, layers, fab)
+        again = plan_parts(out.mech, _pose_positions(out), layers, fab)
         again = add_supports(again, fab.process)  # the build's supports step
     except (PipelineError, KeyError, ValueError, TypeError) as e:
         c.fail(f"plan.json: cannot be re-derived from spec.yaml and pose.json ({e})")

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pipeline.fabrication import check_positive
 
 KIND = "slide"
-__all__ = ["KIND", "Params", "Slide", "Rect", "make", "sections"]
+__all__ = ["KIND", "Params", "Slide", "Rect", "make", "sections", "lip_reach"]
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,9 @@ class Slide:
 
 @dataclass(frozen=True)
 class Rect:
-    """A rectangle ``[t0, t1] x [v0, v1]`` in the axis frame; ``z``: flange | neck | lip | full
-    (floor top to block top) | floor (the rail's own layer); ``part``: block | rail."""
+    """A rectangle ``[t0, t1] x [v0, v1]`` in the axis frame; ``z``: flange | neck | floor (the rail's
+    own layer) | full (floor top to the lips) | lip<k> (the lips' k-th layer; the last to the block's
+    top); ``part``: block | rail."""
 
     name: str
     part: str
@@ -93,21 +94,34 @@ def make(params: Params, min_wall: float) -> Slide:
                  rc)
 
 
-def sections(f: Slide, neck_half: float, s_lo: float, s_hi: float) -> list[Rect]:
+def sections(f: Slide, neck_half: float, s_lo: float, s_hi: float, ledge: float = float("inf"),
+             lip_layers: int = 1) -> list[Rect]:
     """The block (centred on the joint at ``t = 0``) and the rail (channel over the stroke
-    ``[s_lo, s_hi]``, in the rail's axis coordinate) as rectangles; see the module docstring."""
+    ``[s_lo, s_hi]``, in the rail's axis coordinate) as rectangles; see the module docstring.
+
+    The lips grow from the walls by at most ``ledge`` (mm) per layer over their first ``lip_layers``
+    layers (``z`` "lip<k>": the lip's k-th layer, the last one to the block's top), so they print
+    without support at the process's overhang limit; the end stops narrow with them (no overlap)."""
     c, L, w = f.clearance, f.block_len, f.wall
     fh = f.flange_half(neck_half)
     vo = f.outer_half(neck_half)
     c0, c1 = s_lo - L / 2 - c, s_hi + L / 2 + c  # the channel: stroke + block + a clearance each end
-    return [
+    out = [
         Rect("flange", "block", "flange", -L / 2, L / 2, -fh, fh),
         Rect("neck", "block", "neck", -L / 2, L / 2, -neck_half, neck_half),
         Rect("floor", "rail", "floor", c0 - w, c1 + w, -vo, vo),
-        Rect("wall_right", "rail", "full", c0 - w, c1 + w, -vo, -fh - c),
-        Rect("wall_left", "rail", "full", c0 - w, c1 + w, fh + c, vo),
-        Rect("stop_start", "rail", "full", c0 - w, c0, -fh - c, fh + c),
-        Rect("stop_end", "rail", "full", c1, c1 + w, -fh - c, fh + c),
-        Rect("lip_right", "rail", "lip", c0, c1, -fh - c, -neck_half - c),
-        Rect("lip_left", "rail", "lip", c0, c1, neck_half + c, fh + c),
     ]
+    full = fh - neck_half  # the lip's reach from the wall (to a clearance beside the neck)
+    bands = [("full", 0.0)] + [(f"lip{k}", min((k + 1) * ledge, full)) for k in range(lip_layers)]
+    for z, e in bands:
+        inner = fh + c - e
+        out += [Rect(f"wall_right_{z}", "rail", z, c0 - w, c1 + w, -vo, -inner),
+                Rect(f"wall_left_{z}", "rail", z, c0 - w, c1 + w, inner, vo),
+                Rect(f"stop_start_{z}", "rail", z, c0 - w, c0, -inner, inner),
+                Rect(f"stop_end_{z}", "rail", z, c1, c1 + w, -inner, inner)]
+    return out
+
+
+def lip_reach(f: Slide, neck_half: float) -> float:
+    """How far each lip reaches over the flange from the wall (to a clearance beside the neck)."""
+    return f.flange_half(neck_half) - neck_half

@@ -2,6 +2,7 @@
 per test session and shared by the layer and support tests."""
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -13,6 +14,7 @@ MODELS = sorted(p.stem for p in (ROOT / "models").glob("*.yaml"))
 def pose(name: str):
     """(mech, fab, positions, layers) of ``models/<name>.yaml`` as ``pipeline build`` makes them."""
     from pipeline import fabrication
+    from pipeline.build import rail_positions
     from pipeline.checks import motion_aware_layers
     from pipeline.optimizer import optimize
     from pipeline.spec import load_spec
@@ -21,9 +23,10 @@ def pose(name: str):
     fab = fabrication.resolve(mech)
     margin = max(float(max(lf.instance.outline.radii)) for lf in fab.links.values())
     res = optimize(mech, 1e-6, margin=margin)
-    layers = motion_aware_layers(mech, res.positions, fab, linkage=res.problem.lk,
+    positions = rail_positions(mech, res.positions, {"pose": {"psi_deg": math.degrees(float(res.q[0]))}})
+    layers = motion_aware_layers(mech, positions, fab, linkage=res.problem.lk,
                                  branches=list(res.branches))
-    return mech, fab, res.positions, layers, res.problem.lk
+    return mech, fab, positions, layers, res.problem.lk
 
 
 @lru_cache(maxsize=None)

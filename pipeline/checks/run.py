@@ -21,6 +21,7 @@ from .circuits import CircuitResult, circuit_check
 from .mesh import mesh_check
 from .motion_layers import motion_aware_layers
 from .static import static_check
+from .strokes import stroke_check
 from .swept import _pose, swept_check
 
 __all__ = ["check_assembly", "checks_json", "write_checks", "mesh_requirements", "benchmark"]
@@ -46,9 +47,14 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
     out = {"units": "mm", "angles": "deg", "static": st.to_json(), "circuit": circ_js, "swept": sw_js}
     out["static"]["as_sliced"] = as_sliced_gaps(asm)  # axial gaps as the slicer's layers give them
     out["supports"] = sup.support_check(asm)  # nothing over air, with the plan's supports
+    try:
+        out["strokes"] = stroke_check(mech, linkage, asm)  # slider blocks captive over the motion
+    except CheckError as e:
+        out["strokes"] = {"ok": False, "error": str(e)}
     ok = st.verdict and circ is not None and circ.ok and sw is not None and sw.verdict
     ok = ok and all(g["ok"] for g in out["static"]["as_sliced"])
     ok = ok and (out["supports"] is None or out["supports"]["ok"])
+    ok = ok and (out["strokes"] is None or out["strokes"]["ok"])
     if meshes is not None:
         req, contacts = mesh_requirements(asm)
         ms = mesh_check(meshes, float(asm.chord_error), req, contacts)
@@ -60,6 +66,8 @@ def check_assembly(mech: Any, linkage: Any, asm: Any, *, meshes: Mapping | None 
         fails += [f"{p['a']}-{p['b']} (swept)" for p in sw.failures]
     fails += [f"{g['a']}-{g['b']} (as sliced)" for g in out["static"]["as_sliced"] if not g["ok"]]
     fails += [f"{f['part']} (over air)" for f in (out["supports"] or {}).get("faces", []) if not f["ok"]]
+    fails += [f"{v.get('block')}-{v.get('rail')} (stroke)" for v in ((out["strokes"] or {}).get("joints") or {}).values()
+              if not v["ok"]]
     out["offending_pairs"] = sorted(set(fails))
     return out
 
