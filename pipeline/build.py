@@ -106,7 +106,11 @@ def refuse_prismatic(mech, fab) -> None:
     for name in mech.prismatic:
         jf = fab.joints.get(name)
         if jf is not None and jf.kind != "pin":
-            raise FabricationError(mech.source, jf.origin.get("kind", "fabrication.joint.kind"),
+            own = (mech.joint_fabrication or {}).get(name)
+            field = (f"joints.{name}.joint.kind" if own is not None and own.kind is not None
+                     else "fabrication.joint.kind" if mech.fabrication.joint.kind is not None
+                     else "fabrication.process")
+            raise FabricationError(mech.source, field,
                                    f"joint {name} is prismatic: its slide is built print-in-place with a pin "
                                    f"on the block only (kind {jf.kind!r}: no SDM slide insert yet)", obj=mech)
 

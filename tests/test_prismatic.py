@@ -1,6 +1,6 @@
 """Prismatic joints (issue 13): spec, mobility, RRP/RPR kinematics against closed forms, interval and
 velocity enclosures against dense sampling, the rail's offset model, the certified optimum against a
-dense grid, and the build's refusal."""
+dense grid, and the build's refusal of an SDM slide (the built slide: tests/test_prismatic_build.py)."""
 from __future__ import annotations
 
 import subprocess
@@ -409,18 +409,23 @@ def _cli(*args, cwd=ROOT):
                           timeout=300)
 
 
-def test_cli_optimize_works_and_build_refuses(tmp_path):
+def test_cli_optimize_works_and_build_refuses_an_sdm_slide(tmp_path):
     r = _cli("optimize", str(SPEC), "--json")
     assert r.returncode == 0, r.stderr
     import json
 
     js = json.loads(r.stdout)
     assert js["objective"]["certified"] and "prismatic" in js
+    # the slide is print-in-place only: an SDM insert at the prismatic joint is refused, naming the field
+    d = spec_data()
+    d["fabrication"] = {"process": "sdm"}  # its joints default to shaft-and-bushing inserts
+    p = tmp_path / "sdm.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "sc"
-    r = _cli("build", str(SPEC), "--out", str(out))
+    r = _cli("build", str(p), "--out", str(out))
     assert r.returncode == 2
     lines = [x for x in r.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and "joints.C.type" in lines[0] and "not built yet" in lines[0]
+    assert len(lines) == 1 and "fabrication.process" in lines[0] and "no SDM slide insert" in lines[0], lines
     assert not out.exists()
 
 

@@ -56,12 +56,13 @@ def built(tmp_path_factory):
 
 
 # ------------------------------------------------------------------------------- seeded failures
-def test_zero_slider_clearance_is_refused_naming_the_field(tmp_path):
-    p = _spec(tmp_path, lambda d: d.setdefault("fabrication", {}).update(slide={"radial_clearance": 0}))
+@pytest.mark.parametrize("value, says", [(0, "must be a number > 0"), (0.1, "below the fdm minimum 0.2")])
+def test_zero_or_too_small_slider_clearance_is_refused_naming_the_field(tmp_path, value, says):
+    p = _spec(tmp_path, lambda d: d.setdefault("fabrication", {}).update(slide={"radial_clearance": value}))
     r = _cli("build", p, "--out", tmp_path / "o")
     assert r.returncode == 2
     line = r.stderr.strip()
-    assert "\n" not in line and "fabrication.slide.radial_clearance" in line and "below" in line
+    assert "\n" not in line and "fabrication.slide.radial_clearance" in line and says in line, line
     assert not (tmp_path / "o").exists()
 
 
