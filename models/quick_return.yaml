@@ -9,7 +9,7 @@ process:
 joints:
   O: {}
   Q: {}
-  B: {type: prismatic, rail: rocker, block: slider, axis: [[0, 2], [80, 2]], stroke: [5, 75]}
+  B: {type: prismatic, rail: rocker, block: slider, axis: [[0, 2], [80, 2]], stroke: [12, 75]}
   T: {}
 links:
   ground: {joints: [O, Q], length: 30}

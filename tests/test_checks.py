@@ -431,6 +431,9 @@ def test_every_model_builds_clear_with_motion_aware_layers(path):
     assert s.ok[0]
     c = 0.5 * (s.pos[0].min(0) + s.pos[0].max(0))
     P = L.positions_dict(L.place(s.pos, 0.0, np.asarray(m.bed) / 2 - c)[0])
+    from pipeline.build import rail_positions
+
+    P = rail_positions(m, P, {"pose": {"psi_deg": 0.0}})  # placed unturned: a ground rail's axis
     lay = checks.motion_aware_layers(m, P, fab, linkage=L)
     asm = plan_parts(m, P, lay, fab)
     out = checks.check_assembly(m, L, asm, meshes=checks.plan_meshes(asm, asm.chord_error))
