@@ -51,6 +51,7 @@ numpy only; errors are :class:`AccuracyError` (a :class:`~pipeline.errors.Pipeli
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -624,13 +625,15 @@ class AccuracyModel:
         return e, np.stack([r * np.cos(t), r * np.sin(t)], -1)
 
     def monte_carlo(self, samples: int = 10_000, seed: int = 0, n_angles: int = 360,
-                    chunk_configs: int = 32_768, curves: bool = False) -> MonteCarlo:
+                    chunk_configs: int = 32_768, curves: bool = False, threads: int | None = None) -> MonteCarlo:
         """Seeded Monte Carlo: each sample's largest deviation over ``n_angles`` angles of the range,
         every built linkage solved exactly. ``curves``: also the per-angle p50/p95/p99.7/max.
 
         Speed: the samples are solved in blocks of about ``chunk_configs`` configurations (samples x
         angles; small enough that a block's arrays stay in cache) in real float64 arithmetic
-        (:meth:`_deviation_real`); the draws do not depend on the blocks."""
+        (:meth:`_deviation_real`), the blocks on ``threads`` threads (default: the machine's cores, at
+        most 4; numpy releases the GIL inside its array operations). The draws are made before the
+        blocks and each block writes only its own rows, so the result does not depend on either."""
         if samples < 1:
             raise AccuracyError(f"--samples: must be >= 1 (got {samples})", samples)
         rng = np.random.default_rng(seed)
@@ -641,11 +644,23 @@ class AccuracyModel:
         step = max(1, chunk_configs // n_angles)
         per = np.empty(samples)
         allv = np.empty((samples, n_angles)) if curves else None
-        for s in range(0, samples, step):
+
+        def block(s: int) -> None:
             dev = self._deviation_real(th, e[s:s + step], d[s:s + step], Y0)
             per[s:s + step] = dev.max(1)  # NaN (a sample that does not close) propagates
             if curves:
                 allv[s:s + step] = dev
+
+        starts = range(0, samples, step)
+        threads = min(len(starts), threads or min(4, os.cpu_count() or 1))
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(threads) as ex:
+                list(ex.map(block, starts))
+        else:
+            for s in starts:
+                block(s)
         if np.isnan(per).any():
             raise AccuracyError("a built sample does not close on the build's branch (a toggle in the range?)",
                                 self.range_deg)
