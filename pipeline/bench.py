@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -332,33 +333,51 @@ def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int =
             _sweep_memory_growth(tmp, n_big, workers)
 
 
+_THROUGHPUT_RUN = """
+import json, sys, time
+from pathlib import Path
+from pipeline.sweep import Dask, Pool, Sequential, run_sweep
+kind, sw, out, workers = sys.argv[1], sys.argv[2], Path(sys.argv[3]), int(sys.argv[4])
+t = time.perf_counter()
+b = {"sequential": Sequential, "pool": lambda: Pool(workers),
+     "dask": lambda: Dask(cluster="local", workers=workers)}[kind]()
+try:
+    s = run_sweep(sw, out, backend=b, report=False)
+finally:
+    b.close()
+el = time.perf_counter() - t
+busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
+print(json.dumps({"seconds": el, "busy": busy, "errors": s.errors}))
+"""
+
+
 def _sweep_throughput(tmp: Path, n_variants: int, workers: int) -> None:
+    """Each backend in a fresh process (as ``pipeline sweep`` runs), timed from making the backend (its
+    workers' start-up and the fork server's preload included) to the last row written and the backend
+    closed; the rows of the three must be identical."""
+    import json
+
+    import pyarrow.parquet as pq
     import yaml
 
-    from .sweep import Dask, Pool, Sequential, run_sweep
-
-    print(f"\n== sweeps: {n_variants}-variant four-bar (LHS over crank and coupler), {workers} workers ==")
+    print(f"\n== sweeps: {n_variants}-variant four-bar (LHS over crank and coupler), {workers} workers, "
+          "each backend in a fresh process ==")
     sw = tmp / "fourbar_lhs.yaml"
     sw.write_text(yaml.safe_dump({"base": str(ROOT / "models" / "fourbar.yaml"), "samples": {
         "n": n_variants, "seed": 1, "method": "lhs",
         "ranges": {"links.crank.length": [16.0, 24.0], "links.coupler.length": [50.0, 60.0]}}}))
-    backends = [("sequential", Sequential), ("pool", lambda: Pool(workers)),
-                ("dask LocalCluster", lambda: Dask(cluster="local", workers=workers))]
     rates, tables = {}, {}
-    for label, make in backends:
-        t = time.perf_counter()
-        b = make()
-        try:
-            s = run_sweep(sw, tmp / label.split()[0], backend=b, report=False)
-        finally:
-            b.close()
-        el = time.perf_counter() - t
+    for label in ("sequential", "pool", "dask LocalCluster"):
+        kind = label.split()[0]
+        out = subprocess.run([sys.executable, "-c", _THROUGHPUT_RUN, kind, str(sw), str(tmp / kind), str(workers)],
+                             capture_output=True, text=True, cwd=ROOT, check=True)
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        el = r["seconds"]
         rates[label] = n_variants / el
-        busy = sum(x for x in s.table.column("seconds").to_pylist() if x is not None)
-        tables[label] = s.table.drop_columns(["seconds"])
+        tables[label] = pq.read_table(tmp / kind / "results.parquet").drop_columns(["seconds"])
         print(f"{label:>18}: {n_variants} variants in {el:7.1f} s = {rates[label]:6.2f} variants/s "
-              f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {s.errors} errors; "
-              f"variants' own seconds / wall {busy / el:.2f}; load average {os.getloadavg()[0]:.1f})")
+              f"(ratio to sequential {rates[label] / rates['sequential']:.2f}x; {r['errors']} errors; "
+              f"variants' own seconds / wall {r['busy'] / el:.2f}; load average {os.getloadavg()[0]:.1f})")
     same = all(t.equals(tables["sequential"]) for t in tables.values())
     print(f"{'':>18}  pool/sequential target >= 1.8x; dask/pool {rates['dask LocalCluster'] / rates['pool']:.2f} "
           f"(target >= 0.85); rows identical across backends: {same}")
