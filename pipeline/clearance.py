@@ -12,8 +12,9 @@ The one general algorithm (:func:`hull_sd`) is exact for any radii.  For convex 
 ``sd(A, B) = max_u [min_b <b,u> - max_a <a,u>] = -min_u h_M(u)`` with ``M = A (+) (-B)``; for hulls of
 discs ``h_M(u) = max_{k,l} (<c_k - d_l, u> + r_k + s_l)``, the upper envelope of N = n*m sinusoids of
 the direction angle.  Its minimum over the circle lies either at the minimum of one sinusoid
-(``u = -e_i/|e_i|``) or where two of them cross (``<e_i - e_j, u> = rho_j - rho_i``), so evaluating the
-envelope at those N + N(N-1) directions gives the exact value.  Rounding in the candidate directions
+(``u = -e_i/|e_i|``) or where the active sinusoid changes, which is where two discs of A tie on
+``h_A`` or two of B on ``h_B`` (``h_M(u) = h_A(u) + h_B(-u)``), so evaluating the envelope at those
+n*m + n(n-1) + m(m-1) directions gives the exact value.  Rounding in the candidate directions
 can only raise the envelope, i.e. lower the reported gap: the computed value errs on the safe side.
 
 The hot path of the sweep, stadium against stadium (two discs of equal radius each), is a
@@ -33,6 +34,7 @@ All functions broadcast over leading "configuration" axes: centres may be ``(K, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -164,9 +166,42 @@ def disc_disc_sd(c1, r1, c2, r2) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- hulls of discs
+@lru_cache(maxsize=256)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
+
+
+def _crossings(c, r, fill) -> np.ndarray:
+    """Directions (..., 2P, 2) where two discs of one hull (centres c (..., n, 2), radii r (n,)) tie on
+    its support function, ``<c_i - c_k, u> = r_k - r_i`` (both solutions of each pair that has them; a
+    pair that has none gives ``fill`` (..., 1, 2), a harmless candidate)."""
+    ii, kk = _pairs(c.shape[-2])
+    if not len(ii):
+        return c[..., :0, :]
+    W = c[..., ii, :] - c[..., kk, :]
+    dr = r[kk] - r[ii]
+    wn = np.hypot(W[..., 0], W[..., 1])
+    ok = wn > np.abs(dr)
+    wsafe = np.where(wn > 0, wn, 1.0)
+    what = W / wsafe[..., None]
+    perp = np.stack([-what[..., 1], what[..., 0]], axis=-1)
+    cth = np.where(ok, dr / wsafe, 0.0)
+    sth = np.sqrt(np.clip(1.0 - cth * cth, 0.0, 1.0))
+    Ua = cth[..., None] * what + sth[..., None] * perp
+    Ub = cth[..., None] * what - sth[..., None] * perp
+    return np.concatenate([np.where(ok[..., None], Ua, fill), np.where(ok[..., None], Ub, fill)], axis=-2)
+
+
 def hull_sd(ca, ra, cb, rb) -> np.ndarray:
     """Exact signed distance between the hull of discs ``(ca (...,n,2), ra (n,))`` and
-    ``(cb (...,m,2), rb (m,))`` (broadcast over leading axes).  See the module docstring."""
+    ``(cb (...,m,2), rb (m,))`` (broadcast over leading axes).  See the module docstring.
+
+    The envelope ``h_M(u) = h_A(u) + h_B(-u)`` changes its active pair only where ``h_A`` or ``h_B``
+    changes its active disc, so its minimum is at one of: the minimum of a pair's sinusoid
+    (``u = -(c_k - d_l)/|c_k - d_l|``, all n*m pairs), a tie of two discs of A, or a tie of two discs of
+    B (their n(n-1) and m(m-1) directions). Extra candidates only evaluate the envelope where it is
+    higher, so this superset gives the exact minimum; evaluating ``h_A`` and ``h_B`` separately costs
+    n + m per direction instead of n*m."""
     ca, cb = np.asarray(ca, dtype=float), np.asarray(cb, dtype=float)
     ra, rb = np.asarray(ra, dtype=float), np.asarray(rb, dtype=float)
     lead = np.broadcast_shapes(ca.shape[:-2], cb.shape[:-2])
@@ -176,36 +211,17 @@ def hull_sd(ca, ra, cb, rb) -> np.ndarray:
     ca = np.broadcast_to(ca, lead + (n, 2))
     cb = np.broadcast_to(cb, lead + (m, 2))
     E = (ca[..., :, None, :] - cb[..., None, :, :]).reshape(lead + (n * m, 2))  # (..., N, 2)
-    rho = (ra[:, None] + rb[None, :]).reshape(-1)  # (N,)
-    N = n * m
-    # candidate directions 1: minimum of each sinusoid, u = -e/|e|
+    # candidate directions 1: minimum of each pair's sinusoid, u = -e/|e|
     en = np.hypot(E[..., 0], E[..., 1])
     safe = np.where(en > 0, en, 1.0)
     U1 = np.where((en > 0)[..., None], -E / safe[..., None], np.array([1.0, 0.0]))
-    # candidate directions 2: crossings of two sinusoids, <e_i - e_j, u> = rho_j - rho_i
-    ii, jj = np.triu_indices(N, 1)
-    if len(ii):
-        W = E[..., ii, :] - E[..., jj, :]
-        dr = rho[jj] - rho[ii]
-        wn = np.hypot(W[..., 0], W[..., 1])
-        ok = wn > np.abs(dr)
-        wsafe = np.where(wn > 0, wn, 1.0)
-        what = W / wsafe[..., None]
-        perp = np.stack([-what[..., 1], what[..., 0]], axis=-1)
-        cth = np.where(ok, dr / wsafe, 0.0)
-        sth = np.sqrt(np.clip(1.0 - cth * cth, 0.0, 1.0))
-        U2a = cth[..., None] * what + sth[..., None] * perp
-        U2b = cth[..., None] * what - sth[..., None] * perp
-        # invalid crossings: reuse a valid candidate (the first sinusoid minimum) so they do no harm
-        fill = U1[..., :1, :]
-        U2a = np.where(ok[..., None], U2a, fill)
-        U2b = np.where(ok[..., None], U2b, fill)
-        U = np.concatenate([U1, U2a, U2b], axis=-2)
-    else:
-        U = U1
-    # envelope at each candidate: h(u) = max_i <e_i,u> + rho_i
-    h = np.einsum("...id,...cd->...ci", E, U) + rho  # (..., C, N)
-    return -np.min(np.max(h, axis=-1), axis=-1)
+    # candidate directions 2: ties of two discs of A (h_A(u)) and of B (h_B(-u): the negated ties)
+    fill = U1[..., :1, :]
+    U = np.concatenate([U1, _crossings(ca, ra, fill), -_crossings(cb, rb, -fill)], axis=-2)
+    # envelope at each candidate: h_A(u) + h_B(-u)
+    hA = np.max(np.einsum("...id,...cd->...ci", ca, U) + ra, axis=-1)
+    hB = np.max(rb - np.einsum("...jd,...cd->...cj", cb, U), axis=-1)
+    return -np.min(hA + hB, axis=-1)
 
 
 def stadium_sd(a0, a1, ra, b0, b1, rb) -> np.ndarray:
