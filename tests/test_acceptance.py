@@ -278,6 +278,8 @@ def _grubler(spec: dict) -> int:
         for j in l["joints"]:
             on.setdefault(j, []).append(name)
     j = sum(len(v) - 1 for v in on.values())
+    # a prismatic joint is also a sliding pair between its rail link and its block link
+    j += sum(1 for d in spec["joints"].values() if (d or {}).get("type") == "prismatic")
     return 3 * (n - 1) - 2 * j
 
 
@@ -290,15 +292,17 @@ def test_optimize_json_contract_on_every_model(optimized, model):
     assert set(js["links"]) == set(spec["links"])
     for name, l in js["links"].items():
         assert l["joints"] == list(spec["links"][name]["joints"])
-        if len(l["joints"]) == 2:
+        if len(l["joints"]) == 2 and "rail_variability" not in l:
             assert set(l) >= {"joints", "nominal", "d_min", "d_max", "variability"}
             assert l["nominal"] == pytest.approx(spec["links"][name]["length"], rel=1e-12)
             assert l["d_min"] <= l["nominal"] <= l["d_max"]
             assert l["variability"] == pytest.approx(l["d_max"] - l["d_min"], rel=1e-9, abs=1e-12)
         else:
             k = len(l["joints"])
+            # a link carrying a rail (prismatic joint) adds its rail terms to its pairs'
             assert len(l["pairs"]) == k * (k - 1) // 2
-            assert l["variability"] == pytest.approx(sum(q["d_max"] - q["d_min"] for q in l["pairs"]), rel=1e-9)
+            assert l["variability"] == pytest.approx(sum(q["d_max"] - q["d_min"] for q in l["pairs"])
+                                                     + l.get("rail_variability", 0.0), rel=1e-9, abs=1e-12)
     o = js["objective"]
     kind = spec.get("objective", {}).get("kind", "sum")
     assert o["kind"] == kind
@@ -324,6 +328,8 @@ def test_optimize_json_contract_on_every_model(optimized, model):
     # every link keeps its length in the returned pose (loop closure, 1e-9 relative)
     P = {j: np.array(xy) for j, xy in js["joints"].items()}
     for name, l in spec["links"].items():
+        if len(l["joints"]) < 2:
+            continue  # a slider block or a rail link with one joint: no length to keep
         shape = l.get("shape") or {l["joints"][0]: [0, 0], l["joints"][1]: [l["length"], 0]}
         js_ = l["joints"]
         for a in range(len(js_)):
