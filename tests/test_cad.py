@@ -416,8 +416,11 @@ def _some_pose(mech):
 def test_every_model_builds(model, tmp_path):
     from pipeline.spec import load_spec
 
+    from pipeline.parts import rail_axes
+
     mech = load_spec(model)
     pos = _some_pose(mech)
+    pos = {**pos, **rail_axes(mech, pos, 0.0)}  # prismatic joints: each rail's axis on the bed (none otherwise)
     fab = fabrication.resolve(mech)
     asm = plan_parts(mech, pos, plan_layers(mech, pos, fab), fab)
     solids = build_solids(asm)
