@@ -625,12 +625,13 @@ class AccuracyModel:
         return e, np.stack([r * np.cos(t), r * np.sin(t)], -1)
 
     def monte_carlo(self, samples: int = 10_000, seed: int = 0, n_angles: int = 360,
-                    chunk_configs: int = 32_768, curves: bool = False, threads: int | None = None) -> MonteCarlo:
+                    chunk_configs: int = 65_536, curves: bool = False, threads: int | None = None) -> MonteCarlo:
         """Seeded Monte Carlo: each sample's largest deviation over ``n_angles`` angles of the range,
         every built linkage solved exactly. ``curves``: also the per-angle p50/p95/p99.7/max.
 
         Speed: the samples are solved in blocks of about ``chunk_configs`` configurations (samples x
-        angles; small enough that a block's arrays stay in cache) in real float64 arithmetic
+        angles; small enough that a block's arrays stay in cache, large enough that two threads spend
+        little of their time in Python) in real float64 arithmetic
         (:meth:`_deviation_real`), the blocks on ``threads`` threads (default: the machine's cores, at
         most 4; numpy releases the GIL inside its array operations). The draws are made before the
         blocks and each block writes only its own rows, so the result does not depend on either."""
