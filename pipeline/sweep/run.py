@@ -71,11 +71,16 @@ def worker_context(extra: tuple[str, ...] = ()):
     again by the worker, which reports the error on its variant. ``extra``: modules preloaded first."""
     import multiprocessing as mp
 
-    if "forkserver" not in mp.get_all_start_methods():
-        return mp.get_context("spawn")
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload([*extra, *WORKER_PRELOAD])
+    ctx = mp.get_context(_start_method())
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload([*extra, *WORKER_PRELOAD])
     return ctx
+
+
+def _start_method() -> str:
+    import multiprocessing as mp
+
+    return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 
 
 class Pool:
@@ -166,8 +171,7 @@ class Dask:
             # workers forked from the fork server that preloads the variant's modules (worker_context);
             # no dashboard (a web server on this machine nobody asked for) and no statistical profiler
             # (it samples the variant's stack every 10 ms)
-            method = worker_context().get_start_method()
-            with dask.config.set({"distributed.worker.multiprocessing-method": method,
+            with dask.config.set({"distributed.worker.multiprocessing-method": _start_method(),
                                   "distributed.worker.profile.enabled": False}):
                 from distributed.utils import get_mp_context
 
