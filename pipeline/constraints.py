@@ -186,19 +186,24 @@ class ConstraintSet:
         return ok
 
     # ---------------------------------------------------------------- boxes
-    def classify(self, ang_lo, ang_hi, loc_lo, loc_hi, bed_lo, bed_hi, uniform_field, centre=None):
+    def classify(self, ang_lo, ang_hi, loc_lo, loc_hi, bed_lo, bed_hi, uniform_field, centre=None, diff=None):
         """Classify B boxes: returns (infeasible (B,), feasible (B,)) boolean arrays.
 
         ``ang_lo/hi`` (B, n_links) local frame-angle intervals; ``loc_lo/hi`` (B, J, 2) joint boxes in the
         ground frame (rotation-invariant quantities use these); ``bed_lo/hi`` (B, J, 2) joint boxes after
-        rotation (uniform field: about the origin; with a field: in bed coordinates).
+        rotation (uniform field: about the origin; with a field: in bed coordinates). ``diff``: (lo, hi)
+        (B, n_terms) enclosures of the angle terms' differences (``angle_terms``, offsets included) to use
+        instead of the difference of the link-angle intervals (see :meth:`Problem.box_frame`).
         """
         B = ang_lo.shape[0]
         bad = np.zeros(B, bool)
         good = np.ones(B, bool)
         if self.active_angles:
-            lo = ang_lo[:, self._ta] + self._oa - (ang_hi[:, self._tb] + self._ob)
-            hi = ang_hi[:, self._ta] + self._oa - (ang_lo[:, self._tb] + self._ob)
+            if diff is not None:
+                lo, hi = diff
+            else:
+                lo = ang_lo[:, self._ta] + self._oa - (ang_hi[:, self._tb] + self._ob)
+                hi = ang_hi[:, self._ta] + self._oa - (ang_lo[:, self._tb] + self._ob)
             vmin, vmax = unsigned_angle_interval(lo, hi)
             bad |= np.any(vmax < self.min_angle - 1e-12, axis=1) | np.any(vmin > self.max_angle + 1e-12, axis=1)
             good &= np.all(vmin >= self.min_angle, axis=1) & np.all(vmax <= self.max_angle, axis=1)

@@ -224,6 +224,13 @@ def _box_bound_checked(P, lo, hi, br, rng) -> bool:
     return True
 
 
+def boxes_checked(P, rng, n: int, e_lo: float, e_hi: float) -> int:
+    """:func:`_box_bound_checked` on n random boxes per branch set (relative widths 10^U(e_lo, e_hi)): how
+    many were checked."""
+    return sum(_box_bound_checked(P, *_random_box(P, rng, e_lo, e_hi), br, rng)
+               for br in P.branch_sets for _ in range(n))
+
+
 def test_grid_linearization_bounds_the_scales_on_boxes_across_cell_lines():
     """field_order.grid_linearization: |s(P) - s(c) - G.(P - c)| <= C0 for points P sampled in boxes of
     every size around c, most of them straddling the grid's cell lines (uneven cells), and the bound is

@@ -15,7 +15,7 @@ from pipeline.optimizer import kinks
 from pipeline.optimizer.problem import Problem
 from pipeline.optimizer.search import parametrization
 from pipeline.spec import load_spec
-from test_field_order import _box_bound_checked, _random_box
+from test_field_order import _random_box, boxes_checked
 
 
 def _problem(tmp_path, family, seed):
@@ -125,13 +125,7 @@ def test_field_box_bound_never_above_sampled_values(tmp_path, seed):
     direction interval with the scaled Lipschitz constant, and the second-order bounds) is never above
     the objective sampled at the box's feasible poses."""
     P = _problem(tmp_path, "fourbar_field", seed)
-    rng = np.random.default_rng(seed)
-    checked = 0
-    for br in P.branch_sets:
-        for _ in range(80):
-            lo, hi = _random_box(P, rng, -3.5, -0.5)
-            checked += _box_bound_checked(P, lo, hi, br, rng)
-    assert checked >= 10
+    assert boxes_checked(P, np.random.default_rng(seed), 80, -3.5, -0.5) >= 10
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -10,7 +10,7 @@ from ..errors import SpecError
 from ..kinematics import cos_range, sin_range
 
 __all__ = ["EPS", "ROUND_FACTOR", "SCALE_SHARE", "TWO_PI", "DEFAULT_TIME_LIMIT", "ScaleError", "rotate_boxes",
-           "star_shaped", "region_symmetries", "Witness", "witness_terms"]
+           "star_shaped", "axis_monotone", "angle_differences", "region_symmetries", "Witness", "witness_terms"]
 
 EPS = float(np.finfo(float).eps)
 ROUND_FACTOR = 64.0
@@ -80,6 +80,31 @@ def star_shaped(R) -> bool:
     return False
 
 
+def axis_monotone(R) -> bool:
+    """True when diag(t) r lies in the region for every point r of it and every t in [0, 1]^2: then
+    diag(s) R grows with each axis scale (diag(s) R is contained in diag(s') R for 0 < s <= s'
+    componentwise), which a per-axis field (the grid) needs for :attr:`Problem.monotone`. Circles and
+    ellipses with an axis on x are (|diag(t) r|_A <= |r|_A); a convex polygon is when, for every vertex v,
+    (v_x, 0) and (0, v_y) lie in it (diag(t) v is then in the rectangle spanned by 0, those two points and
+    v, and diag(t) of a convex combination of vertices is the same combination of the diag(t) v);
+    axis-aligned boxes are. Non-convex polygons and point sets are not claimed."""
+    from ..regions import BoxRegion, EllipseRegion, PolygonRegion
+
+    if isinstance(R, EllipseRegion):
+        return R.a == R.b or abs(math.sin(2.0 * R.angle)) <= 1e-15
+    if not isinstance(R, (BoxRegion, PolygonRegion)) or not R.convex:
+        return False
+    v = np.asarray(R.hull(), float)
+    w = np.roll(v, -1, axis=0)
+    area = float(np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]))
+    for q in (v * np.array([1.0, 0.0]), v * np.array([0.0, 1.0])):
+        cr = ((w[None, :, 0] - v[None, :, 0]) * (q[:, None, 1] - v[None, :, 1])
+              - (w[None, :, 1] - v[None, :, 1]) * (q[:, None, 0] - v[None, :, 0]))
+        if not np.all(cr * np.sign(area) >= 0.0):
+            return False
+    return True
+
+
 def _point_set(R) -> np.ndarray | None:
     """The points whose set defines a polygonal region exactly (box corners, polygon vertices, points)."""
     from ..regions import BoxRegion, PointsRegion, PolygonRegion
@@ -109,6 +134,39 @@ def region_symmetries(R) -> tuple[bool, bool]:
     if pts is None:
         return False, False
     return _same_set(pts, -pts), _same_set(pts, pts * np.array([1.0, -1.0]))
+
+
+def angle_differences(P, lo, hi, status, ang_lo, ang_hi, cok, a_c):
+    """Enclosures (lo, hi) (B, n_terms) of the link-angle constraints' differences x = a_ta + off_a -
+    a_tb - off_b over boxes of problem P, for :meth:`~pipeline.constraints.ConstraintSet.classify` (from
+    :meth:`Problem.box_frame`); None when there are none (or no inputs, or sliders). The difference of the two links' angle intervals ignores that both follow
+    the same inputs; where every configuration of a box closes (status 1) and the interval Jacobian
+    is finite, the mean-value form is used where it is narrower: x moves continuously with the
+    inputs along the box's segment from its centre, with dx/dtheta_k in [jlo_a - jhi_b, jhi_a - jlo_b]
+    (:func:`~pipeline.kinematics.angle_jacobian_intervals`), so x lies within x(centre) +-
+    sum_k max(|jlo|, |jhi|) t_k (t: the inputs' half-widths), up to a multiple of 2 pi, which the
+    constraints (unsigned angles) do not see."""
+    C = P.cons
+    if not (C.active_angles and P.m) or P.line_terms:
+        return None
+    from ..kinematics import angle_jacobian_intervals
+
+    dlo = ang_lo[:, C._ta] + C._oa - (ang_hi[:, C._tb] + C._ob)
+    dhi = ang_hi[:, C._ta] + C._oa - (ang_lo[:, C._tb] + C._ob)
+    k = np.flatnonzero((status == 1) & cok)
+    if not len(k):
+        return dlo, dhi
+    wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo[k], ang_hi[k])
+    glo = wlo[:, C._ta] - whi[:, C._tb]
+    ghi = whi[:, C._ta] - wlo[:, C._tb]
+    t = 0.5 * (hi[k, 1:1 + P.m] - lo[k, 1:1 + P.m])
+    spread = np.einsum("bnk,bk->bn", np.maximum(np.abs(glo), np.abs(ghi)), t)
+    xc = a_c[k][:, C._ta] + C._oa - a_c[k][:, C._tb] - C._ob
+    use = valid[:, None] & (2.0 * spread < dhi[k] - dlo[k])
+    dlo, dhi = dlo.copy(), dhi.copy()
+    dlo[k] = np.where(use, xc - spread, dlo[k])
+    dhi[k] = np.where(use, xc + spread, dhi[k])
+    return dlo, dhi
 
 
 # ------------------------------------------------------------------------------------------ witnesses

@@ -9,7 +9,8 @@ import numpy as np
 
 from .. import distances
 from ..constraints import ConstraintSet
-from .bounds import EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness, rotate_boxes, star_shaped
+from .bounds import (EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness, angle_differences,
+                     axis_monotone, rotate_boxes, star_shaped)
 from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
@@ -67,6 +68,15 @@ class Problem:
         # over (psi, theta) with that offset (``corner_offset``), exactly.
         self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
                        and all(star_shaped(mech.regions[j]) for j in linkage.joints))
+        # Monotone scales: each pair's variability can only grow with its joints' scales when every
+        # region is nested under them (star-shaped for an isotropic field, axis-monotone for a per-axis
+        # one): M(s) = S_j R_j (+) (-S_i R_i) grows with the scales, so D_max rises and D_min falls. A box's
+        # bound then takes each joint at its smallest scale over the box, with no penalty for the
+        # scales' change (:meth:`evaluate_boxes`, :func:`.second_order.second_order`).
+        kind = getattr(self.field, "kind", "")
+        nested = star_shaped if kind in ("linear", "radial") else axis_monotone
+        self.monotone = (not self.uniform and not getattr(mech, "prismatic", None)
+                         and all(nested(mech.regions[j]) for j in linkage.joints))
         self.m = len(linkage.inputs)
         self.bed = tuple(float(v) for v in mech.bed)
         c = mech.constraints
@@ -351,7 +361,9 @@ class Problem:
         cpos = np.where(cok[:, None, None], np.asarray(cs.pos, float), 0.0)
         a_c = self.lk.link_angles(cpos)
         centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
-        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre)
+        diff = angle_differences(self, lo, hi, status, ang_lo, ang_hi, cok, a_c)
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre,
+                                       diff)
         bad |= status == 0
         good &= status == 1
         return dict(iv=iv, status=status, ang_lo=ang_lo, ang_hi=ang_hi, plo=plo, phi_=phi_, blo=blo, bhi=bhi,
@@ -409,6 +421,8 @@ class Problem:
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
                 pen_tot = pen_tot + pen * (self.weights[p.link_index] if self.kind != "max" else 1.0)
+                if self.monotone:  # V_p(q) >= V_p(phi, smallest scales over the box): no penalty
+                    si, sj, pen = s_lo[:, p.ii], s_lo[:, p.jj], 0.0
             lip = p.lip if self.uniform else self.scaled_lip(p, si, sj)
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)
             dmin, dmax, err = self.pair_values(p, d, si, sj)

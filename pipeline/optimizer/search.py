@@ -16,6 +16,12 @@ from .problem import Problem
 
 __all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization"]
 
+ROUND_SECONDS = 2.0
+"""A search round (one batch of boxes split and bounded) longer than this halves the batch, so that a time
+limit is met within about a round. Set well above a normal round (512 boxes, 0.1-0.3 s here) so that
+the boxes a search visits, and its figures at a box limit, do not depend on the machine's load."""
+
+
 @dataclass
 class Result:
     """The certified optimum and everything the report needs."""
@@ -267,7 +273,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
         last_round = time.monotonic() - round_t0
-        if last_round > 0.5 and batch > 32:  # keep rounds short so that a limit is met closely
+        if last_round > ROUND_SECONDS and batch > 32:  # keep rounds short so that a limit is met closely
             batch //= 2
     if best is None:
         src = getattr(mech, "source", mech.name)

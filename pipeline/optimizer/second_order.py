@@ -28,7 +28,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
 
     Under a field the scales are held at the centre pose and the Hausdorff penalty of their change
     over the box (rho * ds per joint) is subtracted (``linear_scales`` False, or the linear field's
-    eliminated offset), or, with the offset a search variable, their change enters the mean-value bound
+    eliminated offset) or, with monotone scales (:attr:`Problem.monotone`: every region nested under
+    its scales, so each pair's variability grows with them), held at the box's smallest scales with no
+    penalty, or, with the offset a search variable, their change enters the mean-value bound
     linearly in the offset and the link angles (:mod:`.field_order`; the witnesses are then recomputed
     with their region points kept apart, and K from the centre's own scales). Only for boxes where every
     configuration closes (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding
@@ -65,6 +67,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     if scales is not None:
         # scales at the centre pose, and how far they can move over the box (Hausdorff penalty)
         s_lo, s_hi = scales[0][idx], scales[1][idx]
+    if scales is not None and P.monotone and not field:
+        s_c = s_lo  # the witnesses at the box's smallest scales minorise V at every pose (no penalty)
+    elif scales is not None:
         if P.corner:
             bed = P.lk.place(pos, c[:, 0], np.zeros((len(c), 2)))
             bed = bed + P.corner_offset(bed)[:, None, :]
