@@ -129,9 +129,14 @@ def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):
 @pytest.mark.parametrize("ri,rj", [
     ({"box": {"hx": 0.03, "hy": 0.05}}, {"ellipse": {"a": 0.04, "b": 0.02, "angle_deg": 10}}),
     ({"circle": {"r": 0.03}}, {"polygon": [[-0.03, -0.02], [0.04, -0.01], [0.02, 0.03], [-0.02, 0.02]]}),
+    ({"ellipse": {"a": 0.05, "b": 0.03, "angle_deg": 20}}, {"points": [[-0.03, -0.05], [0.04, 0.02], [0.0, 0.045],
+                                                                     [0.007, 0.068], [-0.042, 0.008]]}),
+    ({"points": [[0.03, 0.01], [-0.02, 0.03], [0.01, -0.04]]}, {"circle": {"r": 0.05}}),
+    ({"circle": {"r": 0.04}}, {"polygon": [[0.05, 0], [0.01, 0.01], [0, 0.05], [-0.05, 0], [0, -0.05]]}),
 ])
 def test_mixed_pair_witness_is_a_minorant_close_to_the_variability(ri, rj):
-    """A convex polygon with a smooth region: the D_min witness slides along the polygon's edge (not its
+    """A polygon or a point set with a smooth region: the D_min witness is the nearest over the convex
+    pieces (a point set's points, a non-convex polygon's triangles), sliding along a piece's edge (not its
     vertex), so the witness function stays below V and within rounding-scale of it."""
     from pipeline import distances
 

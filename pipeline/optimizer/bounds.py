@@ -277,18 +277,36 @@ def witness_points(wit: Witness, d, si, sj):
     if not wit.poly:
         Ri, Rj = wit.Ri, wit.Rj
         n = d / np.linalg.norm(d, axis=1, keepdims=True)
-        u = n
-        # support-point iteration: farthest and nearest points of a convex M (valid points of M)
-        for _ in range(4):
-            ra_i, ra_j = Ri.support_point(-si * u), Rj.support_point(sj * u)
-            w = d + (sj * ra_j - si * ra_i)
-            u = w / np.linalg.norm(w, axis=1, keepdims=True)
-        u = -n
-        for _ in range(4):
-            rb_i, rb_j = Ri.support_point(-si * u), Rj.support_point(sj * u)
-            w = -d - (sj * rb_j - si * rb_i)
-            u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
-        rb_i, rb_j = _slide(Ri, Rj, d, si, sj, rb_i, rb_j)
+        # support-point iteration per pair of convex pieces (a point set's points, a non-convex
+        # polygon's triangles; a convex region is one piece): the farthest and the nearest point of
+        # each piece pair's (convex) Minkowski difference, then the farthest and the nearest over the
+        # pieces. On the whole regions the iteration can settle on a point that is not the farthest
+        # (two points of a set nearly tied) and the nearest point of a non-convex M's hull is not a
+        # point of M: the minorant would stay below V at the centre (~1e-5 relative, an ellipse and a
+        # point set). Support points are points of the regions, so every witness is a point of M.
+        far = near = None
+        for Vi in _pieces(Ri):
+            for Vj in _pieces(Rj):
+                u = n
+                for _ in range(4):
+                    ai_, aj_ = _support(Ri, Vi, -si * u), _support(Rj, Vj, sj * u)
+                    w = d + (sj * aj_ - si * ai_)
+                    u = w / np.linalg.norm(w, axis=1, keepdims=True)
+                u = -n
+                for _ in range(4):
+                    bi_, bj_ = _support(Ri, Vi, -si * u), _support(Rj, Vj, sj * u)
+                    w = -d - (sj * bj_ - si * bi_)
+                    u = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)
+                bi_, bj_ = _slide(Ri if Vi is None else Vi, Rj if Vj is None else Vj, d, si, sj, bi_, bj_)
+                da = np.linalg.norm(d + (sj * aj_ - si * ai_), axis=1)
+                db = np.linalg.norm(d + (sj * bj_ - si * bi_), axis=1)
+                if far is None:
+                    far, ra_i, ra_j, near, rb_i, rb_j = da, ai_, aj_, db, bi_, bj_
+                    continue
+                ua, ub = da > far, db < near
+                far, near = np.where(ua, da, far), np.where(ub, db, near)
+                ra_i, ra_j = np.where(ua[:, None], ai_, ra_i), np.where(ua[:, None], aj_, ra_j)
+                rb_i, rb_j = np.where(ub[:, None], bi_, rb_i), np.where(ub[:, None], bj_, rb_j)
         return ra_i, ra_j, rb_i, rb_j
     ra_i, ra_j = _farthest(wit, d, si, sj)
     rb_i, rb_j = _nearest(wit, d, si, sj)
@@ -354,6 +372,21 @@ def _nearest(wit: Witness, d, si, sj):
     return RI[rows, k], RJ[rows, k]
 
 
+def _pieces(R) -> list:
+    """Convex pieces of a region for the nearest-point iteration: [None] (the region itself) for a
+    smooth or convex one, else its pieces' vertex arrays."""
+    pcs = R.convex_pieces()
+    return [None] if pcs is None or len(pcs) == 1 else [np.asarray(v, float) for v in pcs]
+
+
+def _support(R, V, u):
+    """A support point (K, 2) in directions u (K, 2): of the region R (V None) or of the convex piece with
+    vertices V (m, 2)."""
+    if V is None:
+        return R.support_point(u)
+    return V[np.argmax(u @ V.T, axis=-1)]
+
+
 def _slide(Ri, Rj, d, si, sj, rb_i, rb_j):
     """A convex polygon paired with a smooth region: the support-point iteration's D_min witness uses a
     vertex of the polygon even where the nearest point of M lies on the polygon's flat edge (a support
@@ -362,7 +395,7 @@ def _slide(Ri, Rj, d, si, sj, rb_i, rb_j):
     region's point held): every point of a convex polygon's edge is a point of the region, so the witness
     stays a point of M, and it is kept only where it is nearer."""
     for R, is_i in ((Ri, True), (Rj, False)):
-        pcs = R.convex_pieces()
+        pcs = [R] if isinstance(R, np.ndarray) else R.convex_pieces()  # a piece's vertices, or a region
         if pcs is None or len(pcs) != 1 or len(pcs[0]) < 2:
             continue
         V = np.asarray(pcs[0], float)
