@@ -154,3 +154,34 @@ def test_scaled_lipschitz_pieces_never_above_sampled_values(tmp_path, seed):
         dmin, dmax, _ = P.pair_values(pr, d, rep(si), rep(sj))
         v = (dmax - dmin).reshape(n, len(t)).min(axis=1)
         assert np.all(lb <= v), (pr.link, np.max(lb - v))
+
+
+@pytest.mark.parametrize("family,seed", [("fourbar", 11), ("fourbar", 13), ("stephenson", 6), ("fourbar_field", 13)])
+def test_toggle_boxes_bound_below_sampled_values(tmp_path, family, seed):
+    """Boxes that hold a toggle (some configuration does not close, status 2): the second-order bound
+    with the links' angle changes from their intervals is finite on some of them and, like
+    evaluate_boxes' bound, never above the objective sampled at the box's closing feasible poses. The
+    boxes straddle the inputs' closing limits, found on a fine scan of each branch set."""
+    P = _problem(tmp_path, family, seed)
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 2 * np.pi, 20001)
+    finite = checked = 0
+    for br in P.branch_sets:
+        ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
+        edges = th[np.flatnonzero(ok[1:] != ok[:-1])]
+        for e in np.repeat(edges, 12):
+            w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-5, -2, P.D)
+            c = rng.uniform(P.dlo, P.dhi)
+            c[1] = e + rng.uniform(-0.3, 0.3) * w[1]
+            lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+            lb2, fr = _second_order(P, lo[None], hi[None], br, False)
+            if fr["status"][0] != 2:
+                continue
+            q = rng.uniform(lo, hi, (1500, P.D))
+            v = P.evaluate_points(q, br, internal=True)
+            lb = P.evaluate_boxes(lo[None], hi[None], br)[0][0]
+            if np.isfinite(v).any():
+                checked += 1
+                finite += bool(np.isfinite(lb2[0]))
+                assert lb2[0] <= v.min() and lb <= v.min(), (lo, hi, lb2[0], lb, v.min())
+    assert checked >= 10 and finite >= 5

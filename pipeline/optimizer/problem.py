@@ -15,7 +15,7 @@ from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
 
-FIELD_TIGHT = 1e-3
+FIELD_TIGHT = 3e-2
 """Boxes get the field's linear scale terms (second order in the offset) where the cheaper second-order
 bound is within this share of the centre's value and the scales' Hausdorff penalty is at least half of
 what it loses (a speed choice only: both bounds are valid)."""

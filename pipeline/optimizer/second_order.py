@@ -33,7 +33,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     penalty, or, with the offset a search variable, their change enters the mean-value bound
     linearly in the offset and the link angles (:mod:`.field_order`; the witnesses are then recomputed
     with their region points kept apart, and K from the centre's own scales). Only for boxes where every
-    configuration closes (status 1); -inf elsewhere. Every lower bound subtracts the pairs' rounding
+    configuration closes (status 1) and, without field terms or sliders, for boxes with a toggle (status
+    2) whose centre closes, the link angles' change then taken from their intervals link by link;
+    -inf elsewhere. Every lower bound subtracts the pairs' rounding
     budget. Prismatic joints' rail offsets enter their rail link like pairs, with their own witnesses
     (:func:`.rails.line_witness_terms`; ``slides``: the slide dyads' station intervals (B, n_dyads) x 2).
     """
@@ -41,7 +43,11 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
 
     B = lo.shape[0]
     out = np.full(B, -np.inf)
-    idx = np.flatnonzero(status == 1)
+    # boxes with a toggle (status 2: some configuration does not close) get the bound too, their link
+    # angles' change taken from the angle intervals (below), where the scales are not linearised
+    # (field_order) and there are no sliders
+    toggles = P.m > 0 and not P.line_terms and not (scales is not None and not P.corner and linear_scales)
+    idx = np.flatnonzero((status == 1) | ((status == 2) & toggles))
     if not len(idx):
         return out
     lo, hi = lo[idx], hi[idx]
@@ -97,9 +103,20 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             wlo, whi, valid, rates = angle_jacobian_intervals(P.lk, ang_lo, ang_hi, slide_rates=True,
                                                               slides=(slides[0][idx], slides[1][idx]),
                                                               branches=np.asarray(br, int))
+            ok &= valid
         else:
             wlo, whi, valid = angle_jacobian_intervals(P.lk, ang_lo, ang_hi)
-        ok &= valid
+            # no finite Jacobian (a toggle within reach) or some configuration that does not close: the
+            # links' angle changes from their intervals instead, each link on its own (a relaxation:
+            # dphi_l = dpsi + dalpha_l with dalpha_l in [ang_lo_l, ang_hi_l] - alpha_l(centre)), which
+            # holds for every configuration of the box that closes
+            imode = ~valid | (status[idx] == 2)
+            wlo = np.where(imode[:, None, None], 0.0, wlo)
+            whi = np.where(imode[:, None, None], 0.0, whi)
+            mid_l = 0.5 * (ang_lo + ang_hi)
+            acl = a_c + TWO_PI * np.round((mid_l - a_c) / TWO_PI)
+            Dlo = np.where(imode[:, None], ang_lo - acl, 0.0)
+            Dhi = np.where(imode[:, None], ang_hi - acl, 0.0)
     # D_max kinks (.kinks): per pair, the runner-up branch's value and slope differences (and scale
     # coefficients), and where it can overtake within the box
     dF = np.zeros((n, npr))
@@ -165,6 +182,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     D = dict(Fl=Fl, Sl=Sl, Ql=Ql, Pl=Pl, t=t, hpsi=hpsi)
     if P.m:
         D.update(wlo=wlo, whi=whi)
+        if not P.line_terms:
+            D.update(Dlo=Dlo, Dhi=Dhi)
     if Xl is not None:
         D.update(Xl=Xl)
     if field:
@@ -210,6 +229,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                 glo = glo + np.einsum("bl,blk->bk", W, d["Xl"][0])
                 ghi = ghi + np.einsum("bl,blk->bk", W, d["Xl"][1])
             lin += np.sum(np.minimum.reduce([glo * -t_, glo * t_, ghi * -t_, ghi * t_]), axis=1)
+            if "Dlo" in d:  # the links' angle intervals where the Jacobian does not serve (0 elsewhere)
+                lin += np.sum(np.minimum(A * d["Dlo"], A * d["Dhi"]), axis=1)
         val = ((W * (Fl_ - d["Ql"] - d["Pl"])).sum(1) + lin + extra) - W @ Rl
         return val if lam is None else val - lam * d["g_c"]
 
