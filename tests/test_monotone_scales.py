@@ -110,7 +110,27 @@ TURNED = {"box": {"hx": 0.06, "hy": 0.02, "angle_deg": 35}}
     (RADIAL, {"points": [[0.03, 0.01], [-0.02, 0.02], [0.0, -0.03]]}, False),
 ])
 def test_the_problem_is_monotone_exactly_when_every_region_is_nested(tmp_path, field, region, expected):
-    assert _spec(tmp_path, 1, field, region).monotone is expected
+    P = _spec(tmp_path, 1, field, region)
+    assert P.monotone is expected
+    assert all(p.monotone is expected for p in P.pairs)
+
+
+def test_a_pair_is_monotone_when_both_its_regions_are_nested(tmp_path):
+    """One joint with a point set (not star-shaped) under a radial field: the pairs at that joint keep the
+    Hausdorff penalty, the others take the smallest scales; the bounds stay below sampled values."""
+    raw = random_spec("fourbar_field", 1)
+    raw["process"]["field"] = RADIAL
+    raw["process"]["tolerance"] = TURNED
+    for name, j in raw["joints"].items():
+        j.pop("tolerance", None)
+    raw["joints"]["C"] = {"tolerance": {"points": [[0.03, 0.01], [-0.02, 0.02], [0.0, -0.03]]}}
+    p = tmp_path / "mixed.yaml"
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+    mech = load_spec(p)
+    P = Problem(mech, parametrization(mech, Linkage))
+    assert not P.monotone
+    assert {(q.i, q.j): q.monotone for q in P.pairs} == {(q.i, q.j): "C" not in (q.i, q.j) for q in P.pairs}
+    assert boxes_checked(P, np.random.default_rng(2), 150, -5, -0.6) >= 20
 
 
 @pytest.mark.parametrize("seed,field,region", [(1, RADIAL, TURNED), (4, RADIAL, {"ellipse": {"a": 0.05, "b": 0.03, "angle_deg": 25}}),
@@ -141,6 +161,8 @@ def test_monotone_bounds_are_tighter_than_the_hausdorff_penalty(tmp_path, seed, 
     mono = P.evaluate_boxes(lo, hi, br)[0]
     vc = P.evaluate_points(0.5 * (lo + hi), br, internal=True)
     P.monotone = False
+    for p in P.pairs:
+        p.monotone = False
     haus = P.evaluate_boxes(lo, hi, br)[0]
     f = np.isfinite(mono) & np.isfinite(haus) & np.isfinite(vc) & (haus > 0)
     assert f.sum() >= 100

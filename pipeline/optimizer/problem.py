@@ -44,6 +44,7 @@ class Pair:
     dist: object
     wit: object = None  # Witness (uniform field): points of M for the second-order bound
     round: float = 0.0  # rounding budget (mm) of this pair's variability
+    monotone: bool = False  # under a field, V_p grows with both joints' scales (Problem.monotone)
 
 
 class Problem:
@@ -68,15 +69,17 @@ class Problem:
         # over (psi, theta) with that offset (``corner_offset``), exactly.
         self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
                        and all(star_shaped(mech.regions[j]) for j in linkage.joints))
-        # Monotone scales: each pair's variability can only grow with its joints' scales when every
-        # region is nested under them (star-shaped for an isotropic field, axis-monotone for a per-axis
+        # Monotone scales: a pair's variability can only grow with its joints' scales when both its
+        # regions are nested under them (star-shaped for an isotropic field, axis-monotone for a per-axis
         # one): M(s) = S_j R_j (+) (-S_i R_i) grows with the scales, so D_max rises and D_min falls. A box's
-        # bound then takes each joint at its smallest scale over the box, with no penalty for the
-        # scales' change (:meth:`evaluate_boxes`, :func:`.second_order.second_order`).
+        # bound then takes such a pair's joints at their smallest scales over the box, with no penalty
+        # for the scales' change (:meth:`evaluate_boxes`, :func:`.second_order.second_order`); the other
+        # pairs keep the Hausdorff penalty. ``monotone``: every pair is.
         kind = getattr(self.field, "kind", "")
         nested = star_shaped if kind in ("linear", "radial") else axis_monotone
-        self.monotone = (not self.uniform and not getattr(mech, "prismatic", None)
-                         and all(nested(mech.regions[j]) for j in linkage.joints))
+        self._nested = {j: (not self.uniform and not getattr(mech, "prismatic", None) and nested(mech.regions[j]))
+                        for j in linkage.joints}
+        self.monotone = all(self._nested.values())
         self.m = len(linkage.inputs)
         self.bed = tuple(float(v) for v in mech.bed)
         c = mech.constraints
@@ -121,6 +124,7 @@ class Problem:
                     p.round = ROUND_FACTOR * EPS * (L + Ri.circumradius + Rj.circumradius + max(self.bed))
                     p.global_lb = self._global_lb(p)
                     p.wit = Witness(Ri, Rj, L, self.smax_bed)
+                    p.monotone = self._nested[i] and self._nested[j]
                     self.pairs.append(p)
         self.rho = {j: float(mech.regions[j].circumradius) for j in self.joints}
         # prismatic joints: the offsets of joints from their rails (pipeline.optimizer.rails)
@@ -421,7 +425,7 @@ class Problem:
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
                 pen_tot = pen_tot + pen * (self.weights[p.link_index] if self.kind != "max" else 1.0)
-                if self.monotone:  # V_p(q) >= V_p(phi, smallest scales over the box): no penalty
+                if p.monotone:  # V_p(q) >= V_p(phi, smallest scales over the box): no penalty
                     si, sj, pen = s_lo[:, p.ii], s_lo[:, p.jj], 0.0
             lip = p.lip if self.uniform else self.scaled_lip(p, si, sj)
             d = p.length * np.stack([np.cos(c), np.sin(c)], -1)

@@ -85,7 +85,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         ds = np.maximum(s_hi - s_c, s_c - s_lo).max(axis=2)  # (B, J)
         if not field:
             for p in P.pairs:
-                Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
+                if not p.monotone:  # a monotone pair's witnesses are taken at the smallest scales
+                    Pl[:, p.link_index] += 2.0 * (P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj])
     rates = None
     if P.line_terms and slides is None:  # the stations' intervals (evaluate_boxes passes its own)
         iv = P.lk.intervals(lo[:, 1:1 + P.m], hi[:, 1:1 + P.m], np.asarray(br, int))
@@ -133,7 +134,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         Rl[li] += p.round
         si = sj = None
         if scales is not None:
-            si, sj = s_c[:, p.ii], s_c[:, p.jj]
+            s_p = s_lo if (p.monotone and not field) else s_c
+            si, sj = s_p[:, p.ii], s_p[:, p.jj]
         if field:
             val, slope, good, K, a1 = _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e)
         else:
