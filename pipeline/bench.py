@@ -283,6 +283,7 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
     with tempfile.TemporaryDirectory() as d:
         for fam in families:
             times, cert, infeas, worse, below, t_grid, gaps, boxes = [], 0, 0, 0, 0, [], [], []
+            open_ = []  # (seed, gap) of the searches that stopped before the gap
             for seed in range(n):
                 spec = random_spec(fam, seed)
                 path = Path(d) / f"{fam}_{seed}.yaml"
@@ -303,6 +304,8 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                     continue
                 times.append(time.perf_counter() - t)
                 cert += bool(res.certified)
+                if not res.certified:
+                    open_.append(f"{seed} ({res.gap:.1e})")
                 gaps.append(res.gap)
                 boxes.append(res.boxes)
                 P = res.problem
@@ -318,7 +321,8 @@ def random_families(families=FAMILIES, n: int = 30, time_limit: float = 60.0, gr
                   f"{int(np.median(boxes)) if boxes else 0} max {max(boxes) if boxes else 0}; worst gap {max(gaps) if gaps else 0:.1e}; "
                   f"grid {np.median(t_grid) if t_grid else 0:.2f} s median (ratio grid/optimizer "
                   f"{(np.median(t_grid) / np.median(tm)) if t_grid else 0:.2f}x); optimum worse than grid: {worse}, "
-                  f"grid below the lower bound: {below}", flush=True)
+                  f"grid below the lower bound: {below}"
+                  + (f"; not certified (seed, gap): {', '.join(open_)}" if open_ else ""), flush=True)
 
 
 def sweep_benchmarks(n_variants: int = 200, n_big: int = 100_000, workers: int = 2) -> None:
