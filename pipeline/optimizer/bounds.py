@@ -137,15 +137,15 @@ def region_symmetries(R) -> tuple[bool, bool]:
 
 
 def angle_differences(P, lo, hi, status, ang_lo, ang_hi, cok, a_c):
-    """Enclosures (lo, hi) (B, n_terms) of the link-angle constraints' differences x = a_ta + off_a -
-    a_tb - off_b over boxes of problem P, for :meth:`~pipeline.constraints.ConstraintSet.classify` (from
-    :meth:`Problem.box_frame`); None when there are none (or no inputs, or sliders). The difference of
-    the two links' angle intervals ignores that both follow the same inputs; where every configuration of a box closes (status 1) and the interval Jacobian
-    is finite, the mean-value form is used where it is narrower: x moves continuously with the
-    inputs along the box's segment from its centre, with dx/dtheta_k in [jlo_a - jhi_b, jhi_a - jlo_b]
-    (:func:`~pipeline.kinematics.angle_jacobian_intervals`), so x lies within x(centre) +-
-    sum_k max(|jlo|, |jhi|) t_k (t: the inputs' half-widths), up to a multiple of 2 pi, which the
-    constraints (unsigned angles) do not see."""
+    """Enclosures (lo, hi) (B, n_terms) of the link-angle constraints' differences x = a_ta + off_a - a_tb -
+    off_b over boxes of problem P, for :meth:`~pipeline.constraints.ConstraintSet.classify` (from
+    :meth:`Problem.box_frame`); None when there are none (or no inputs, or sliders). The difference of the
+    two links' angle intervals ignores that both follow the same inputs; where every configuration of a box
+    closes (status 1) and the interval Jacobian is finite, the mean-value form is used where it is narrower:
+    x moves continuously with the inputs along the box's segment from its centre, with dx/dtheta_k in [jlo_a
+    - jhi_b, jhi_a - jlo_b] (:func:`~pipeline.kinematics.angle_jacobian_intervals`), so x lies within
+    x(centre) +- sum_k max(|jlo|, |jhi|) t_k (t: the inputs' half-widths), up to a multiple of 2 pi, which
+    the constraints (unsigned angles) do not see."""
     C = P.cons
     if not (C.active_angles and P.m) or P.line_terms:
         return None
