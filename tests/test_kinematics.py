@@ -451,6 +451,46 @@ def test_intervals_conservative_random_sixbars():
                 _check_intervals(L, rng, br, cc - w / 2, cc + w / 2, samples=100)
 
 
+def _toggles(L, br, n=20001):
+    """The inputs where a one-input linkage stops closing, to rounding (bisection of a fine scan)."""
+    th = np.linspace(-math.pi, math.pi, n)
+    ok = np.asarray(L.solve(th[:, None], br).ok, bool)
+    out = []
+    for k in np.flatnonzero(ok[1:] != ok[:-1]):
+        a, b = th[k], th[k + 1]
+        for _ in range(60):
+            c = 0.5 * (a + b)
+            if bool(L.solve(np.array([[c]]), br).ok[0]) == bool(ok[k]):
+                a = c
+            else:
+                b = c
+        out.append(0.5 * (a + b))
+    return out
+
+
+def test_intervals_conservative_tiny_boxes_at_toggles():
+    """Boxes from 1e-13 to 1e-6 rad wide on a toggle (non-Grashof four-bars, a Stephenson six-bar), where
+    the intervals' padding is what keeps them conservative: every closing sample inside."""
+    rng = np.random.default_rng(17)
+    cases = 0
+    linkages = [Linkage(NON_GRASHOF, "ground")]
+    while len(linkages) < 6:
+        g, a, b, c = rng.uniform(5, 60, 4)
+        s = np.sort([g, a, b, c])
+        if s[0] + s[3] <= s[1] + s[2] or s[3] >= s[0] + s[1] + s[2] - 1:
+            continue
+        linkages.append(Linkage(fourbar(g, a, b, c, point=rng.uniform(-30, 30, 2)), "ground"))
+    linkages.append(build("stephenson"))
+    for L in linkages:
+        for br in L.branch_combinations():
+            for e in _toggles(L, br):
+                w = 10 ** rng.uniform(-13, -6, (40, 1))
+                c = e + rng.uniform(-0.5, 0.5, (40, 1)) * w
+                I = _check_intervals(L, rng, br, c - w / 2, c + w / 2, samples=60)
+                cases += int(np.sum(I.status == 2))
+    assert cases >= 100
+
+
 @pytest.mark.parametrize("name", CLOSED)
 def test_intervals_shrink_linearly(name):
     L = build(name)

@@ -159,13 +159,14 @@ def test_scaled_lipschitz_pieces_never_above_sampled_values(tmp_path, seed):
 @pytest.mark.parametrize("family,seed", [("fourbar", 11), ("fourbar", 13), ("stephenson", 6), ("fourbar_field", 13)])
 def test_toggle_boxes_bound_below_sampled_values(tmp_path, family, seed):
     """Boxes that hold a toggle (some configuration does not close, status 2): the second-order bound
-    with the links' angle changes from their intervals is finite on some of them and, like
-    evaluate_boxes' bound, never above the objective sampled at the box's closing feasible poses. The
-    boxes straddle the inputs' closing limits, found on a fine scan of each branch set."""
+    with the links' angle changes from their intervals is finite on some of them, also where the box's
+    centre does not close (expanded about the intervals' midpoints then), and, like evaluate_boxes'
+    bound, never above the objective sampled at the box's closing feasible poses. The boxes straddle
+    the inputs' closing limits, found on a fine scan of each branch set."""
     P = _problem(tmp_path, family, seed)
     rng = np.random.default_rng(seed)
     th = np.linspace(0, 2 * np.pi, 20001)
-    finite = checked = 0
+    finite = checked = open_centre = 0
     for br in P.branch_sets:
         ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
         edges = th[np.flatnonzero(ok[1:] != ok[:-1])]
@@ -183,5 +184,49 @@ def test_toggle_boxes_bound_below_sampled_values(tmp_path, family, seed):
             if np.isfinite(v).any():
                 checked += 1
                 finite += bool(np.isfinite(lb2[0]))
+                open_centre += bool(np.isfinite(lb2[0]) and not fr["cok"][0])
                 assert lb2[0] <= v.min() and lb <= v.min(), (lo, hi, lb2[0], lb, v.min())
     assert checked >= 10 and finite >= 5
+    if not P.line_terms and (P.uniform or P.corner):  # where the toggle bound applies
+        assert open_centre >= 3, open_centre
+
+
+def test_split_axes_take_the_input_at_a_toggle(tmp_path):
+    """At a toggle the links' angles spread like the square root of the input's width: a box on a fold,
+    its input 1e-6 rad wide and its rotation 1e-5, is split along the input, although the static rule
+    (the sensitivities times the widths) would split the rotation. An input as narrow as its rounding
+    (SPLIT_RESOLUTION) is no longer split."""
+    from pipeline.optimizer.problem import SPLIT_RESOLUTION, split_axes
+
+    P = _problem(tmp_path, "stephenson", 6)
+    th = np.linspace(0, 2 * np.pi, 20001)
+    folds = []
+    for br in P.branch_sets:
+        ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
+        for k in np.flatnonzero(ok[1:] != ok[:-1]):  # the fold, to rounding
+            a, b = th[k], th[k + 1]
+            for _ in range(60):
+                m = 0.5 * (a + b)
+                if bool(P.lk.solve(np.array([[m]]), np.asarray(br, int)).ok[0]) == bool(ok[k]):
+                    a = m
+                else:
+                    b = m
+            folds.append((br, 0.5 * (a + b)))
+    assert len(folds) >= 2
+    rng = np.random.default_rng(0)
+    checked = 0
+    for br, e in folds:
+        c = np.array([rng.uniform(0, np.pi), e])
+        for wt in (1e-6, 0.5 * SPLIT_RESOLUTION * (P.dhi[1] - P.dlo[1])):
+            w = np.array([1e-5, wt])
+            lo, hi = c - w / 2, c + w / 2
+            fr = P.box_frame(lo[None], hi[None], br)
+            if fr["status"][0] == 0:
+                continue
+            static = int(np.argmax(w * P.sens))
+            ax = int(split_axes(P, lo[None], hi[None], fr["ang_lo"], fr["ang_hi"])[0])
+            assert static == 0
+            assert ax == (1 if wt == 1e-6 else 0), (e, wt, fr["status"][0])
+            assert P.evaluate_boxes(lo[None], hi[None], br, split=True)[4][0] == ax
+            checked += 1
+    assert checked >= 2

@@ -178,6 +178,39 @@ def test_symmetries_change_nothing_but_the_work(model):
     assert red.boxes < full.boxes
 
 
+ASYMMETRIC = {"polygon": [[0.08, 0.0], [0.01, 0.05], [-0.04, 0.02], [-0.03, -0.06]]}
+
+
+def test_half_turn_when_each_link_joins_one_region(tmp_path):
+    """Every joint in one region that is not centrally symmetric: each M = R (+) (-R) is, so turning the
+    whole mechanism by pi changes no variability. The half-turn reduction is taken, the objective is
+    invariant under it at random poses, and the reduced search agrees with the full one. With one
+    joint in another asymmetric region it is not taken."""
+    from pipeline.optimizer import Problem
+
+    raw = fourbar_raw()
+    raw["process"]["tolerance"] = ASYMMETRIC
+    mech = load(tmp_path, raw)
+    red = optimize(mech)
+    full = optimize(mech, symmetries=False)
+    assert red.to_json()["search"]["symmetries"] == ["half-turn"]
+    P = red.problem
+    rng = np.random.default_rng(3)
+    q = rng.uniform(P.dlo, P.dhi, (400, P.D))
+    q2 = q.copy()
+    q2[:, 0] += np.pi
+    for br in P.branch_sets:
+        v, v2 = P.evaluate_points(q, br), P.evaluate_points(q2, br)
+        fin = np.isfinite(v)
+        assert fin.sum() > 50 and np.array_equal(fin, np.isfinite(v2))
+        np.testing.assert_allclose(v2[fin], v[fin], rtol=1e-12)
+    assert red.certified and full.certified
+    assert red.lower_bound <= full.value and full.lower_bound <= red.value
+    assert red.value == pytest.approx(full.value, rel=2e-6)
+    raw["joints"]["C"] = {"tolerance": {"polygon": [[0.06, 0.0], [0.0, 0.04], [-0.05, -0.03]]}}
+    assert optimize(load(tmp_path, raw, "c")).to_json()["search"]["symmetries"] == []
+
+
 def test_no_mirror_for_asymmetric_regions(tmp_path):
     raw = fourbar_raw()
     raw["joints"]["B"] = {"tolerance": {"box": {"hx": 0.1, "hy": 0.03, "angle_deg": 20}}}

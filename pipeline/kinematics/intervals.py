@@ -94,7 +94,7 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
     shape angle, link B's = angle(P-Q) - s beta - its shape angle, and C's box the
     intersection of box(P) + a arc(angle A) and box(Q) + b arc(angle B). Status per dyad:
     0 if d's interval misses [|a-b| - eps, a+b + eps], 1 if it lies strictly inside
-    (|a-b|, a+b). Outputs are padded by 1e-10 * scale (positions) and 1e-12 rad (angles)
+    (|a-b|, a+b). Outputs are padded by 1e-12 * scale (positions) and 1e-12 rad (angles)
     to absorb rounding; acos arguments by 1e-14."""
     tlo = lk.as_theta(theta_lo)
     thi = lk.as_theta(theta_hi)
@@ -106,7 +106,7 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
     br = lk.as_branches(branches)
     K = tlo.shape[0]
     J, NL = len(lk.joints), len(lk.link_names)
-    pad = 1e-10 * lk.scale
+    pad = 1e-12 * lk.scale
     plo = np.full((K, J, 2), -np.inf)
     phi_ = np.full((K, J, 2), np.inf)
     alo = np.full((K, NL), -math.pi)

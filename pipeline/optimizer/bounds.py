@@ -136,6 +136,21 @@ def region_symmetries(R) -> tuple[bool, bool]:
     return _same_set(pts, -pts), _same_set(pts, pts * np.array([1.0, -1.0]))
 
 
+def same_region(Ra, Rb) -> bool:
+    """Whether two regions are the same set about their nominal points (one kind, the same defining
+    figures: an ellipse's axes and angle, a polygonal region's point set)."""
+    from ..regions import EllipseRegion
+
+    if Ra is Rb:
+        return True
+    if type(Ra) is not type(Rb):
+        return False
+    if isinstance(Ra, EllipseRegion):
+        return (Ra.a, Ra.b, Ra.angle) == (Rb.a, Rb.b, Rb.angle)
+    pa, pb = _point_set(Ra), _point_set(Rb)
+    return pa is not None and pb is not None and _same_set(pa, pb)
+
+
 def angle_differences(P, lo, hi, status, ang_lo, ang_hi, cok, a_c):
     """Enclosures (lo, hi) (B, n_terms) of the link-angle constraints' differences x = a_ta + off_a - a_tb -
     off_b over boxes of problem P, for :meth:`~pipeline.constraints.ConstraintSet.classify` (from

@@ -51,7 +51,7 @@ import math
 import numpy as np
 
 from .bounds import EPS, ROUND_FACTOR, TWO_PI
-from .problem import Problem
+from .problem import Problem, split_axes
 
 __all__ = ["AccuracyProblem", "problem_for", "p997_search", "P997_SAMPLES", "P997_ANGLES", "P997_STOP"]
 
@@ -170,6 +170,7 @@ class AccuracyProblem(Problem):
         self.clearance = {j: float(c) for j, c in clearance.items()}
         self.wscale = 1.0  # values in mm throughout (the variability's weight normalisation does not apply)
         self.weights = np.ones(len(self.links))
+        self.split_weights = None  # the accuracy bound is not the pairs' angle spread: static split axes
         symmetric = all(region_symmetries(mech.regions[j])[0] for j in self.joints)
         self.terms, first_err = [], None
         for br in self.branch_sets:
@@ -263,9 +264,14 @@ class AccuracyProblem(Problem):
         return val
 
     # -------------------------------------------------------------- boxes
-    def evaluate_boxes(self, lo, hi, br):
+    def evaluate_boxes(self, lo, hi, br, split: bool = False):
         """Lower bounds, surely infeasible, surely feasible and (uniform field) the centres' values of
-        boxes of one branch set (module doc: the bound and its proof)."""
+        boxes of one branch set (module doc: the bound and its proof); with ``split``, also the axis to
+        split each along (the static rule of :func:`~.problem.split_axes`)."""
+        out = self._evaluate_boxes(lo, hi, br)
+        return out + (split_axes(self, lo, hi),) if split else out
+
+    def _evaluate_boxes(self, lo, hi, br):
         B = lo.shape[0]
         bi = self.branch_sets.index(tuple(br))
         fr = self.box_frame(lo, hi, br)

@@ -233,6 +233,9 @@ class Problem:
         lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in self.pairs])
         w = self.weights[[p.link_index for p in self.pairs]]
         S[0] = float(np.sum(w * lips)) + 1e-9
+        # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
+        # these units is what its input interval costs the bound (.search.split_axes)
+        self.split_weights = np.bincount([p.link_index for p in self.pairs], w * lips, len(self.links))
         if self.m:
             rng = np.random.default_rng(0)
             th = rng.uniform(0, TWO_PI, (256, self.m))
@@ -386,8 +389,10 @@ class Problem:
         s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
         return s_lo.reshape(B, -1, 2), s_hi.reshape(B, -1, 2), clo, chi
 
-    def evaluate_boxes(self, lo, hi, br):
-        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) for boxes of one branch set."""
+    def evaluate_boxes(self, lo, hi, br, split: bool = False):
+        """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) and (uniform field) the centres'
+        values (B,) for boxes of one branch set; with ``split``, also the axis to split each along
+        (:func:`split_axes`)."""
         B = lo.shape[0]
         fr = self.box_frame(lo, hi, br)
         iv, status, ang_lo, ang_hi, blo, bhi = (fr[k] for k in ("iv", "status", "ang_lo", "ang_hi", "blo", "bhi"))
@@ -399,9 +404,14 @@ class Problem:
             # bound tightening: the scales range over the joint boxes clipped to the bed less its margin
             s_lo, s_hi, clo, chi = self.clipped_scales(blo, bhi)
         pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
-        # boxes where some configuration does not close (toggles): the second-order bound does not apply
-        # there, so the first-order one is refined over SUBDIVIDE pieces of each pair's angle interval
-        part = np.flatnonzero(status == 2) if SUBDIVIDE > 1 else np.zeros(0, int)
+        extra = None if self.uniform else (s_lo, s_hi, clo, chi)
+        centres = (cq, cok, cpos, a_c)
+        slides = (iv.slide_lo, iv.slide_hi) if self.line_terms else None
+        lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, slides=slides,
+                                 linear_scales=False)
+        # boxes where some configuration does not close (toggles) and the second-order bound does not
+        # apply: the first-order one refined over SUBDIVIDE pieces of each pair's angle interval
+        part = np.flatnonzero((status == 2) & ~np.isfinite(lb2)) if SUBDIVIDE > 1 else np.zeros(0, int)
 
         def pen_k(pen):
             return pen[part] if np.ndim(pen) else pen
@@ -448,9 +458,7 @@ class Problem:
             else:
                 lb = np.where(h >= math.pi, 0.0, np.maximum(lb, 0.0))
             per_link[:, p.link_index] += lb
-        slides = None
         if self.line_terms:  # prismatic joints' offsets, first order (pipeline.optimizer.rails)
-            slides = (iv.slide_lo, iv.slide_hi)
             per_link += line_box_bounds(self, lo, hi, cpos, cok, a_c, iv)
             pb = self.lk.place(cpos, cq[:, 0], np.zeros((B, 2)))
             value_c += line_values(self, pb, cq[:, 0])[0]
@@ -461,10 +469,6 @@ class Problem:
             tab = np.stack([t.query(ang_lo[:, li] + lo[:, 0], ang_hi[:, li] + hi[:, 0])
                             for li, t in enumerate(self.tables)], -1)
             lb1 = np.maximum(lb1, self._combine(tab))
-        extra = None if self.uniform else (s_lo, s_hi, clo, chi)
-        centres = (cq, cok, cpos, a_c)
-        lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, slides=slides,
-                                 linear_scales=False)
         if not self.uniform and not self.corner:
             # the scales' linear terms (second order in the offset, field_order) cost more: only where
             # the cheaper bound is already within FIELD_TIGHT of the centre's value and the scales'
@@ -487,7 +491,8 @@ class Problem:
                 pb = self.lk.place(cpos[k], cq[k, 0], np.zeros((len(k), 2)))
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
-        return lb1, bad, good, ubx
+        out = (lb1, bad, good, ubx)
+        return out + (split_axes(self, lo, hi, ang_lo, ang_hi),) if split else out
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -538,3 +543,25 @@ class Problem:
         from .second_order import second_order
 
         return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides, linear_scales)
+
+
+SPLIT_RESOLUTION = 1e-12
+"""Relative width (of the axis' domain) below which :func:`split_axes` no longer splits an axis."""
+
+
+def split_axes(P: Problem, lo, hi, ang_lo=None, ang_hi=None):
+    """The axis to bisect, per box (speed only: every split is valid): the widest in units of what it
+    costs the bound, the static sensitivities :attr:`Problem.sens` times the width, except the input
+    angle of a one-input linkage, whose cost is the links' angle spread over the box (``ang_lo``,
+    ``ang_hi``: the interval kinematics) in the rotation's units (:attr:`Problem.split_weights`, per
+    link; the rotation's cost is its width times their sum). Near a toggle the spread shrinks like the
+    square root of the input's width, not linearly, and a static rate there splits the rotation again and
+    again while the input's loss dominates. An axis split down to the rounding of its coordinates
+    (:data:`SPLIT_RESOLUTION`) gains nothing more (the intervals' padding stays): the others then."""
+    w = hi - lo
+    score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
+    if P.m == 1 and P.split_weights is not None and ang_lo is not None:
+        cost = np.minimum(ang_hi - ang_lo, TWO_PI) @ P.split_weights
+        score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1]) + 1e-12 * w[:, 1] / (P.dhi[1] - P.dlo[1])
+    score = np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)
+    return np.argmax(score, axis=1)

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from ..errors import InfeasibleError, KinematicsError
-from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries
+from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries, same_region
 from .pose import SPEC_FIELD, pose_json
 from .output_accuracy import P997_STOP, p997_search, problem_for
 from .problem import Problem
@@ -163,7 +163,7 @@ class _Pool:
                 return _eval(P, LO, HI, BR)
         parts = np.array_split(np.arange(len(LO)), self.n)
         res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
-        return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
+        return tuple(np.concatenate([r[i] for r in res]) for i in range(3))
 
     def close(self):
         if self.pool is not None:
@@ -185,13 +185,14 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
     LB = np.full(len(LO), -np.inf)
     UBX = np.full(len(LO), np.inf)
+    AX = np.zeros(len(LO), int)  # per box, the axis to split it along (Problem.evaluate_boxes)
     for s0 in range(0, len(LO), 1024):
         if s0 and time.monotonic() > stop_at:  # the first chunk always: a pose to report, however short
             break
         k = slice(s0, s0 + 1024)
-        LB[k], UBX[k] = pool.eval(P, LO[k], HI[k], BR[k])
+        LB[k], UBX[k], AX[k] = pool.eval(P, LO[k], HI[k], BR[k])
     keep = LB < np.inf
-    LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
+    LO, HI, BR, LB, UBX, AX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], AX[keep]
     ub = np.inf
     best = None
     nbox = len(keep)
@@ -220,7 +221,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             keep = LB <= cut
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
-            LO, HI, BR, LB, UBX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep]
+            LO, HI, BR, LB, UBX, AX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], AX[keep]
         glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
         if progress is not None:
             progress(ub * P.wscale, glb * P.wscale, nbox)
@@ -247,10 +248,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         else:
             nsel = min(batch, len(LB))
             sel = np.argpartition(LB, nsel - 1)[:nsel] if nsel < len(LB) else np.arange(len(LB))
-        lo, hi, br = LO[sel], HI[sel], BR[sel]
-        w = (hi - lo)
-        score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
-        ax = np.argmax(score, axis=1)
+        lo, hi, br, ax = LO[sel], HI[sel], BR[sel], AX[sel]
         n = len(sel)
         parts = 2 if n * 2 >= batch // 4 else 8  # few live boxes: split many ways, fewer rounds
         rows = np.arange(n)
@@ -261,7 +259,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
-        lb2, ubx2 = pool.eval(P, lo2, hi2, br2)
+        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2)
         nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
@@ -271,6 +269,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         BR = np.concatenate([BR[mask], br2[ok]])
         LB = np.concatenate([LB[mask], lb2[ok]])
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
+        AX = np.concatenate([AX[mask], ax2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
         last_round = time.monotonic() - round_t0
         if last_round > ROUND_SECONDS and batch > 32:  # keep rounds short so that a limit is met closely
@@ -308,9 +307,12 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
 def search_symmetries(P: Problem) -> list:
     """Exact symmetries of the objective and of the feasible set that let the search cover less.
 
-    * "half-turn": uniform field, every region centrally symmetric: each M = R_j (+) (-R_i) is (M = -M), so
-      D_min and D_max at -d equal those at d; turning the whole mechanism by pi changes no variability and
-      no constraint (angles, spacings and the bed extent are invariant): psi in [0, pi] suffices.
+    * "half-turn": uniform field, each M = R_j (+) (-R_i) centrally symmetric (M = -M): every region
+      centrally symmetric, or, for the links' variabilities (no rail, not the output point's accuracy,
+      which use the regions themselves), each pair's two regions centrally symmetric or the same region
+      (then M = R (+) (-R) = -M, whatever R). D_min and D_max at -d then equal those at d; turning the
+      whole mechanism by pi changes no variability and no constraint (angles, spacings and the bed extent
+      are invariant): psi in [0, pi] suffices.
     * "mirror": uniform field, every region symmetric about the machine's x axis, every link binary (its
       mirror image is the same link), the branch free and no working range: the mirror image of a pose
       about the x axis is a pose (all dyad signs flipped) with the same variabilities and constraint
@@ -321,8 +323,12 @@ def search_symmetries(P: Problem) -> list:
     if not P.uniform or P.m == 0:
         return []
     cs, ms = zip(*(region_symmetries(P.mech.regions[j]) for j in P.joints))
+    central = dict(zip(P.joints, cs))
+    R = P.mech.regions
+    pairs = (not P.line_terms and not P.kind.startswith("accuracy")
+             and all((central[p.i] and central[p.j]) or same_region(R[p.i], R[p.j]) for p in P.pairs))
     out = []
-    if all(cs):
+    if all(cs) or pairs:
         out.append("half-turn")
     binary = all(len(P.mech.links[n].joints) == 2 for n in P.links)
     if (all(ms) and binary and P.lk.dyads and getattr(P.mech, "branch", None) is None
@@ -412,14 +418,16 @@ def parametrization(mech, Linkage):
 
 
 def _eval(P: Problem, LO, HI, BR):
-    """Lower bound (inf when surely infeasible) and centre value (inf when infeasible) of boxes."""
+    """Lower bound (inf when surely infeasible), centre value (inf when infeasible) and the axis to split
+    along of boxes."""
     LB = np.full(len(LO), np.inf)
     UBX = np.full(len(LO), np.inf)
+    AX = np.zeros(len(LO), int)
     for bi, br in enumerate(P.branch_sets):
         idx = np.flatnonzero(BR == bi)
         if not len(idx):
             continue
-        lb, bad, good, ubx = P.evaluate_boxes(LO[idx], HI[idx], br)
+        lb, bad, good, ubx, AX[idx] = P.evaluate_boxes(LO[idx], HI[idx], br, split=True)
         lb = np.where(bad, np.inf, lb)
         LB[idx] = lb
         live = idx[~bad]
@@ -427,7 +435,7 @@ def _eval(P: Problem, LO, HI, BR):
             UBX[live] = ubx[~bad]
         elif len(live):
             UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br, internal=True)
-    return LB, UBX
+    return LB, UBX, AX
 
 
 def _clusters(LO, HI, UBX, ub, gap, wscale=1.0):

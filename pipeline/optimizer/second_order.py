@@ -61,6 +61,15 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         ok = np.asarray(sol.ok, bool).copy()
         pos = np.where(ok[:, None, None], sol.pos, 0.0)
         a_c = P.lk.link_angles(pos)  # local frame angles at the centres
+    if toggles:
+        # a toggle box whose centre does not close: the expansion point's link angles are the angle
+        # intervals' midpoints. The bound there takes every link's angle change from its interval
+        # (below), and the witnesses' Taylor bounds hold about any angle, so the point need not be a
+        # configuration (psi kept at the centre); a box with no closing configuration needs no valid bound.
+        fin = np.all(np.isfinite(ang_lo) & np.isfinite(ang_hi), axis=1)
+        mid = np.flatnonzero(~ok & (status[idx] == 2) & fin)
+        a_c[mid] = 0.5 * (ang_lo[mid] + ang_hi[mid])
+        ok[mid] = True
     n = len(idx)
     nl = len(P.links)
     Fl = np.zeros((n, nl))
