@@ -234,7 +234,7 @@ class Problem:
         w = self.weights[[p.link_index for p in self.pairs]]
         S[0] = float(np.sum(w * lips)) + 1e-9
         # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
-        # these units is what its input interval costs the bound (.search.split_axes)
+        # these units is what its input interval costs the bound (split_axes)
         self.split_weights = np.bincount([p.link_index for p in self.pairs], w * lips, len(self.links))
         if self.m:
             rng = np.random.default_rng(0)
@@ -492,7 +492,7 @@ class Problem:
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         out = (lb1, bad, good, ubx)
-        return out + (split_axes(self, lo, hi, ang_lo, ang_hi),) if split else out
+        return out + (split_axes(self, lo, hi, fr),) if split else out
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -549,19 +549,20 @@ SPLIT_RESOLUTION = 1e-12
 """Relative width (of the axis' domain) below which :func:`split_axes` no longer splits an axis."""
 
 
-def split_axes(P: Problem, lo, hi, ang_lo=None, ang_hi=None):
-    """The axis to bisect, per box (speed only: every split is valid): the widest in units of what it
-    costs the bound, the static sensitivities :attr:`Problem.sens` times the width, except the input
-    angle of a one-input linkage, whose cost is the links' angle spread over the box (``ang_lo``,
-    ``ang_hi``: the interval kinematics) in the rotation's units (:attr:`Problem.split_weights`, per
-    link; the rotation's cost is its width times their sum). Near a toggle the spread shrinks like the
-    square root of the input's width, not linearly, and a static rate there splits the rotation again and
-    again while the input's loss dominates. An axis split down to the rounding of its coordinates
-    (:data:`SPLIT_RESOLUTION`) gains nothing more (the intervals' padding stays): the others then."""
+def split_axes(P: Problem, lo, hi, fr=None):
+    """The axis to bisect, per box (speed only: every split is valid): the one whose width costs the
+    bound most, the static sensitivities :attr:`Problem.sens` times the widths. With the box's frame
+    ``fr`` (:meth:`Problem.box_frame`), the input angle of a one-input linkage costs instead the links'
+    angle spread over the box (the interval kinematics) in the rotation's units
+    (:attr:`Problem.split_weights`, per link; the rotation's cost is its width times their sum). Near a
+    toggle the spread shrinks like the square root of the input's width, not linearly, and a static rate
+    there splits the rotation again and again while the input's loss dominates. An axis split down to
+    the rounding of its coordinates (:data:`SPLIT_RESOLUTION`) gains nothing more (the intervals'
+    padding stays): the others then."""
     w = hi - lo
     score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
-    if P.m == 1 and P.split_weights is not None and ang_lo is not None:
-        cost = np.minimum(ang_hi - ang_lo, TWO_PI) @ P.split_weights
+    if fr is not None and P.m == 1 and P.split_weights is not None:
+        cost = np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI) @ P.split_weights
         score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1]) + 1e-12 * w[:, 1] / (P.dhi[1] - P.dlo[1])
     score = np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)
     return np.argmax(score, axis=1)
