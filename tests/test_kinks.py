@@ -16,6 +16,7 @@ from pipeline.optimizer.problem import Problem
 from pipeline.optimizer.search import parametrization
 from pipeline.spec import load_spec
 from test_field_order import _random_box, boxes_checked
+from test_kinematics import _toggles
 
 
 def _problem(tmp_path, family, seed):
@@ -187,7 +188,7 @@ def test_toggle_boxes_bound_below_sampled_values(tmp_path, family, seed):
                 open_centre += bool(np.isfinite(lb2[0]) and not fr["cok"][0])
                 assert lb2[0] <= v.min() and lb <= v.min(), (lo, hi, lb2[0], lb, v.min())
     assert checked >= 10 and finite >= 5
-    if not P.line_terms and (P.uniform or P.corner):  # where the toggle bound applies
+    if not P.line_terms:  # where the toggle bound applies (the scales not linearised, as here)
         assert open_centre >= 3, open_centre
 
 
@@ -199,24 +200,12 @@ def test_split_axes_take_the_input_at_a_toggle(tmp_path):
     from pipeline.optimizer.problem import SPLIT_RESOLUTION, split_axes
 
     P = _problem(tmp_path, "stephenson", 6)
-    th = np.linspace(0, 2 * np.pi, 20001)
-    folds = []
-    for br in P.branch_sets:
-        ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
-        for k in np.flatnonzero(ok[1:] != ok[:-1]):  # the fold, to rounding
-            a, b = th[k], th[k + 1]
-            for _ in range(60):
-                m = 0.5 * (a + b)
-                if bool(P.lk.solve(np.array([[m]]), np.asarray(br, int)).ok[0]) == bool(ok[k]):
-                    a = m
-                else:
-                    b = m
-            folds.append((br, 0.5 * (a + b)))
+    folds = [(br, e) for br in P.branch_sets for e in _toggles(P.lk, np.asarray(br, int))]
     assert len(folds) >= 2
     rng = np.random.default_rng(0)
     checked = 0
     for br, e in folds:
-        c = np.array([rng.uniform(0, np.pi), e])
+        c = np.array([rng.uniform(0, np.pi), e % (2 * np.pi)])
         for wt in (1e-6, 0.5 * SPLIT_RESOLUTION * (P.dhi[1] - P.dlo[1])):
             w = np.array([1e-5, wt])
             lo, hi = c - w / 2, c + w / 2

@@ -186,8 +186,6 @@ def test_half_turn_when_each_link_joins_one_region(tmp_path):
     whole mechanism by pi changes no variability. The half-turn reduction is taken, the objective is
     invariant under it at random poses, and the reduced search agrees with the full one. With one
     joint in another asymmetric region it is not taken."""
-    from pipeline.optimizer import Problem
-
     raw = fourbar_raw()
     raw["process"]["tolerance"] = ASYMMETRIC
     mech = load(tmp_path, raw)

@@ -170,7 +170,6 @@ class AccuracyProblem(Problem):
         self.clearance = {j: float(c) for j, c in clearance.items()}
         self.wscale = 1.0  # values in mm throughout (the variability's weight normalisation does not apply)
         self.weights = np.ones(len(self.links))
-        self.split_weights = None  # the accuracy bound is not the pairs' angle spread: static split axes
         symmetric = all(region_symmetries(mech.regions[j])[0] for j in self.joints)
         self.terms, first_err = [], None
         for br in self.branch_sets:

@@ -232,10 +232,10 @@ class Problem:
         S = np.zeros(self.D)
         lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in self.pairs])
         w = self.weights[[p.link_index for p in self.pairs]]
-        S[0] = float(np.sum(w * lips)) + 1e-9
         # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
-        # these units is what its input interval costs the bound (split_axes)
+        # these units is what its input interval costs the bound (split_axes), the rotation's their sum
         self.split_weights = np.bincount([p.link_index for p in self.pairs], w * lips, len(self.links))
+        S[0] = float(self.split_weights.sum()) + 1e-9
         if self.m:
             rng = np.random.default_rng(0)
             th = rng.uniform(0, TWO_PI, (256, self.m))
@@ -560,9 +560,10 @@ def split_axes(P: Problem, lo, hi, fr=None):
     the rounding of its coordinates (:data:`SPLIT_RESOLUTION`) gains nothing more (the intervals'
     padding stays): the others then."""
     w = hi - lo
-    score = w * P.sens + 1e-12 * w / (P.dhi - P.dlo)
-    if fr is not None and P.m == 1 and P.split_weights is not None:
+    score = w * P.sens
+    if fr is not None and P.m == 1:
         cost = np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI) @ P.split_weights
-        score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1]) + 1e-12 * w[:, 1] / (P.dhi[1] - P.dlo[1])
+        score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1])
+    score = score + 1e-12 * w / (P.dhi - P.dlo)  # ties: the widest relative to its domain
     score = np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)
     return np.argmax(score, axis=1)
