@@ -28,7 +28,7 @@ def _problem(tmp_path, family, seed):
 
 def _second_order(P, lo, hi, br, linear_scales):
     fr = P.box_frame(lo, hi, br)
-    sc = None if P.uniform else P.clipped_scales(fr["blo"], fr["bhi"])
+    sc = None if P.uniform else P.box_scales(fr)
     return P._second_order(lo, hi, br, fr["ang_lo"], fr["ang_hi"], fr["status"], sc,
                            linear_scales=linear_scales), fr
 

@@ -293,7 +293,7 @@ class AccuracyProblem(Problem):
         if self.uniform:
             S, ds, sref = np.ones((B, J, 2)), np.zeros((B, J)), np.ones((B, J))
         else:
-            s_lo, s_hi, _, _ = self.clipped_scales(fr["blo"], fr["bhi"])
+            s_lo, s_hi, _, _ = self.box_scales(fr)
             S = 0.5 * (s_lo + s_hi)
             ds = 0.5 * np.max(s_hi - s_lo, axis=2)
             sref = S.max(2)

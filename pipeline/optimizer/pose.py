@@ -75,11 +75,16 @@ def pose_json(res) -> dict:
     }
     if P.lk.fourbar is not None and report:
         pose["branch"] = next(iter(report.values()))["name"]
-    if P.corner:
+    if P.corner or P.tau:
         sol = P.lk.solve(q[None, 1:1 + P.m], np.asarray(res.branches, int))
-        turned = P.lk.place(sol.pos, q[0], np.zeros((1, 2)))
-        pose["offset"] = [float(v) for v in P.corner_offset(turned)[0]]
-        pose["placement"] = "pushed against the linear field's gradient to the bed margin (exact: every scale is smallest there)"
+        turned = P.lk.place(sol.pos, q[:1], np.zeros((1, 2)))
+        pose["offset"] = [float(v) for v in P.offset(turned, q[None])[0]]
+        if P.corner:
+            pose["placement"] = ("pushed against the linear field's gradient to the bed margin (exact: every scale is "
+                                 "smallest there)")
+        else:
+            pose["placement"] = (f"offset with g.t = {float(q[-1]):.6g} (the linear field's gradient g; the variabilities "
+                                 "depend on the offset only through g.t, which the search optimised)")
     elif not P.uniform:
         pose["offset"] = [float(q[-2]), float(q[-1])]
     else:

@@ -11,6 +11,7 @@ from .. import distances
 from ..constraints import ConstraintSet
 from .bounds import (EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness, angle_differences,
                      axis_monotone, rotate_boxes, star_shaped)
+from .placement import clipped_scales, corner, corner_offset, tau_classify, tau_domain, tau_mode, tau_offset, tau_scales
 from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
@@ -69,6 +70,9 @@ class Problem:
         # over (psi, theta) with that offset (``corner_offset``), exactly.
         self.corner = (eliminate_offset and not self.uniform and getattr(self.field, "kind", "") == "linear"
                        and all(star_shaped(mech.regions[j]) for j in linkage.joints))
+        # Linear field, other regions: the offset t enters only through tau = g.t, the one placement
+        # variable the search keeps (.placement)
+        self.tau = tau_mode(self, eliminate_offset)
         # Monotone scales: a pair's variability can only grow with its joints' scales when both its
         # regions are nested under them (star-shaped for an isotropic field, axis-monotone for a per-axis
         # one): M(s) = S_j R_j (+) (-S_i R_i) grows with the scales, so D_max rises and D_min falls. A box's
@@ -133,7 +137,9 @@ class Problem:
                                   + sum(self.weights[t.li] * t.round for t in self.line_terms))
         # pose-variable dimensions
         dims = [("psi", 0.0, TWO_PI)] + [(f"theta{k}", 0.0, TWO_PI) for k in range(self.m)]
-        if not self.uniform and not self.corner:
+        if self.tau:
+            dims += [("tau", *tau_domain(self))]
+        elif not self.uniform and not self.corner:
             X, Y = self.bed
             dims += [("x", self.margin, X - self.margin), ("y", self.margin, Y - self.margin)]
         self.dims = dims
@@ -254,13 +260,15 @@ class Problem:
                         dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
                         amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
             S[1:1 + self.m] = amp + 1e-9
-        if not self.uniform and not self.corner:
+        tot = sum(2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs)
+        if self.tau:  # every scale moves by d tau
+            S[self.D - 1] = tot + 1e-9
+        elif not self.uniform and not self.corner:
             # per-axis rate of change of the field's scales, sampled over the bed
             rng = np.random.default_rng(1)
             pts = rng.uniform(0, 1, (512, 2)) * np.array(self.bed)
             h = 1e-3 * max(self.bed)
             base = self.field.scale(pts)
-            tot = sum(2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs)
             for k in range(2):
                 dp = np.zeros(2)
                 dp[k] = h
@@ -274,29 +282,17 @@ class Problem:
         q = np.atleast_2d(q)
         theta = q[:, 1:1 + self.m]
         sol = self.lk.solve(theta, np.asarray(br, int))
-        if self.corner:
+        if self.corner or self.tau:
             pos = self.lk.place(sol.pos, q[:, 0], np.zeros((q.shape[0], 2)))
-            return pos + self.corner_offset(pos)[:, None, :], np.asarray(sol.ok, bool)
+            return pos + self.offset(pos, q)[:, None, :], np.asarray(sol.ok, bool)
         off = q[:, -2:] if not self.uniform else np.zeros((q.shape[0], 2))
         pos = self.lk.place(sol.pos, q[:, 0], off)
         return pos, np.asarray(sol.ok, bool)
 
-    def corner_offset(self, pos):
-        """Linear-field offset (K, 2) for turned ground-frame positions (K, J, 2): per axis, the joints'
-        lowest coordinate on the margin where the gradient is positive, the highest where it is
-        negative, the joints' extent centred where it is zero."""
-        lo, hi = pos.min(axis=1), pos.max(axis=1)
-        return self._corner(lo, lo, hi, hi)[0]
-
-    def _corner(self, lo_min, lo_max, hi_min, hi_max):
-        """Offset interval for joint extents whose lowest coordinate lies in [lo_min, lo_max] and highest in
-        [hi_min, hi_max] (per axis, (K, 2)); the offset is non-increasing in both."""
-        g = self.field.gradient
-        m = self.margin
-        X = np.array(self.bed)
-        t_lo = np.where(g > 0, m - lo_max, np.where(g < 0, X - m - hi_max, 0.5 * X - 0.5 * (lo_max + hi_max)))
-        t_hi = np.where(g > 0, m - lo_min, np.where(g < 0, X - m - hi_min, 0.5 * X - 0.5 * (lo_min + hi_min)))
-        return t_lo, t_hi
+    def offset(self, turned, q):
+        """The bed offset (K, 2) of turned ground-frame positions (K, J, 2) at poses q (K, D) where it is not
+        a search variable (linear field, :mod:`.placement`): the corner, or the diagonal point at tau."""
+        return corner_offset(self, turned) if self.corner else tau_offset(self, turned, q[:, -1])
 
     def objective_at(self, pos, psi=None):
         """Objective (K,) in mm (the spec's weights), per-link variabilities and per-pair (dmin, dmax, err),
@@ -354,10 +350,16 @@ class Problem:
         plo = np.asarray(iv.pos_lo, float)
         phi_ = np.asarray(iv.pos_hi, float)
         blo, bhi = rotate_boxes(plo, phi_, lo[:, 0], hi[:, 0])
+        turned = (blo, bhi)
+        tau = None
         if self.corner:
-            t_lo, t_hi = self._corner(blo.min(axis=1), bhi.min(axis=1), blo.max(axis=1), bhi.max(axis=1))
+            t_lo, t_hi = corner(self, blo.min(axis=1), bhi.min(axis=1), blo.max(axis=1), bhi.max(axis=1))
             blo = blo + t_lo[:, None, :]
             bhi = bhi + t_hi[:, None, :]
+        elif self.tau:
+            tau = tau_classify(self, blo, bhi, lo[:, -1], hi[:, -1])
+            blo = blo + tau[2][:, None, :]
+            bhi = bhi + tau[3][:, None, :]
         elif not self.uniform:
             blo = blo + lo[:, None, -2:]
             bhi = bhi + hi[:, None, -2:]
@@ -369,25 +371,27 @@ class Problem:
         a_c = self.lk.link_angles(cpos)
         centre = (np.asarray(cs.pos, float), cok) if self.cons.same_layer else None
         diff = angle_differences(self, lo, hi, status, ang_lo, ang_hi, cok, a_c)
-        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, blo, bhi, self.uniform or self.corner, centre,
-                                       diff)
+        # the bed: with the offset eliminated or tau, the extent test on the turned boxes (.placement)
+        extent = self.uniform or self.corner or self.tau
+        bad, good = self.cons.classify(ang_lo, ang_hi, plo, phi_, *(turned if self.tau else (blo, bhi)), extent,
+                                       centre, diff)
+        if self.tau:
+            bad |= tau[0]
+            good &= tau[1]
         bad |= status == 0
         good &= status == 1
         return dict(iv=iv, status=status, ang_lo=ang_lo, ang_hi=ang_hi, plo=plo, phi_=phi_, blo=blo, bhi=bhi,
-                    cq=cq, cs=cs, cok=cok, cpos=cpos, a_c=a_c, bad=bad, good=good)
+                    cq=cq, cs=cs, cok=cok, cpos=cpos, a_c=a_c, bad=bad, good=good, turned=turned, lo=lo, hi=hi)
 
-    def clipped_scales(self, blo, bhi):
-        """The field's scale ranges (s_lo, s_hi (B, J, 2)) over joint boxes (B, J, 2) clipped to the bed
-        less its margin (a feasible pose has every joint there; an empty clip is already infeasible), and
-        the clipped boxes."""
-        B = blo.shape[0]
-        X, Y = self.bed
-        inner_lo = np.array([self.margin, self.margin])
-        inner_hi = np.array([X - self.margin, Y - self.margin])
-        clo = np.clip(blo, inner_lo, inner_hi)
-        chi = np.clip(bhi, inner_lo, inner_hi)
-        s_lo, s_hi = self.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
-        return s_lo.reshape(B, -1, 2), s_hi.reshape(B, -1, 2), clo, chi
+    def box_scales(self, fr):
+        """The scales' ranges (s_lo, s_hi (B, J, 2)) over the boxes of frame ``fr`` (:meth:`box_frame`) and
+        the joint boxes clipped to the bed less its margin (:func:`.placement.clipped_scales`); with tau
+        (:mod:`.placement`), intersected with the exact ranges in tau and the turned positions."""
+        s_lo, s_hi, clo, chi = clipped_scales(self, fr["blo"], fr["bhi"])
+        if self.tau:
+            t_lo, t_hi = tau_scales(self, *fr["turned"], fr["lo"][:, -1], fr["hi"][:, -1])
+            s_lo, s_hi = np.maximum(s_lo, t_lo), np.minimum(s_hi, t_hi)
+        return s_lo, s_hi, clo, chi
 
     def evaluate_boxes(self, lo, hi, br, split: bool = False):
         """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) and (uniform field) the centres'
@@ -402,7 +406,7 @@ class Problem:
         value_c = np.zeros((B, len(self.links)))
         if not self.uniform:
             # bound tightening: the scales range over the joint boxes clipped to the bed less its margin
-            s_lo, s_hi, clo, chi = self.clipped_scales(blo, bhi)
+            s_lo, s_hi, clo, chi = self.box_scales(fr)
         pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
         extra = None if self.uniform else (s_lo, s_hi, clo, chi)
         centres = (cq, cok, cpos, a_c)

@@ -85,9 +85,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     if scales is not None and P.monotone and not field:
         s_c = s_lo  # the witnesses at the box's smallest scales minorise V at every pose (no penalty)
     elif scales is not None:
-        if P.corner:
+        if P.corner or P.tau:
             bed = P.lk.place(pos, c[:, 0], np.zeros((len(c), 2)))
-            bed = bed + P.corner_offset(bed)[:, None, :]
+            bed = bed + P.offset(bed, c)[:, None, :]
         else:
             bed = P.lk.place(pos, c[:, 0], c[:, -2:])
         s_c = P.field.scale(bed.reshape(-1, 2)).reshape(bed.shape)
@@ -188,7 +188,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                 U[:, k, p.link_index] += sg * p.length * np.stack([-np.sin(phis[e]), np.cos(phis[e])], -1)
         Gf, Cf, near = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
         iso = Gf.shape[2] == 1
-        hxy = 0.5 * (hi[:, -2:] - lo[:, -2:])
+        # the offset's half-widths: with tau (.placement) its one coordinate, g.do = dtau
+        hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) if P.tau else 0.5 * (hi[:, -2:] - lo[:, -2:])
 
     D = dict(Fl=Fl, Sl=Sl, Ql=Ql, Pl=Pl, t=t, hpsi=hpsi)
     if P.m:
@@ -227,7 +228,11 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             else:
                 pen = np.einsum("bje,bje->b", np.abs(T), d["Cf"])
             A = A + np.einsum("bjx,bjlx->bl", tau, d["U"])
-            xy = np.sum(np.abs(tau.sum(1)) * d["hxy"], axis=1)
+            if P.tau:  # linear field: tau.sum(1) = (sum_k T_k) g, and (sum_k T_k) is d tau's coefficient
+                g = np.asarray(P.field.gradient, float)
+                xy = np.abs(tau.sum(1) @ g) / float(g @ g) * d["hxy"][:, 0]
+            else:
+                xy = np.sum(np.abs(tau.sum(1)) * d["hxy"], axis=1)
             extra = -pen - xy
             lin = -np.abs(A.sum(1) + np.einsum("bjx,bx->b", tau, d["Ur"])) * hpsi_
         else:

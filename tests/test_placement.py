@@ -1,0 +1,111 @@
+"""The placement variable under a linear field (pipeline/optimizer/placement.py): the offset t enters only
+through tau = g.t, so the search over (psi, theta, tau) is exact for any regions. Checked against the
+problem that keeps the offset (x, y) as two variables."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.bench import grid_best, random_spec
+from pipeline.kinematics import Linkage
+from pipeline.optimizer import optimize
+from pipeline.optimizer.problem import Problem
+from pipeline.optimizer.search import parametrization
+from pipeline.spec import load_spec
+
+SEEDS = [6, 15]  # linear fields with a point-set region: neither star-shaped, so tau is searched
+
+
+def _problems(tmp_path, seed):
+    p = tmp_path / f"f{seed}.yaml"
+    p.write_text(yaml.safe_dump(random_spec("fourbar_field", seed), sort_keys=False))
+    mech = load_spec(p)
+    lk = parametrization(mech, Linkage)
+    P, full = Problem(mech, lk), Problem(mech, lk, eliminate_offset=False)
+    assert P.tau and not P.corner and P.D == 2 + P.m and P.dims[-1][0] == "tau"
+    assert not full.tau and full.D == 3 + P.m
+    return P, full
+
+
+def _tau(P, q4):
+    return q4[:, -2:] @ np.asarray(P.field.gradient, float)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_objective_depends_on_the_offset_only_through_tau(tmp_path, seed):
+    """Every feasible pose (psi, theta, t) of the full problem is a feasible pose (psi, theta, g.t) of the
+    tau problem, inside its domain, with the same value; and every feasible tau pose is placed at an
+    offset that is a feasible full pose of that value."""
+    P, full = _problems(tmp_path, seed)
+    rng = np.random.default_rng(seed)
+    n_full = n_tau = 0
+    for br in P.branch_sets:
+        q4 = rng.uniform(full.dlo, full.dhi, (6000, full.D))
+        v4 = full.evaluate_points(q4, br)
+        k = np.flatnonzero(np.isfinite(v4))
+        q3 = np.column_stack([q4[k, :-2], _tau(P, q4[k])])
+        assert np.all((q3[:, -1] >= P.dlo[-1]) & (q3[:, -1] <= P.dhi[-1]))
+        np.testing.assert_allclose(P.evaluate_points(q3, br), v4[k], rtol=1e-9)
+        n_full += len(k)
+        q3 = rng.uniform(P.dlo, P.dhi, (6000, P.D))
+        v3 = P.evaluate_points(q3, br)
+        k = np.flatnonzero(np.isfinite(v3))
+        pos, _ = P.poses(q3[k], br)
+        turned = P.lk.place(P.lk.solve(q3[k, 1:1 + P.m], np.asarray(br, int)).pos, q3[k, 0], np.zeros((len(k), 2)))
+        t = P.offset(turned, q3[k])
+        np.testing.assert_allclose(pos - turned, np.broadcast_to(t[:, None], pos.shape), atol=1e-9)
+        np.testing.assert_allclose(t @ np.asarray(P.field.gradient, float), q3[k, -1], rtol=1e-12, atol=1e-12)
+        q4 = np.column_stack([q3[k, :-1], t])
+        np.testing.assert_allclose(full.evaluate_points(q4, br), v3[k], rtol=1e-9)
+        n_tau += len(k)
+    assert n_full >= 200 and n_tau >= 200, (n_full, n_tau)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_tau_boxes_classify_and_bound_the_full_problem(tmp_path, seed):
+    """Over random boxes of (psi, theta, tau): a box called infeasible holds no feasible full pose whose
+    g.t lies in its tau interval; a box called feasible holds only feasible ones; the box's lower bound
+    is never above the full problem's value at those poses. The full poses are drawn independently of
+    the tau placement: t = tau g / |g|^2 + s g_perp, s uniform over the bed's size."""
+    P, full = _problems(tmp_path, seed)
+    g = np.asarray(P.field.gradient, float)
+    perp = np.array([-g[1], g[0]]) / np.hypot(*g)
+    span = float(np.hypot(*P.bed))
+    rng = np.random.default_rng(seed + 1)
+    seen = {"bad": 0, "good": 0, "bound": 0}
+    for br in P.branch_sets:
+        for _ in range(120):
+            c = rng.uniform(P.dlo, P.dhi)
+            w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-3.5, -0.5, P.D)
+            lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+            lb, bad, good, _ = P.evaluate_boxes(lo[None], hi[None], br)
+            q = rng.uniform(lo, hi, (3000, P.D))
+            s = rng.uniform(-span, span, len(q))
+            t = q[:, -1:] * g / float(g @ g) + s[:, None] * perp
+            v4 = full.evaluate_points(np.column_stack([q[:, :-1], t]), br, internal=True)
+            if bad[0]:
+                seen["bad"] += 1
+                assert not np.isfinite(v4).any(), (lo, hi)
+                continue
+            if good[0]:
+                seen["good"] += 1
+                assert np.all(np.isfinite(P.evaluate_points(q, br))), (lo, hi)
+            if np.isfinite(lb[0]) and np.isfinite(v4).any():
+                seen["bound"] += 1
+                assert lb[0] <= v4.min(), (lo, hi, lb[0], v4.min())
+    assert min(seen.values()) >= 3, seen
+
+
+def test_tau_optimum_against_a_grid_over_the_offset(tmp_path):
+    """The certified optimum over (psi, theta, tau) against a dense grid over psi, theta and the offset
+    (x, y): no grid point beats its lower bound, and its pose, placed at its offset, is a feasible pose
+    of the full problem with its value."""
+    P, full = _problems(tmp_path, 6)
+    res = optimize(P.mech, time_limit=60)
+    assert res.problem.tau and res.certified
+    g = grid_best(full, 16)
+    assert res.lower_bound <= g and res.value <= g * (1 + max(res.gap, 1e-6))
+    q = np.concatenate([res.q[:-1], res.to_json()["pose"]["offset"]])
+    v = float(full.evaluate_points(q[None], res.branches)[0])
+    assert v == pytest.approx(res.value, rel=1e-9)
