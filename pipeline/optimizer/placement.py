@@ -47,10 +47,10 @@ def corner(P, lo_min, lo_max, hi_min, hi_max, g=None):
     return t_lo, t_hi
 
 
-def corner_offset(P, pos, g=None):
+def corner_offset(P, pos):
     """The corner offset (K, 2) (:func:`corner`) of turned ground-frame positions (K, J, 2)."""
     lo, hi = pos.min(axis=1), pos.max(axis=1)
-    return corner(P, lo, lo, hi, hi, g)[0]
+    return corner(P, lo, lo, hi, hi)[0]
 
 
 def tau_mode(P, eliminate_offset: bool) -> bool:
@@ -78,8 +78,9 @@ def tau_offset(P, pos, tau):
     (every joint in the bed less its margin) iff tau lies in [g.a, g.b]. Where the box has no extent
     along g (g.a = g.b), t = a + (tau - g.a) g / |g|^2 (outside the box unless tau = g.a)."""
     g = np.asarray(P.field.gradient, float)
-    a = corner_offset(P, pos)
-    b = corner_offset(P, pos, -g)
+    lo, hi = pos.min(axis=1), pos.max(axis=1)
+    a = corner(P, lo, lo, hi, hi)[0]
+    b = corner(P, lo, lo, hi, hi, -g)[0]
     ta, tb = a @ g, b @ g
     span = tb - ta
     wide = span > 0.0
@@ -114,17 +115,14 @@ def tau_classify(P, blo, bhi, tau_lo, tau_hi):
 
 def tau_scales(P, blo, bhi, tau_lo, tau_hi):
     """The scales' exact ranges (s_lo, s_hi (B, J, 2)) over boxes with turned joint boxes [blo, bhi]
-    (B, J, 2, before the offset) and tau in [tau_lo, tau_hi]: s_k = 1 - g.o + g.(R p_k) + tau, each
-    term's range over the box, widened by a few units of rounding of the magnitudes involved."""
-    g = np.asarray(P.field.gradient, float)
-    o = np.asarray(P.field.origin, float)
-    lo = np.minimum(blo * g, bhi * g).sum(-1)
-    hi = np.maximum(blo * g, bhi * g).sum(-1)
-    base = 1.0 - float(g @ o)
-    pad = 8.0 * EPS * (1.0 + abs(base) + np.abs(lo) + np.abs(hi) + np.maximum(abs(tau_lo), abs(tau_hi))[:, None])
-    s_lo = base + lo + tau_lo[:, None] - pad
-    s_hi = base + hi + tau_hi[:, None] + pad
-    return np.stack([s_lo, s_lo], -1), np.stack([s_hi, s_hi], -1)
+    (B, J, 2, before the offset) and tau in [tau_lo, tau_hi]: s_k = s(R p_k) + tau, the field's own range
+    over the turned boxes plus tau's, widened by a few units of rounding of the magnitudes involved."""
+    B = blo.shape[0]
+    s_lo, s_hi = P.field.scale_range(blo.reshape(-1, 2), bhi.reshape(-1, 2))
+    s_lo, s_hi = s_lo.reshape(B, -1, 2), s_hi.reshape(B, -1, 2)
+    t_lo, t_hi = tau_lo[:, None, None], tau_hi[:, None, None]
+    pad = 8.0 * EPS * (1.0 + np.abs(s_lo) + np.abs(s_hi) + np.maximum(np.abs(t_lo), np.abs(t_hi)))
+    return s_lo + t_lo - pad, s_hi + t_hi + pad
 
 
 def clipped_scales(P, blo, bhi):
