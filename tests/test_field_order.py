@@ -270,3 +270,68 @@ def test_grid_linearization_bounds_the_scales_on_boxes_across_cell_lines():
     _, C2 = grid_linearization(g2, np.array([[[50.0, 50.0]]]), np.array([[[0.0, 40.0]]]), np.array([[[60.0, 60.0]]]),
                                np.array([[[50.0, 10.0]]]))
     assert np.isinf(C2).all()
+
+
+# grid seed 14: at its optimum joint C sits on the bed margin (y = 195); the pose found by a local solve
+BED_OPT = np.array([0.6961710624848552, 0.4965461721914211, 81.03322011906249, 139.0688546340808])
+
+
+def test_bed_margin_term_raises_the_bound_where_the_optimum_is_on_the_margin(tmp_path):
+    """The bed margin's Lagrangian term (second_order._bed_lagrangian): over boxes around an optimum on the
+    margin, centred inside the bed (where the term's constant -nu g(c) counts), the bound with it is above
+    the bound without it and never above the objective at feasible poses of the box (the optimum itself
+    among them)."""
+    from pipeline.optimizer import second_order as so
+
+    P = _problem(tmp_path, 14)
+    br = (1,)
+    pos, ok = P.poses(BED_OPT[None], br)
+    assert ok[0] and abs(pos[0, :, 1].max() - (P.bed[1] - P.margin)) < 1e-6  # on the margin
+    v_opt = float(P.evaluate_points(BED_OPT[None], br, internal=True)[0])
+    assert np.isfinite(v_opt)
+    rng = np.random.default_rng(14)
+    raised = 0
+    for r in (1e-4, 3e-4, 1e-3):
+        for shift in (0.25, 0.4):
+            w = (P.dhi - P.dlo) * r
+            c = BED_OPT.copy()
+            c[3] -= shift * w[3]  # y: the optimum stays inside the box
+            lo, hi = c - w / 2, c + w / 2
+            lb, bad = _linear_bound(P, lo[None], hi[None], br)
+            orig = so._bed_lagrangian
+            so._bed_lagrangian = lambda P_, bound, D, W, lam, lb_, *a, **k: lb_
+            try:
+                lb0, _ = _linear_bound(P, lo[None], hi[None], br)
+            finally:
+                so._bed_lagrangian = orig
+            assert not bad[0] and np.isfinite(lb[0])
+            q = rng.uniform(lo, hi, (4000, P.D))
+            v = P.evaluate_points(q, br, internal=True)
+            assert lb[0] <= min(v_opt, v.min()), (r, shift, lb[0], v_opt, v.min())
+            raised += lb[0] > lb0[0] + 0.05 * (v_opt - lb0[0])
+    assert raised >= 4, raised
+
+
+def test_local_solve_reaches_an_optimum_on_the_margin_that_box_centres_miss(tmp_path):
+    """search._local: from a box around the optimum on the bed margin, whose centre lies inside the bed,
+    it returns a feasible pose whose value (re-evaluated) is below the centre's and within a tenth of
+    the centre's excess over the optimum; and nothing when no sample beats the incumbent."""
+    from pipeline.optimizer.search import _local
+
+    P = _problem(tmp_path, 14)
+    br = (1,)
+    bi = P.branch_sets.index(br)
+    v_opt = float(P.evaluate_points(BED_OPT[None], br, internal=True)[0])
+    w = (P.dhi - P.dlo) * 1e-3
+    c = BED_OPT.copy()
+    c[3] -= 0.3 * w[3]
+    LO, HI = (c - w / 2)[None], (c + w / 2)[None]
+    ub = float(P.evaluate_points(c[None], br, internal=True)[0])
+    assert np.isfinite(ub) and ub > v_opt
+    got = _local(P, LO, HI, np.array([bi]), np.array([0.0]), ub, np.random.default_rng(0))
+    assert got is not None
+    v, (q, b) = got
+    assert b == bi
+    assert float(P.evaluate_points(q[None], br, internal=True)[0]) == pytest.approx(v, rel=1e-12)  # feasible
+    assert v < ub and v - v_opt <= 0.1 * (ub - v_opt), (v, v_opt, ub)
+    assert _local(P, LO, HI, np.array([bi]), np.array([0.0]), 0.5 * v_opt, np.random.default_rng(0)) is None

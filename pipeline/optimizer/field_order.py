@@ -179,28 +179,29 @@ def grid_linearization(f, c, blo, bhi, dax):
     return G, np.where((one | strad)[..., None], C, np.inf)
 
 
-def cone(P, T, tau, Cf, near, w, eps):
+def cone(P, T, tau, Cf, near, w, eps, other=None):
     """Radial field, joints near the centre (the cone tip of s = 1 + k |p - c|, where an optimum that
     puts the most sensitive joint at the centre sits): for T k >= 0 and any g with |g| <= 1,
     T k (|w + D| - |w|) >= T k (g.D - (|w| - g.w)) (|x| >= g.x), and g.rho_k >= -|g| eps_k. The
-    subgradient g is chosen to cancel the offset coefficient of the other joints (clipped to the unit
-    disc), joint after joint; where T k < 0 the crude penalty stays. Returns tau (n, J, 2) and the
-    penalty (n,) replacing those joints' crude terms."""
+    subgradient g is chosen to cancel the offset coefficient of the other joints and of ``other`` (n, 2)
+    (the bed margin's term, or None) (clipped to the unit disc), joint after joint; where T k < 0 the
+    crude penalty stays. Returns tau (n, J, 2) and the penalty (n,) replacing those joints' crude terms."""
     pen = np.einsum("bje,bje->b", np.abs(T), Cf)
     rows = np.flatnonzero(near.any(1))
     if not len(rows):
         return tau, pen
     tau = tau.copy()
-    tau_r, pen_r = _cone_rows(P, T[rows], tau[rows], Cf[rows], near[rows], w[rows], eps[rows], pen[rows])
+    tau_r, pen_r = _cone_rows(P, T[rows], tau[rows], Cf[rows], near[rows], w[rows], eps[rows], pen[rows],
+                              None if other is None else other[rows])
     tau[rows] = tau_r
     pen[rows] = pen_r
     return tau, pen
 
 
-def _cone_rows(P, T, tau, Cf, near, w, eps, pen):
+def _cone_rows(P, T, tau, Cf, near, w, eps, pen, extra):
     k = P.field.rate
     tk = T[..., 0] * k
-    other = tau.sum(1)
+    other = tau.sum(1) if extra is None else tau.sum(1) + extra
     r = np.hypot(w[..., 0], w[..., 1])
     for j in range(T.shape[1]):
         u = near[:, j] & (tk[:, j] > 0)

@@ -210,6 +210,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
     scale_checked = P.uniform
     last_round = 0.0
+    rounds = 0
     while True:
         if np.isfinite(ub):
             if not scale_checked:
@@ -271,6 +272,11 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         AX = np.concatenate([AX[mask], ax2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
+        if rounds % LOCAL_EVERY == 0 and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
+            got = _local(P, LO, HI, BR, LB, ub, np.random.default_rng(rounds))
+            if got is not None:
+                ub, best = got
+        rounds += 1
         last_round = time.monotonic() - round_t0
         if last_round > ROUND_SECONDS and batch > 32:  # keep rounds short so that a limit is met closely
             batch //= 2
@@ -286,7 +292,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
-        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4)
+        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4, iters=40)
     res_gap = (ub - glb) / abs(ub) if ub > 0 else (0.0 if glb >= ub else math.inf)
     certified = certified or res_gap <= gap  # the polish may close the gap
     if certified:
@@ -385,21 +391,56 @@ def circuit_domains(P: Problem, n: int = 1440):
     return out
 
 
-def _polish(P: Problem, q, br, value, step, iters: int = 16):
-    """Pattern search from the incumbent: only ever improves the (feasible) value."""
+LOCAL_BOXES = 8
+LOCAL_SAMPLES = 64
+LOCAL_EVERY = 4
+"""Every ``LOCAL_EVERY``-th search round samples ``LOCAL_SAMPLES`` poses in each of its ``LOCAL_BOXES`` lowest
+boxes and polishes the best (:func:`_local`)."""
+
+
+def _local(P: Problem, LO, HI, BR, LB, ub, rng):
+    """A local solve for the incumbent: poses drawn in the lowest boxes, the best feasible one polished
+    (:func:`_polish`) from a quarter of its box's width. Box centres alone leave the incumbent first order above an optimum
+    that sits on a constraint (the bed margin, a link-angle limit: the nearest feasible centre is half a
+    box away), and an incumbent that high keeps boxes alive that a true optimum prunes and holds the gap
+    open. Returns (value, (pose, branch set index)) when it improves on ``ub``, else None; it only ever
+    reports a feasible, evaluated pose, so it changes no bound."""
+    k = min(LOCAL_BOXES, len(LB))
+    low = np.argpartition(LB, k - 1)[:k] if k < len(LB) else np.arange(len(LB))
+    best = (np.inf, None, None)
+    for b in low:
+        q = rng.uniform(LO[b], HI[b], (LOCAL_SAMPLES, P.D))
+        v = P.evaluate_points(q, P.branch_sets[BR[b]], internal=True)
+        j = int(np.argmin(v))
+        if v[j] < best[0]:
+            best = (float(v[j]), q[j], b)
+    if best[1] is None:  # no feasible sample
+        return None
+    v, q, b = best
+    q, v = _polish(P, q, P.branch_sets[BR[b]], v, 0.25 * (HI[b] - LO[b]), rng=rng)
+    return (v, (q, int(BR[b]))) if v < ub else None
+
+
+def _polish(P: Problem, q, br, value, step, iters: int = 24, rng=None, ndir: int = 8):
+    """Pattern search from a feasible pose: the 2 D coordinate steps and ``ndir`` random directions both
+    ways (scaled per axis by ``step``), the step halved when none improves. Only ever improves the
+    (feasible) value. The random directions find descent along a constraint the optimum sits on, which
+    the coordinate steps alone cannot follow (they stall where every axis move leaves the feasible set)."""
+    rng = np.random.default_rng(0) if rng is None else rng
     q = np.array(q, float)
     D = len(q)
-    eye = np.eye(D)
+    step = np.asarray(step, float)
     floor = 1e-9 * step
     for _ in range(iters):
-        cand = np.concatenate([q + eye * step, q - eye * step])
-        cand = np.clip(cand, P.dlo, P.dhi)
+        dirs = rng.normal(size=(ndir, D))
+        dirs = np.concatenate([np.eye(D), dirs / np.linalg.norm(dirs, axis=1, keepdims=True)])
+        cand = np.clip(np.concatenate([q + dirs * step, q - dirs * step]), P.dlo, P.dhi)
         v = P.evaluate_points(cand, br, internal=True)
         k = int(np.argmin(v))
         if v[k] < value:
             q, value = cand[k], float(v[k])
         else:
-            step = step / 4
+            step = step / 2
             if np.all(step < floor):
                 break
     return q, value

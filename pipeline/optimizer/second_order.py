@@ -203,12 +203,14 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         if near is not None:
             D.update(near=near[0], wn=near[1])
     E = np.eye(nl)[lpair]  # pair -> link incidence (npr, nl)
-    D.update(dF=dF, dS=dS, mu=np.zeros((n, npr)))
+    D.update(dF=dF, dS=dS, mu=np.zeros((n, npr)), nu=np.zeros(n))
 
-    def bound(W, lam=None, d=None, mu=None):
+    def bound(W, lam=None, d=None, mu=None, nu=None, offset=False):
         """The bound for link weights W (n, nl) >= 0; ``lam`` (n,): multiplier of the most active
         link-angle constraint (see below); ``d``: the per-box arrays (default ``D``, every box); ``mu``
-        (n, npr) in [0, 1]: the pairs' runner-up weights (.kinks; default ``d["mu"]``)."""
+        (n, npr) in [0, 1]: the pairs' runner-up weights (.kinks; default ``d["mu"]``); ``nu`` (n,) >= 0:
+        the bed margin's multiplier (under a field with the offset searched; default ``d["nu"]``);
+        ``offset``: return the offset's coefficients (n, 2) instead (under a field)."""
         d = D if d is None else d
         mu = d["mu"] if mu is None else mu
         Fl_ = d["Fl"] + (mu * d["dF"]) @ E
@@ -223,10 +225,18 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             if iso:
                 T = T.sum(-1, keepdims=True)
             tau = np.einsum("bje,bjex->bjx", T, d["Gf"])
+            nu_ = d["nu"] if nu is None else nu
+            bt = _bed_term(d, nu_) if "bed_k" in d else None
             if near is not None:
-                tau, pen = cone(P, T, tau, d["Cf"], d["near"], d["wn"], d["eps"])
+                tau, pen = cone(P, T, tau, d["Cf"], d["near"], d["wn"], d["eps"],
+                                None if bt is None else bt.sum(1))
             else:
                 pen = np.einsum("bje,bje->b", np.abs(T), d["Cf"])
+            if bt is not None:  # the bed margin's Lagrangian term (below): its joint's displacement
+                tau = tau + bt
+                pen = pen + nu_ * (d["eps"][np.arange(len(nu_)), d["bed_k"]] + d["bed_g"])
+            if offset:
+                return tau.sum(1)
             A = A + np.einsum("bjx,bjlx->bl", tau, d["U"])
             if P.tau:  # linear field: tau.sum(1) = (sum_k T_k) g, and (sum_k T_k) is d tau's coefficient
                 g = np.asarray(P.field.gradient, float)
@@ -315,8 +325,72 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             lb = np.where(use, np.maximum(lb, best), lb)
     if tie.any():  # D_max kinks: each tied pair's runner-up weight, the rest held (.kinks)
         lb = _mix_ties(bound, D, Wb, lam, lb, tie)
+    if field and not P.tau and ok.any():  # the bed margin, the runner-up weights held
+        lb = _bed_lagrangian(P, bound, D, Wb, lam, lb, bed, scales[2][idx], scales[3][idx], ok)
     out[idx] = np.where(ok, lb, -np.inf)
     return out
+
+
+def _bed_term(d, nu):
+    """Per joint the bed term's coefficients (n, J, 2) of the displacement DP_k: -nu sigma at the chosen
+    joint's axis (:func:`_bed_lagrangian`)."""
+    n = len(nu)
+    bt = np.zeros((n,) + d["eps"].shape[1:] + (2,))
+    bt[np.arange(n), d["bed_k"], d["bed_e"]] = -nu * d["bed_s"]
+    return bt
+
+
+def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = 30):
+    """Raise ``lb`` by a Lagrangian term for the bed margin, where an optimum under a field often sits (the
+    scales grow towards one edge: the objective's slope in the offset does not vanish there, and a plain
+    bound stays first order in x, y). For a feasible pose every joint has g = sigma (P_k,e - edge) + 1e-9
+    >= 0 (the feasibility test's tolerance; sigma = +1 for the low edge m, -1 for the high edge X_e - m),
+    so F >= F - nu g for every nu >= 0, and along the chains (:mod:`.field_order`)
+    g(q) = g(c) + sigma DP_k,e(q) with DP_k = do + dpsi perp(R p_root) + sum_l U_kl dphi_l + rho_k,
+    |rho_k| <= eps_k: the term adds -nu sigma to joint k's coefficient of DP_k (beside the scales' own)
+    and the constant -nu g(c) - nu eps_k. One term per box: the joint and edge of least slack at the
+    centre among the joint boxes that reach the edge (``clo``/``chi``: clipped there); nu by
+    golden-section search on [0, 2 |the offset's coefficient along that axis|] (concave in nu; every
+    nu >= 0 is valid for the feasible poses), where the bound rises from nu = 0 at all. The best nu is
+    kept in ``D["nu"]``."""
+    X, Y = P.bed
+    m = P.margin
+    n = len(lb)
+    lo_e, hi_e = np.array([m, m]), np.array([X - m, Y - m])
+    # slack of every joint at both edges of both axes (n, J, 2 axes, 2 sides), inf where the box does not
+    # reach that edge
+    sl = np.stack([bed - lo_e, hi_e - bed], -1) + 1e-9
+    reach = np.stack([clo <= lo_e, chi >= hi_e], -1)
+    sl = np.where(reach, sl, np.inf).reshape(n, -1)
+    kk = np.argmin(sl, axis=1)
+    use = ok & np.isfinite(sl[np.arange(n), kk])
+    if not use.any():
+        return lb
+    rows = np.flatnonzero(use)
+    k, rest = np.divmod(kk[rows], 4)
+    e, side = np.divmod(rest, 2)
+    D.update(bed_k=np.zeros(n, int), bed_e=np.zeros(n, int), bed_s=np.zeros(n), bed_g=np.zeros(n))
+    D["bed_k"][rows], D["bed_e"][rows] = k, e
+    D["bed_s"][rows] = np.where(side == 0, 1.0, -1.0)
+    D["bed_g"][rows] = sl[rows, kk[rows]]
+    d_ = _rows(D, rows)
+    Wr, lr = W[rows], None if lam is None else lam[rows]
+    probe = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)))
+    step = 1e-6 * (np.abs(probe) + 1.0)
+    up = bound(Wr, lam=lr, d=d_, nu=step) > probe  # concave in nu: no rise from nu = 0, its maximum is at 0
+    if not up.any():
+        return lb
+    rows, d_ = rows[up], _rows(d_, up)
+    Wr, lr = W[rows], None if lam is None else lam[rows]
+    # the offset's coefficient along the edge's axis at nu = 0 sets the search interval
+    coef = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)), offset=True)
+    top = 2.0 * np.abs(coef[np.arange(len(rows)), d_["bed_e"]]) + 1e-300
+    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters)
+    lb = lb.copy()
+    better = best > lb[rows]
+    lb[rows] = np.where(better, best, lb[rows])
+    D["nu"][rows[better]] = xb[better]
+    return lb
 
 
 def _runner_up(P, p, e, phi, si, sj, a1, dmax, K, dF, dS, tie, dTp):
@@ -356,21 +430,18 @@ def _mix_ties(bound, D, W, lam, lb, tie, iters: int = 30):
     a concave function; every mu in [0, 1] gives a valid bound, and mu = 0 is the bound ``lb``). The
     best mu is kept in ``D["mu"]`` for the later terms."""
     lb = lb.copy()
-
-    def sub(rows):
-        return {k: (v[rows] if isinstance(v, np.ndarray) else tuple(x[rows] for x in v)) for k, v in D.items()}
     for e in np.flatnonzero(tie.any(axis=0)):
         rows = np.flatnonzero(tie[:, e])
         # concave in mu: where the bound does not rise from mu = 0 its maximum is at 0 (no search there;
         # near a radial field's centre, whose cone subgradient is not affine in mu, a speed choice only:
         # every mu is valid)
-        d_ = sub(rows)
+        d_ = _rows(D, rows)
         m = d_["mu"].copy()
         m[:, e] = STEP
         rows = rows[bound(W[rows], lam=None if lam is None else lam[rows], d=d_, mu=m) > lb[rows]]
         if not len(rows):
             continue
-        d_ = sub(rows)
+        d_ = _rows(D, rows)
         Wr, lr = W[rows], None if lam is None else lam[rows]
         base = d_["mu"]
 
@@ -383,6 +454,11 @@ def _mix_ties(bound, D, W, lam, lb, tie, iters: int = 30):
         lb[rows] = np.where(up, best, lb[rows])
         D["mu"][rows[up], e] = xb[up]
     return lb
+
+
+def _rows(D, rows):
+    """The per-box arrays ``D`` (arrays, or tuples of arrays) at boxes ``rows`` (indices or a mask)."""
+    return {k: (v[rows] if isinstance(v, np.ndarray) else tuple(x[rows] for x in v)) for k, v in D.items()}
 
 
 def _centre_k(P, p, si, sj):
