@@ -210,7 +210,8 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     pruned_lb = np.inf  # smallest lower bound among boxes pruned by the incumbent
     scale_checked = P.uniform
     last_round = 0.0
-    rounds = 0
+    rounds = next_local = 0
+    every = LOCAL_EVERY
     while True:
         if np.isfinite(ub):
             if not scale_checked:
@@ -272,8 +273,11 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
         AX = np.concatenate([AX[mask], ax2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
-        if rounds % LOCAL_EVERY == 0 and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
+        if rounds >= next_local and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
             got = _local(P, LO, HI, BR, LB, ub, np.random.default_rng(rounds))
+            # after a local solve that found nothing better by a tenth of the gap, wait twice as long
+            every = LOCAL_EVERY if got is not None and got[0] < ub - 0.1 * gap * abs(ub) else 2 * every
+            next_local = rounds + every
             if got is not None:
                 ub, best = got
         rounds += 1
@@ -395,7 +399,9 @@ LOCAL_BOXES = 8
 LOCAL_SAMPLES = 64
 LOCAL_EVERY = 4
 """Every ``LOCAL_EVERY``-th search round samples ``LOCAL_SAMPLES`` poses in each of its ``LOCAL_BOXES`` lowest
-boxes and polishes the best (:func:`_local`)."""
+boxes and polishes the best (:func:`_local`); after a local solve that does not improve the incumbent (by
+a tenth of the gap) the interval doubles (back to ``LOCAL_EVERY`` after one that does), so where box centres already give the
+optimum (most uniform-field searches) it costs little."""
 
 
 def _local(P: Problem, LO, HI, BR, LB, ub, rng):
@@ -407,16 +413,16 @@ def _local(P: Problem, LO, HI, BR, LB, ub, rng):
     reports a feasible, evaluated pose, so it changes no bound."""
     k = min(LOCAL_BOXES, len(LB))
     low = np.argpartition(LB, k - 1)[:k] if k < len(LB) else np.arange(len(LB))
-    best = (np.inf, None, None)
-    for b in low:
-        q = rng.uniform(LO[b], HI[b], (LOCAL_SAMPLES, P.D))
-        v = P.evaluate_points(q, P.branch_sets[BR[b]], internal=True)
-        j = int(np.argmin(v))
-        if v[j] < best[0]:
-            best = (float(v[j]), q[j], b)
-    if best[1] is None:  # no feasible sample
+    q = rng.uniform(np.repeat(LO[low], LOCAL_SAMPLES, 0), np.repeat(HI[low], LOCAL_SAMPLES, 0))
+    box = np.repeat(low, LOCAL_SAMPLES)
+    v = np.full(len(q), np.inf)
+    for bi in np.unique(BR[low]):  # one evaluation per branch set
+        r = np.flatnonzero(BR[box] == bi)
+        v[r] = P.evaluate_points(q[r], P.branch_sets[bi], internal=True)
+    j = int(np.argmin(v))
+    if not np.isfinite(v[j]):  # no feasible sample
         return None
-    v, q, b = best
+    v, q, b = float(v[j]), q[j], box[j]
     q, v = _polish(P, q, P.branch_sets[BR[b]], v, 0.25 * (HI[b] - LO[b]), rng=rng)
     return (v, (q, int(BR[b]))) if v < ub else None
 
