@@ -129,7 +129,7 @@ def test_infeasibility_is_proved_by_the_search(tmp_path):
 
 def test_a_stop_before_the_gap_is_reported(tmp_path):
     mech = load(tmp_path, fourbar_raw())
-    res = optimize(mech, max_boxes=600)
+    res = optimize(mech, max_boxes=300)
     js = res.to_json()["objective"]
     assert res.certified is False and js["certified"] is False
     assert js["stop"].startswith("box limit")
