@@ -75,6 +75,9 @@ def test_the_mixture_only_raises_the_bound(tmp_path, family, seed, monkeypatch):
     w = (P.dhi - P.dlo) / 2.0 ** rng.integers(5, 13, (n, 1))
     lo, hi = c - w / 2, c + w / 2
     br = P.branch_sets[0]
+    # the bed margin's term comes after the mixture (coordinate ascent from either start): held out of
+    # both, so that the comparison is the mixture's alone
+    monkeypatch.setattr(SO, "_bed_lagrangian", lambda P_, bound, D, W, lam, lb, *a, **k: lb)
     with_mix, _ = _second_order(P, lo, hi, br, not P.uniform)
     monkeypatch.setattr(SO, "_runner_up", lambda *a, **k: None)
     without, _ = _second_order(P, lo, hi, br, not P.uniform)
