@@ -296,7 +296,10 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
-        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4, iters=40)
+        # certified: the short coordinate search (nearly every search ends here); open: the long one
+        long = not certified
+        q, ub = _polish(P, q, P.branch_sets[bi], ub, (P.dhi - P.dlo) * 1e-4, iters=40 if long else 16,
+                        ndir=8 if long else 0)
     res_gap = (ub - glb) / abs(ub) if ub > 0 else (0.0 if glb >= ub else math.inf)
     certified = certified or res_gap <= gap  # the polish may close the gap
     if certified:
@@ -398,16 +401,16 @@ def circuit_domains(P: Problem, n: int = 1440):
 LOCAL_BOXES = 8
 LOCAL_SAMPLES = 64
 LOCAL_EVERY = 4
-"""Every ``LOCAL_EVERY``-th search round samples ``LOCAL_SAMPLES`` poses in each of its ``LOCAL_BOXES`` lowest
-boxes and polishes the best (:func:`_local`); after a local solve that does not improve the incumbent (by
-a tenth of the gap) the interval doubles (back to ``LOCAL_EVERY`` after one that does), so where box centres already give the
-optimum (most uniform-field searches) it costs little."""
+"""Every ``LOCAL_EVERY``-th search round samples ``LOCAL_SAMPLES`` poses in each of its ``LOCAL_BOXES``
+lowest boxes and polishes the best (:func:`_local`); after a local solve that does not improve the
+incumbent (by a tenth of the gap) the interval doubles (back to ``LOCAL_EVERY`` after one that does), so
+where box centres already give the optimum (most uniform-field searches) it costs little."""
 
 
 def _local(P: Problem, LO, HI, BR, LB, ub, rng):
     """A local solve for the incumbent: poses drawn in the lowest boxes, the best feasible one polished
-    (:func:`_polish`) from a quarter of its box's width. Box centres alone leave the incumbent first order above an optimum
-    that sits on a constraint (the bed margin, a link-angle limit: the nearest feasible centre is half a
+    (:func:`_polish`) from a quarter of its box's width. Box centres alone leave the incumbent first order
+    above an optimum that sits on a constraint (the bed margin, a link-angle limit: the nearest feasible centre is half a
     box away), and an incumbent that high keeps boxes alive that a true optimum prunes and holds the gap
     open. Returns (value, (pose, branch set index)) when it improves on ``ub``, else None; it only ever
     reports a feasible, evaluated pose, so it changes no bound."""

@@ -375,7 +375,7 @@ def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = 30)
     D["bed_g"][rows] = sl[rows, kk[rows]]
     d_ = _rows(D, rows)
     Wr, lr = W[rows], None if lam is None else lam[rows]
-    probe = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)))
+    probe = lb[rows]  # the bound at nu = 0 (these weights, multipliers and runner-up weights gave lb)
     step = 1e-6 * (np.abs(probe) + 1.0)
     up = bound(Wr, lam=lr, d=d_, nu=step) > probe  # concave in nu: no rise from nu = 0, its maximum is at 0
     if not up.any():
