@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from pipeline.errors import KinematicsError
 from pipeline.kinematics import Linkage, arc_box, grubler
+from pipeline.kinematics.intervals import refine_unknown
 from pipeline.spec import Motion, load_spec
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -375,10 +376,13 @@ def test_place_rotates_and_translates():
 # ----------------------------------------------------------------------------------------------
 # intervals
 # ----------------------------------------------------------------------------------------------
-def _check_intervals(L, rng, br, lo, hi, samples=200):
-    """Sample inside each box (corners included): all solved values inside; status honest."""
+def _check_intervals(L, rng, br, lo, hi, samples=200, refine=None):
+    """Sample inside each box (corners included): all solved values inside; status honest. ``refine``:
+    (pieces, depth) of :func:`refine_unknown` applied to the enclosure first."""
     K, m = lo.shape
     I = L.intervals(lo, hi, br)
+    if refine is not None:
+        I = refine_unknown(L, lo, hi, br, I, *refine)
     u = rng.uniform(0, 1, (K, samples, m))
     corners = np.array(list(itertools.product([0.0, 1.0], repeat=m)))
     u[:, : len(corners)] = corners
@@ -468,20 +472,25 @@ def _toggles(L, br, n=20001):
     return out
 
 
-def test_intervals_conservative_tiny_boxes_at_toggles():
-    """Boxes from 1e-13 to 1e-6 rad wide on a toggle (non-Grashof four-bars, a Stephenson six-bar), where
-    the intervals' padding is what keeps them conservative: every closing sample inside."""
-    rng = np.random.default_rng(17)
-    cases = 0
+def _toggling_linkages(rng, n):
+    """The non-Grashof fixture, ``n`` random non-Grashof four-bars (every one has toggles) and the
+    Stephenson six-bar."""
     linkages = [Linkage(NON_GRASHOF, "ground")]
-    while len(linkages) < 6:
+    while len(linkages) < n + 1:
         g, a, b, c = rng.uniform(5, 60, 4)
         s = np.sort([g, a, b, c])
         if s[0] + s[3] <= s[1] + s[2] or s[3] >= s[0] + s[1] + s[2] - 1:
             continue
         linkages.append(Linkage(fourbar(g, a, b, c, point=rng.uniform(-30, 30, 2)), "ground"))
-    linkages.append(build("stephenson"))
-    for L in linkages:
+    return linkages + [build("stephenson")]
+
+
+def test_intervals_conservative_tiny_boxes_at_toggles():
+    """Boxes from 1e-13 to 1e-6 rad wide on a toggle (non-Grashof four-bars, a Stephenson six-bar), where
+    the intervals' padding is what keeps them conservative: every closing sample inside."""
+    rng = np.random.default_rng(17)
+    cases = 0
+    for L in _toggling_linkages(rng, 5):
         for br in L.branch_combinations():
             for e in _toggles(L, br):
                 w = 10 ** rng.uniform(-13, -6, (40, 1))
@@ -489,6 +498,35 @@ def test_intervals_conservative_tiny_boxes_at_toggles():
                 I = _check_intervals(L, rng, br, c - w / 2, c + w / 2, samples=60)
                 cases += int(np.sum(I.status == 2))
     assert cases >= 100
+
+
+def test_refined_intervals_are_conservative_and_decide_boxes_near_toggles():
+    """refine_unknown near the toggles of non-Grashof four-bars and a Stephenson six-bar, boxes 1e-4 to
+    0.3 rad wide: every closing sample inside the refined enclosure, which is inside the plain one; the
+    plain status 0 and 1 kept; and most boxes that the plain enclosure leaves unknown (status 2) though
+    none of their samples closes are proved non-closing (status 0), which the plain one never does."""
+    rng = np.random.default_rng(23)
+    unknown_open = decided = 0
+    for L in _toggling_linkages(rng, 4):
+        for br in L.branch_combinations():
+            for e in _toggles(L, br):
+                w = 10 ** rng.uniform(-4, -0.5, (40, 1))
+                c = e + rng.uniform(-1.5, 1.5, (40, 1)) * w
+                lo, hi = c - w / 2, c + w / 2
+                plain = L.intervals(lo, hi, br)
+                I = _check_intervals(L, rng, br, lo, hi, samples=80, refine=(4, 2))
+                st0 = np.asarray(plain.status)
+                assert (I.status[st0 != 2] == st0[st0 != 2]).all()
+                live = I.status != 0
+                assert (I.pos_lo[live] >= plain.pos_lo[live]).all() and (I.pos_hi[live] <= plain.pos_hi[live]).all()
+                assert (I.ang_hi - I.ang_lo <= plain.ang_hi - plain.ang_lo)[live].all()
+                th = lo + rng.uniform(0, 1, (40, 200)) * w
+                closes = np.asarray(L.solve(th.reshape(-1, 1), br).ok, bool).reshape(40, 200).any(1)
+                cand = (st0 == 2) & ~closes
+                unknown_open += int(cand.sum())
+                decided += int((I.status[cand] == 0).sum())
+    assert unknown_open >= 30
+    assert decided >= 0.5 * unknown_open, (decided, unknown_open)
 
 
 @pytest.mark.parametrize("name", CLOSED)

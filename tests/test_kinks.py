@@ -222,3 +222,40 @@ def test_split_axes_take_the_input_at_a_toggle(tmp_path):
             assert P.evaluate_boxes(lo[None], hi[None], br, split=True)[4][0] == ax
             checked += 1
     assert checked >= 2
+
+
+def test_boxes_past_a_toggle_are_proved_to_close_nowhere(tmp_path, monkeypatch):
+    """A radial-field four-bar (seed 13, its optimum next to a toggle of the input): boxes of the pose
+    wholly past a toggle (0.005 to 0.05 rad of input, starting within a fifth of that past it) close
+    nowhere, and the refined interval kinematics
+    (problem.TOGGLE_PIECES, TOGGLE_DEPTH) prove nearly all of them surely infeasible. The plain enclosure
+    leaves a share of them unknown, and those kept the search's lowest boxes alive: their bounds lay
+    below the optimum."""
+    import pipeline.optimizer.problem as PM
+
+    P = _problem(tmp_path, "fourbar_field", 13)
+    rng = np.random.default_rng(3)
+    folds = [(br, e) for br in P.branch_sets for e in _toggles(P.lk, np.asarray(br, int))]
+    assert len(folds) >= 2
+    boxes = []
+    for br, e in folds:
+        b = np.asarray(br, int)
+        side = 1.0 if not P.lk.solve(np.array([[e + 1e-4]]), b).ok[0] else -1.0  # where it stops closing
+        for _ in range(30):
+            w = 10 ** rng.uniform(np.log10(0.005), np.log10(0.05))
+            t0 = e + side * rng.uniform(1e-4, 0.2 * w)  # just past the fold, where the plain one is weakest
+            t = sorted((t0, t0 + side * w))
+            c = rng.uniform(P.dlo, P.dhi)
+            lo, hi = c - 0.02 * (P.dhi - P.dlo), c + 0.02 * (P.dhi - P.dlo)
+            lo[1], hi[1] = t
+            th = rng.uniform(t[0], t[1], (400, 1))
+            assert not P.lk.solve(th, b).ok.any()
+            boxes.append((br, lo, hi))
+
+    def proved(pieces):
+        monkeypatch.setattr(PM, "TOGGLE_PIECES", pieces)
+        return sum(bool(P.evaluate_boxes(lo[None], hi[None], br)[1][0]) for br, lo, hi in boxes)
+
+    refined, plain = proved(4), proved(1)
+    assert refined >= 0.9 * len(boxes), (refined, len(boxes))
+    assert plain <= 0.8 * len(boxes), (plain, len(boxes))

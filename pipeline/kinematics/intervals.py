@@ -14,7 +14,7 @@ from ..errors import KinematicsError
 from .angles import TWO_PI, arc_box, cos_range, sin_range
 from .slides import rpr_intervals, rrp_intervals, slide_velocity
 
-__all__ = ["IntervalSolution", "intervals", "angle_jacobian_intervals"]
+__all__ = ["IntervalSolution", "intervals", "refine_unknown", "angle_jacobian_intervals"]
 
 
 @dataclass(frozen=True)
@@ -188,6 +188,82 @@ def intervals(lk, theta_lo, theta_hi, branches=None) -> IntervalSolution:
     if lk.topology.prismatic:
         return IntervalSolution(plo, phi_, alo, ahi, status, slo, shi)
     return IntervalSolution(plo, phi_, alo, ahi, status)
+
+
+def refine_unknown(lk, theta_lo, theta_hi, branches, sol: IntervalSolution, pieces: int,
+                   depth: int = 1) -> IntervalSolution:
+    """``sol`` (:func:`intervals` over the boxes) refined where its status is 2 (unknown: the box reaches
+    a toggle, or its enclosure is too wide to tell): each such box's inputs in ``pieces`` equal parts per
+    input (parts still unknown refined again, ``depth`` levels in all), the enclosure the hull of those
+    of its closing parts, the status 0 when no part closes and 1 when every part does.
+
+    Why: near a toggle the dyad's distance range comes from the difference of two joint boxes (the
+    bounding boxes of arcs), wider than the distances the box reaches, so a box wholly past the toggle
+    (nothing closes) keeps status 2 and a box before it keeps link-angle intervals several times too
+    wide (their width grows like the square root of the input's there). Neither is then proved
+    infeasible, and such boxes hold the gap of a search whose optimum sits near the toggle.
+
+    Valid: every input of the box lies in some part; if it closes, that part's status is not 0 and the
+    solution lies in its enclosure, so in the hull (angles are taken mod 2 pi: each part's interval is
+    moved by a multiple of 2 pi next to the first closing part's before the hull; a hull of 2 pi or more
+    is unknown, [-pi, pi])."""
+    status = np.asarray(sol.status)
+    rows = np.flatnonzero(status == 2)
+    if pieces <= 1 or not len(rows):
+        return sol
+    tlo = lk.as_theta(theta_lo)[rows]
+    thi = lk.as_theta(theta_hi)[rows]
+    n, m = tlo.shape
+    grid = np.array(np.meshgrid(*[np.arange(pieces)] * m, indexing="ij")).reshape(m, -1).T  # (pieces^m, m)
+    w = (thi - tlo) / pieces
+    plo = (tlo[:, None, :] + grid[None] * w[:, None, :]).reshape(-1, m)
+    phi = np.where(grid[None] == pieces - 1, thi[:, None, :], tlo[:, None, :] + (grid[None] + 1) * w[:, None, :])
+    phi = phi.reshape(-1, m)
+    part = intervals(lk, plo, phi, branches)
+    if depth > 1:
+        part = refine_unknown(lk, plo, phi, branches, part, pieces, depth - 1)
+    k = grid.shape[0]
+    st = np.asarray(part.status).reshape(n, k)
+    closes = st != 0
+
+    def hull(lo_, hi_, shape):
+        """Per box, the hull over its closing parts (NaN entries, e.g. a revolute dyad's station, stay NaN)."""
+        lo_ = np.asarray(lo_, float).reshape((n, k) + shape)
+        hi_ = np.asarray(hi_, float).reshape((n, k) + shape)
+        mask = closes.reshape((n, k) + (1,) * len(shape))
+        with np.errstate(invalid="ignore"):
+            return (np.where(mask, lo_, np.inf).min(axis=1), np.where(mask, hi_, -np.inf).max(axis=1))
+
+    p_lo, p_hi = hull(part.pos_lo, part.pos_hi, sol.pos_lo.shape[1:])
+    # angles: each part's interval moved next to the first closing part's (mod 2 pi), then the hull
+    alo = np.asarray(part.ang_lo, float).reshape(n, k, -1)
+    ahi = np.asarray(part.ang_hi, float).reshape(n, k, -1)
+    first = np.argmax(closes, axis=1)
+    ref = 0.5 * (alo + ahi)[np.arange(n), first]  # (n, NL)
+    shift = TWO_PI * np.round((ref[:, None, :] - 0.5 * (alo + ahi)) / TWO_PI)
+    a_lo, a_hi = hull(alo + shift, ahi + shift, alo.shape[2:])
+    full = a_hi - a_lo >= TWO_PI
+    a_lo, a_hi = np.where(full, -math.pi, a_lo), np.where(full, math.pi, a_hi)
+    new = np.where(~closes.any(1), 0, np.where((st == 1).all(1), 1, 2))
+    pos_lo, pos_hi = sol.pos_lo.copy(), sol.pos_hi.copy()
+    ang_lo, ang_hi = sol.ang_lo.copy(), sol.ang_hi.copy()
+    st_out = status.copy()
+    ok = new != 0
+    # both enclosures are valid: positions intersected, each link's angle interval the narrower one
+    pos_lo[rows[ok]] = np.maximum(pos_lo[rows[ok]], p_lo[ok])
+    pos_hi[rows[ok]] = np.minimum(pos_hi[rows[ok]], p_hi[ok])
+    r = rows[ok]
+    narrower = (a_hi[ok] - a_lo[ok]) < (ang_hi[r] - ang_lo[r])  # per link, the narrower of the two
+    ang_lo[r] = np.where(narrower, a_lo[ok], ang_lo[r])
+    ang_hi[r] = np.where(narrower, a_hi[ok], ang_hi[r])
+    st_out[rows] = new
+    extra = {}
+    if sol.slide_lo is not None:
+        s_lo, s_hi = hull(part.slide_lo, part.slide_hi, (sol.slide_lo.shape[1],))
+        slo_out, shi_out = sol.slide_lo.copy(), sol.slide_hi.copy()
+        slo_out[rows[ok]], shi_out[rows[ok]] = s_lo[ok], s_hi[ok]
+        extra = dict(slide_lo=slo_out, slide_hi=shi_out)
+    return IntervalSolution(pos_lo, pos_hi, ang_lo, ang_hi, st_out, **extra)
 
 
 def _imul(alo, ahi, blo, bhi):
