@@ -57,8 +57,8 @@ report: venv ## re-write the report of out/$(MECH)/
 sweep: venv ## every variant of models/sweeps/$(SWEEP).yaml into out/sweeps/<name>/ (results, sweep.html)
 	$(PY) -m pipeline sweep models/sweeps/$(SWEEP).yaml $(ARGS)
 
-test: venv slicer ## run the test suite (installs the slicer first, see slicer)
-	$(PY) -m pytest tests -q
+test: venv slicer ## run the test suite on every core (installs the slicer first, see slicer)
+	$(PY) -m pytest tests -q -n auto --dist loadgroup
 
 bench: venv ## benchmarks (ratios against baselines from the same run)
 	$(PY) -m pipeline.bench $(ARGS)
