@@ -174,15 +174,15 @@ def test_toggle_boxes_bound_below_sampled_values(tmp_path, family, seed):
     for br in P.branch_sets:
         ok = np.asarray(P.lk.solve(th[:, None], np.asarray(br, int)).ok, bool)
         edges = th[np.flatnonzero(ok[1:] != ok[:-1])]
-        for e in np.repeat(edges, 12):
+        for e in np.repeat(edges, 30 if P.D > 2 else 12):  # with the offset most boxes miss the bed
             w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-5, -2, P.D)
             c = rng.uniform(P.dlo, P.dhi)
             c[1] = e + rng.uniform(-0.3, 0.3) * w[1]
             lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+            q = rng.uniform(lo, hi, (1500, P.D))  # drawn first: which boxes are drawn depends on no bound
             lb2, fr = _second_order(P, lo[None], hi[None], br, False)
             if fr["status"][0] != 2:
                 continue
-            q = rng.uniform(lo, hi, (1500, P.D))
             v = P.evaluate_points(q, br, internal=True)
             lb = P.evaluate_boxes(lo[None], hi[None], br)[0][0]
             if np.isfinite(v).any():
