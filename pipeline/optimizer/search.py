@@ -276,7 +276,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         if rounds >= next_local and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
             got = _local(P, LO, HI, BR, LB, ub, np.random.default_rng(rounds))
             # after a local solve that found nothing better by a tenth of the gap, wait twice as long
-            every = LOCAL_EVERY if got is not None and got[0] < ub - 0.1 * gap * abs(ub) else 2 * every
+            every = LOCAL_EVERY if got is not None and got[0] < ub - 0.1 * gap * abs(ub) else min(2 * every, LOCAL_MAX_EVERY)
             next_local = rounds + every
             if got is not None:
                 ub, best = got
@@ -401,10 +401,15 @@ def circuit_domains(P: Problem, n: int = 1440):
 LOCAL_BOXES = 8
 LOCAL_SAMPLES = 64
 LOCAL_EVERY = 4
+LOCAL_MAX_EVERY = 16
 """Every ``LOCAL_EVERY``-th search round samples ``LOCAL_SAMPLES`` poses in each of its ``LOCAL_BOXES``
 lowest boxes and polishes the best (:func:`_local`); after a local solve that does not improve the
-incumbent (by a tenth of the gap) the interval doubles (back to ``LOCAL_EVERY`` after one that does), so
-where box centres already give the optimum (most uniform-field searches) it costs little."""
+incumbent (by a tenth of the gap) the interval doubles, up to ``LOCAL_MAX_EVERY`` rounds (back to
+``LOCAL_EVERY`` after one that does), so where box centres already give the optimum (most uniform-field
+searches) it costs little. The cap matters: the lowest boxes change as the search goes on, and a
+solve that found nothing early can find the optimum later (without it, grid seed 29 and radial seed 25
+of the bench's field four-bars, certified at 60k boxes with a solve every fourth round, stopped
+uncertified, the interval doubled past the search's length)."""
 
 
 def _local(P: Problem, LO, HI, BR, LB, ub, rng):
