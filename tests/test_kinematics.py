@@ -17,7 +17,6 @@ from hypothesis import strategies as st
 
 from pipeline.errors import KinematicsError
 from pipeline.kinematics import Linkage, arc_box, grubler
-from pipeline.kinematics.intervals import refine_unknown
 from pipeline.spec import Motion, load_spec
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -378,11 +377,9 @@ def test_place_rotates_and_translates():
 # ----------------------------------------------------------------------------------------------
 def _check_intervals(L, rng, br, lo, hi, samples=200, refine=None):
     """Sample inside each box (corners included): all solved values inside; status honest. ``refine``:
-    (pieces, depth) of :func:`refine_unknown` applied to the enclosure first."""
+    (pieces, depth) of :func:`pipeline.kinematics.intervals.refine_unknown` applied to the enclosure."""
     K, m = lo.shape
-    I = L.intervals(lo, hi, br)
-    if refine is not None:
-        I = refine_unknown(L, lo, hi, br, I, *refine)
+    I = L.intervals(lo, hi, br, refine=refine)
     u = rng.uniform(0, 1, (K, samples, m))
     corners = np.array(list(itertools.product([0.0, 1.0], repeat=m)))
     u[:, : len(corners)] = corners

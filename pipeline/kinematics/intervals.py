@@ -249,10 +249,10 @@ def refine_unknown(lk, theta_lo, theta_hi, branches, sol: IntervalSolution, piec
     ang_lo, ang_hi = sol.ang_lo.copy(), sol.ang_hi.copy()
     st_out = status.copy()
     ok = new != 0
-    # both enclosures are valid: positions intersected, each link's angle interval the narrower one
-    pos_lo[rows[ok]] = np.maximum(pos_lo[rows[ok]], p_lo[ok])
-    pos_hi[rows[ok]] = np.minimum(pos_hi[rows[ok]], p_hi[ok])
     r = rows[ok]
+    # both enclosures are valid: positions intersected, each link's angle interval the narrower one
+    pos_lo[r] = np.maximum(pos_lo[r], p_lo[ok])
+    pos_hi[r] = np.minimum(pos_hi[r], p_hi[ok])
     narrower = (a_hi[ok] - a_lo[ok]) < (ang_hi[r] - ang_lo[r])  # per link, the narrower of the two
     ang_lo[r] = np.where(narrower, a_lo[ok], ang_lo[r])
     ang_hi[r] = np.where(narrower, a_hi[ok], ang_hi[r])
@@ -261,7 +261,7 @@ def refine_unknown(lk, theta_lo, theta_hi, branches, sol: IntervalSolution, piec
     if sol.slide_lo is not None:
         s_lo, s_hi = hull(part.slide_lo, part.slide_hi, (sol.slide_lo.shape[1],))
         slo_out, shi_out = sol.slide_lo.copy(), sol.slide_hi.copy()
-        slo_out[rows[ok]], shi_out[rows[ok]] = s_lo[ok], s_hi[ok]
+        slo_out[r], shi_out[r] = s_lo[ok], s_hi[ok]
         extra = dict(slide_lo=slo_out, slide_hi=shi_out)
     return IntervalSolution(pos_lo, pos_hi, ang_lo, ang_hi, st_out, **extra)
 

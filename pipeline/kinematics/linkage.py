@@ -115,9 +115,14 @@ class Linkage:
         return _solve.pose_array(self, pose)
 
     # -- intervals (pipeline.kinematics.intervals) -------------------------------------------
-    def intervals(self, theta_lo, theta_hi, branches=None) -> IntervalSolution:
-        """Conservative enclosure over input boxes; see :func:`~pipeline.kinematics.intervals.intervals`."""
-        return _intervals.intervals(self, theta_lo, theta_hi, branches)
+    def intervals(self, theta_lo, theta_hi, branches=None, refine=None) -> IntervalSolution:
+        """Conservative enclosure over input boxes; see :func:`~pipeline.kinematics.intervals.intervals`.
+        ``refine``: (pieces, depth) of :func:`~pipeline.kinematics.intervals.refine_unknown` for the boxes
+        whose closure it leaves unknown (None: none)."""
+        sol = _intervals.intervals(self, theta_lo, theta_hi, branches)
+        if refine is None:
+            return sol
+        return _intervals.refine_unknown(self, theta_lo, theta_hi, branches, sol, *refine)
 
     # -- branches (pipeline.kinematics.branches) ---------------------------------------------
     def branch_combinations(self, spec_branch: Any = None) -> list[np.ndarray]:

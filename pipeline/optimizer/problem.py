@@ -13,7 +13,6 @@ from .bounds import (EPS, ROUND_FACTOR, SCALE_SHARE, TWO_PI, ScaleError, Witness
                      axis_monotone, rotate_boxes, star_shaped)
 from .placement import clipped_scales, corner, corner_offset, tau_classify, tau_domain, tau_mode, tau_offset, tau_scales
 from .rails import line_box_bounds, line_terms, line_values
-from ..kinematics.intervals import refine_unknown
 
 __all__ = ["Pair", "Problem"]
 
@@ -33,10 +32,9 @@ FIELD_PIECES = 3
 TOGGLE_PIECES = 4
 TOGGLE_DEPTH = 2
 """Parts per input of the interval kinematics where a box's closure is unknown (status 2, near a
-toggle), and levels of that refinement: :func:`pipeline.kinematics.intervals.refine_unknown` (speed
-only: any count is valid). It proves
-boxes past a toggle non-closing and narrows the link angles there, so the link-angle limits and the
-bounds near a toggle hold."""
+toggle), and levels of that refinement (:func:`pipeline.kinematics.intervals.refine_unknown`; speed
+only: any count is valid). It proves boxes past a toggle empty and narrows the link angles before one,
+so that the link-angle limits prune there."""
 
 # ------------------------------------------------------------------------------------------ problem
 @dataclass
@@ -352,8 +350,7 @@ class Problem:
         classification ``bad`` (surely infeasible) and ``good`` (surely feasible)."""
         B = lo.shape[0]
         th_lo, th_hi = lo[:, 1:1 + self.m], hi[:, 1:1 + self.m]
-        iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int))
-        iv = refine_unknown(self.lk, th_lo, th_hi, np.asarray(br, int), iv, TOGGLE_PIECES, TOGGLE_DEPTH)
+        iv = self.lk.intervals(th_lo, th_hi, np.asarray(br, int), refine=(TOGGLE_PIECES, TOGGLE_DEPTH))
         status = np.asarray(iv.status)
         ang_lo = np.asarray(iv.ang_lo, float)
         ang_hi = np.asarray(iv.ang_hi, float)

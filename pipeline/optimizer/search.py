@@ -276,7 +276,8 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         if rounds >= next_local and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
             got = _local(P, LO, HI, BR, LB, ub, np.random.default_rng(rounds))
             # after a local solve that found nothing better by a tenth of the gap, wait twice as long
-            every = LOCAL_EVERY if got is not None and got[0] < ub - 0.1 * gap * abs(ub) else min(2 * every, LOCAL_MAX_EVERY)
+            found = got is not None and got[0] < ub - 0.1 * gap * abs(ub)
+            every = LOCAL_EVERY if found else min(2 * every, LOCAL_MAX_EVERY)
             next_local = rounds + every
             if got is not None:
                 ub, best = got
@@ -415,9 +416,9 @@ uncertified, the interval doubled past the search's length)."""
 def _local(P: Problem, LO, HI, BR, LB, ub, rng):
     """A local solve for the incumbent: poses drawn in the lowest boxes, the best feasible one polished
     (:func:`_polish`) from a quarter of its box's width. Box centres alone leave the incumbent first order
-    above an optimum that sits on a constraint (the bed margin, a link-angle limit: the nearest feasible centre is half a
-    box away), and an incumbent that high keeps boxes alive that a true optimum prunes and holds the gap
-    open. Returns (value, (pose, branch set index)) when it improves on ``ub``, else None; it only ever
+    above an optimum that sits on a constraint (the bed margin, a link-angle limit: the nearest feasible
+    centre is half a box away), and an incumbent that high keeps boxes alive that a true optimum prunes
+    and holds the gap open. Returns (value, (pose, branch set index)) when it improves on ``ub``, else None; it only ever
     reports a feasible, evaluated pose, so it changes no bound."""
     k = min(LOCAL_BOXES, len(LB))
     low = np.argpartition(LB, k - 1)[:k] if k < len(LB) else np.arange(len(LB))
