@@ -9,6 +9,7 @@ import yaml
 
 from pipeline.bench import _region, random_spec
 from pipeline.kinematics import Linkage
+from pipeline.optimizer import bounds
 from pipeline.optimizer.bounds import Witness, witness_points
 from pipeline.optimizer.problem import Problem
 from pipeline.optimizer.search import parametrization
@@ -105,6 +106,37 @@ def test_witness_points_give_the_scaled_witnesses():
             u /= np.linalg.norm(u, axis=1, keepdims=True)
             h = np.einsum("ki,ki->k", R.support_point(u), u)
             assert np.all(np.einsum("ki,ki->k", r, u) <= h + 1e-12)
+
+
+@pytest.mark.parametrize("ri,rj", [
+    ({"box": {"hx": 0.03, "hy": 0.05}}, {"polygon": [[0.05, 0], [0.01, 0.01], [0, 0.05], [-0.05, 0], [0, -0.05]]}),
+    ({"points": [[0.03, 0.01], [-0.02, 0.03], [0.01, -0.04]]}, {"polygon": [[-0.03, -0.02], [0.04, -0.01], [0.02, 0.03]]}),
+])
+def test_polygon_witnesses_are_the_farthest_and_nearest_points_of_the_difference(ri, rj):
+    """The unscaled polygonal witnesses (chosen by matrix products, in chunks of rows): m_max is the hull
+    vertex of M = Rj (+) (-Ri) farthest from -d and m_min the nearest point of M's segments to -d, as a
+    brute-force search over every vertex and every segment's foot finds them, to rounding; and m_min lies
+    on a segment of M (a point of M, so the witness function stays a minorant)."""
+    Ri, Rj = make_region(ri), make_region(rj)
+    wit = Witness(Ri, Rj, 40.0)
+    rng = np.random.default_rng(5)
+    L = 40.0 * rng.uniform(0.02, 1.0, 1500)  # long and short joint vectors: the nearest segment changes
+    phi = rng.uniform(0, 2 * np.pi, 1500)
+    d = L[:, None] * np.stack([np.cos(phi), np.sin(phi)], -1)
+    mmax, mmin = wit(d)
+    far = np.linalg.norm(d[:, None, :] + wit.wmax[None], axis=2).max(1)
+    ab = wit.sb - wit.sa
+    den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    t = np.clip(np.einsum("kij,ij->ki", -d[:, None, :] - wit.sa[None], ab) / den, 0, 1)
+    near = np.linalg.norm(d[:, None, :] + wit.sa[None] + t[..., None] * ab[None], axis=2).min(1)
+    np.testing.assert_allclose(np.linalg.norm(d + mmax, axis=1), far, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(d + mmin, axis=1), near, rtol=0, atol=1e-12)
+    assert len(d) > 2 * bounds.WITNESS_CHUNK  # more than one chunk
+    # on a segment: collinear with its ends and between them
+    cross = np.abs(np.cross(wit.sb[None] - wit.sa[None], mmin[:, None, :] - wit.sa[None]))
+    along = np.einsum("kij,ij->ki", mmin[:, None, :] - wit.sa[None], ab) / den
+    on = (cross <= 1e-15) & (along >= -1e-12) & (along <= 1 + 1e-12)
+    assert on.any(axis=1).all()
 
 
 def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):

@@ -191,6 +191,10 @@ def _hull2(pts):
     return convex_hull(pts)
 
 
+WITNESS_CHUNK = 512
+"""Rows per chunk when choosing polygonal witnesses (speed only)."""
+
+
 def _kf(L, r):
     """Bound on |f''(phi)| for f = |L u(phi) + w|, |w| = r < L."""
     return L * r / (L - r) + L * L * r * r / (L - r) ** 3
@@ -228,6 +232,13 @@ class Witness:
                         segs_a.append(h[k]); segs_b.append(h[(k + 1) % n])
             self.sa = np.array(segs_a)
             self.sb = np.array(segs_b)
+            # the choice of witnesses below goes through matrix products (|d + w|^2 less the row's |d|^2)
+            self.w2 = np.einsum("ij,ij->i", self.wmax, self.wmax)
+            self.ab = self.sb - self.sa
+            den = np.einsum("ij,ij->i", self.ab, self.ab)
+            self.den = np.where(den > 0, den, 1.0)
+            self.saab = np.einsum("ij,ij->i", self.sa, self.ab)
+            self.sa2 = np.einsum("ij,ij->i", self.sa, self.sa)
         rmax = (Ri.circumradius + Rj.circumradius) * smax
         self.K = 2 * _kf(self.L, rmax) if rmax < self.L else np.inf
 
@@ -248,18 +259,18 @@ class Witness:
             ai, aj, bi, bj = witness_points(self, d, si, sj)
             return sj * aj - si * ai, sj * bj - si * bi
         if self.poly:
-            v = d[:, None, :] + self.wmax[None]
-            k = np.argmax(np.einsum("kij,kij->ki", v, v), axis=1)
-            mmax = self.wmax[k]
-            ab = self.sb - self.sa
-            den = np.einsum("ij,ij->i", ab, ab)
-            den = np.where(den > 0, den, 1.0)
-            t = np.einsum("kij,ij->ki", -d[:, None, :] - self.sa[None], ab) / den
-            t = np.clip(t, 0.0, 1.0)
-            foot = self.sa[None] + t[..., None] * ab[None]
-            w = d[:, None, :] + foot
-            k = np.argmin(np.einsum("kij,kij->ki", w, w), axis=1)
-            mmin = foot[np.arange(len(d)), k]
+            # Any point of M is a valid witness: rounding in the comparisons can only pick a point
+            # nearly as far (near), never an invalid one. |d + w|^2 - |d|^2 = 2 d.w + |w|^2.
+            mmax, mmin = np.empty_like(d), np.empty_like(d)
+            for c in range(0, len(d), WITNESS_CHUNK):  # rows in chunks: the (rows, segments) arrays stay in cache
+                dc = d[c:c + WITNESS_CHUNK]
+                k = np.argmax(dc @ (2.0 * self.wmax.T) + self.w2, axis=1)
+                mmax[c:c + WITNESS_CHUNK] = self.wmax[k]
+                dab = dc @ self.ab.T + self.saab  # (d + a).(b - a) per segment [a, b]
+                t = np.clip(-dab / self.den, 0.0, 1.0)
+                q = dc @ (2.0 * self.sa.T) + self.sa2 + t * (2.0 * dab + t * self.den)  # |d + foot|^2 - |d|^2
+                k = np.argmin(q, axis=1)
+                mmin[c:c + WITNESS_CHUNK] = self.sa[k] + t[np.arange(len(dc)), k][:, None] * self.ab[k]
             return mmax, mmin
         one = np.ones_like(d)
         ai, aj, bi, bj = witness_points(self, d, one, one)

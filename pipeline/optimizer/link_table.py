@@ -55,8 +55,10 @@ def cell_bounds(pairs, x0, x1):
     loss = np.zeros(N)
     e0 = np.zeros(N)
     e1 = np.zeros(N)
+    # neighbouring cells share an end: the witnesses once per distinct angle
+    ends, inv = np.unique(np.concatenate([x0, x1]), return_inverse=True)
     for p in pairs:
-        v, sl, ok = witness_terms(p.wit, np.concatenate([x0, x1]) + p.offset)
+        v, sl, ok = (a[inv] for a in witness_terms(p.wit, ends + p.offset))
         a0, a1, s0, s1 = v[:N], v[N:], sl[:N], sl[N:]
         good = ok[:N] & ok[N:] & np.isfinite(p.wit.K)
         e0 += a0
