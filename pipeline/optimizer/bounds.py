@@ -195,6 +195,12 @@ WITNESS_CHUNK = 512
 """Rows per chunk when choosing polygonal witnesses (speed only)."""
 
 
+def _dot2(x, y):
+    """x (K, 2) times y (S, 2) transposed, (K, S), as two outer products: no BLAS call, whose threads
+    would compete with the search's worker processes."""
+    return x[:, :1] * y[:, 0] + x[:, 1:] * y[:, 1]
+
+
 def _kf(L, r):
     """Bound on |f''(phi)| for f = |L u(phi) + w|, |w| = r < L."""
     return L * r / (L - r) + L * L * r * r / (L - r) ** 3
@@ -264,11 +270,11 @@ class Witness:
             mmax, mmin = np.empty_like(d), np.empty_like(d)
             for c in range(0, len(d), WITNESS_CHUNK):  # rows in chunks: the (rows, segments) arrays stay in cache
                 dc = d[c:c + WITNESS_CHUNK]
-                k = np.argmax(dc @ (2.0 * self.wmax.T) + self.w2, axis=1)
+                k = np.argmax(_dot2(dc, 2.0 * self.wmax) + self.w2, axis=1)
                 mmax[c:c + WITNESS_CHUNK] = self.wmax[k]
-                dab = dc @ self.ab.T + self.saab  # (d + a).(b - a) per segment [a, b]
+                dab = _dot2(dc, self.ab) + self.saab  # (d + a).(b - a) per segment [a, b]
                 t = np.clip(-dab / self.den, 0.0, 1.0)
-                q = dc @ (2.0 * self.sa.T) + self.sa2 + t * (2.0 * dab + t * self.den)  # |d + foot|^2 - |d|^2
+                q = _dot2(dc, 2.0 * self.sa) + self.sa2 + t * (2.0 * dab + t * self.den)  # |d + foot|^2 - |d|^2
                 k = np.argmin(q, axis=1)
                 mmin[c:c + WITNESS_CHUNK] = self.sa[k] + t[np.arange(len(dc)), k][:, None] * self.ab[k]
             return mmax, mmin
