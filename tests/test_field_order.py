@@ -70,20 +70,72 @@ def test_never_above_sampled_values(tmp_path, seed):
     assert checked >= 5
 
 
-def test_second_order_in_the_placement_at_an_optimum(tmp_path):
-    """Radial field whose optimum puts joint D on the field's centre (the cone tip): boxes around it,
-    narrow in the angles, wide in x, y: the gap falls with the square of the width, not linearly."""
+def test_second_order_in_the_placement_at_an_optimum(tmp_path, monkeypatch):
+    """Radial field (rate > 0) whose optimum puts joint D on the field's centre (the cone tip): boxes
+    around it, narrow in the angles, wide in x, y. The scale is convex, so its linearisation's
+    quadratic error is one-sided and the bound (which needs only the low side where the objective grows
+    with the scales) leaves only the angles' part of the gap (< 1e-6 relative) at 3 % and 1 % of the bed;
+    charging that error on both sides (as before) leaves a gap falling with the square of the width."""
+    import pipeline.optimizer.field_order as fo
+
     P = _problem(tmp_path, 7)
+    assert P.field.rate > 0
     q = np.array([5.70353692, 6.06352294, 68.02563477, 135.14554688])
     br = (1,)
     v = float(P.evaluate_points(q[None], br, internal=True)[0])
-    gaps = []
-    for r in (1e-2, 1e-3):
-        w = (P.dhi - P.dlo) * r
-        w[:2] = 1e-6
-        lb, bad = _linear_bound(P, (q - w / 2)[None], (q + w / 2)[None], br)
-        gaps.append((v - lb[0]) / v)
-    assert 0 <= gaps[1] < 0.05 * gaps[0], gaps
+
+    def gaps():
+        out = []
+        for r in (3e-2, 1e-2, 1e-3):
+            w = (P.dhi - P.dlo) * r
+            w[:2] = 1e-6
+            lb, bad = _linear_bound(P, (q - w / 2)[None], (q + w / 2)[None], br)
+            out.append((v - lb[0]) / v)
+        return out
+
+    one = gaps()
+    assert all(0 <= g < 1e-6 for g in one), one
+    orig = fo.scale_linearization
+
+    def both_sides(*a, **k):
+        G, Clo, Chi, near = orig(*a, **k)
+        return G, np.maximum(Clo, Chi), np.maximum(Clo, Chi), near
+
+    monkeypatch.setattr(fo, "scale_linearization", both_sides)
+    two = gaps()
+    assert two[0] > 100 * one[0] and two[1] > 10 * one[1] and 0 <= two[2] < 0.05 * two[1], (one, two)
+
+
+@pytest.mark.parametrize("rate", [0.003, -0.002])
+def test_radial_linearization_penalties_are_one_sided(tmp_path, rate):
+    """field_order.scale_linearization under a radial field: s(P) - s(c) - G.(P - c) lies in
+    [-Clo, Chi] for joint positions P sampled in boxes around c (some near the centre, the crude or cone
+    case), and the quadratic error sits on the rate's side only: for rate > 0 Clo is the chain remainder's
+    part alone (0 with eps = 0), for rate < 0 Chi is."""
+    from types import SimpleNamespace
+
+    from pipeline.fields import make_field
+    from pipeline.optimizer.field_order import scale_linearization
+
+    f = make_field({"radial": {"center": [90.0, 110.0], "rate": rate}})
+    rng = np.random.default_rng(4)
+    n = 400
+    c = rng.uniform(20, 180, (n, 1, 2))
+    half = 10 ** rng.uniform(-1, 1.5, (n, 1, 2))
+    clo, chi = c - rng.uniform(0, 1, (n, 1, 2)) * half, c + rng.uniform(0, 1, (n, 1, 2)) * half
+    s_c = f.scale(c)
+    s_lo, s_hi = f.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
+    G, Clo, Chi, (near, _) = scale_linearization(SimpleNamespace(field=f), c, s_c, s_lo.reshape(n, 1, 2),
+                                                 s_hi.reshape(n, 1, 2), clo, chi, np.zeros((n, 1)))
+    lin = ~near[:, 0]
+    assert 50 <= lin.sum() < n
+    for k in range(n):
+        P_ = clo[k, 0] + rng.uniform(0, 1, (500, 2)) * (chi[k, 0] - clo[k, 0])
+        dev = f.scale(P_)[:, 0] - s_c[k, 0, 0] - (P_ - c[k, 0]) @ G[k, 0, 0]
+        assert np.all(dev >= -Clo[k, 0, 0] - 1e-12) and np.all(dev <= Chi[k, 0, 0] + 1e-12)
+    quiet = Clo if rate > 0 else Chi
+    loud = Chi if rate > 0 else Clo
+    assert np.all(quiet[lin] == 0.0) and np.all(loud[lin] > 0.0)
 
 
 def test_witness_points_give_the_scaled_witnesses():

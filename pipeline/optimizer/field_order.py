@@ -26,11 +26,12 @@ The argument (one joint pair p = (i, j) of a link, weights W >= 0 over links; se
   T_{j,e} = n_a,e r^a_{j,e} - n_b,e r^b_{j,e}, T_{i,e} = -n_a,e r^a_{i,e} + n_b,e r^b_{i,e},
   |Da|, |Db| <= rho_i ds_i + rho_j ds_j (ds: the largest change of a scale over the box's feasible poses).
 * The scales' change, per joint k (T summed over pairs with their link weights):
-  dS_{k,e} = s_e(P_k(q)) - s_e(P_k(c)) >= grad s_e(P_k(c)).DP_k - C_{k,e} in the sense
-  T dS >= T grad.DP - |T| C (both signs of T):
-  linear field: exact, C = 0; radial: |w + D| - |w| >= n.D and <= n.D + |D|^2 / (2|w|), C = |rate|
-  Dmax^2 / (2|w|) (w = P_k(c) - centre, used where |w| > 2 Dmax; nearer the centre, the cone tip, a
-  subgradient bound: :func:`cone`); grid: bilinear within the cell of the joint's centre position,
+  dS_{k,e} - grad s_e(P_k(c)).DP_k lies in [-Clo_{k,e}, Chi_{k,e}], so
+  T dS >= T grad.DP - T+ Clo - T- Chi (T+, T- the positive and negative parts of T):
+  linear field: exact, Clo = Chi = 0; radial: |w + D| - |w| >= n.D and <= n.D + |D|^2 / (2|w|), so
+  |rate| Dmax^2 / (2|w|) on the rate's side only (Chi for a rate > 0: the scale is convex there; w =
+  P_k(c) - centre, used where |w| > 2 Dmax; nearer the centre, the cone tip, a subgradient bound:
+  :func:`cone`); grid (Clo = Chi = C): bilinear within the cell of the joint's centre position,
   exact up to e Dx Dy, C = |e| Dx Dy, plus, for a (clipped) box straddling cell lines, the largest
   difference of the neighbouring cells' bilinear polynomials from the centre cell's over the box
   (:func:`grid_linearization`); outside the grid's rectangle ("crude") grad = 0 and C = ds_{k,e}.
@@ -38,7 +39,8 @@ The argument (one joint pair p = (i, j) of a link, weights W >= 0 over links; se
   from a ground joint (root), P_k = o + R(psi) p_root + sum_e sigma_e L_e u(phi_e), so
   DP_k = do + dpsi perp(R p_root) + sum_e sigma_e L_e u'(phi_e,c) dphi_e + rho_k, with
   |rho_k| <= eps_k = |p_root| hpsi^2 / 2 + sum_e L_e dphi_e^2 / 2 (|u(a+t) - u(a) - t u'(a)| <= t^2/2),
-  dphi_e the largest change of the pair's link angle over the box. The terms grad.rho_k add |grad| eps_k to C.
+  dphi_e the largest change of the pair's link angle over the box. The terms grad.rho_k add |grad| eps_k
+  to both penalties.
 So sum_p W_p (G - G(c)) >= [linear in do, dpsi and each link's dphi_l] - penalties, and the linear part
 joins the mean-value bound's slopes: do by -|coef| h per axis, the link angles with the interval
 Jacobian of the link angles (dphi_l = dpsi + dalpha_l(theta)). The offset's coefficient sum_k tau_k
@@ -54,7 +56,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["chains", "scale_linearization", "cone", "grid_linearization"]
+__all__ = ["chains", "scale_linearization", "cone", "one_sided", "grid_linearization"]
 
 GRID_CELLS = 256
 """Grids of at most this many cells bound a joint box straddling cell lines cell by cell
@@ -86,10 +88,11 @@ def chains(P):
 
 
 def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
-    """Per joint and scale axis, the gradient G (n, J, E, 2) and penalty C (n, J, E) of the scales'
-    linearisation at the centre positions ``bed`` (n, J, 2) (module doc); E = 1 for isotropic fields
-    (linear, radial), 2 for the grid. ``eps`` (n, J): the chains' remainders. Third: for a radial
-    field, (mask of the joints near the centre, their offsets w from it), else None (see :func:`cone`)."""
+    """Per joint and scale axis, the gradient G (n, J, E, 2) and the one-sided penalties Clo, Chi
+    (n, J, E) of the scales' linearisation at the centre positions ``bed`` (n, J, 2) (module doc:
+    s(P) - s(c) - G.DP lies in [-Clo, Chi]); E = 1 for isotropic fields (linear, radial), 2 for the
+    grid. ``eps`` (n, J): the chains' remainders. Fourth: for a radial field, (mask of the joints near
+    the centre, their offsets w from it), else None (see :func:`cone`)."""
     n, J = bed.shape[:2]
     kind = P.field.kind
     dlo = np.maximum(bed - clo, 0.0)
@@ -101,7 +104,7 @@ def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
         g = np.asarray(P.field.gradient, float)
         G = np.broadcast_to(g, (n, J, 1, 2)).copy()
         C = (np.hypot(*g) * eps)[..., None]
-        return G, C, None
+        return G, C, C, None
     if kind == "radial":
         k = P.field.rate
         w = bed - np.asarray(P.field.center, float)
@@ -109,14 +112,17 @@ def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
         lin = r > 2.0 * dabs
         rs = np.where(lin, r, 1.0)
         G = np.where(lin[..., None], k * w / rs[..., None], 0.0)[:, :, None, :]
-        C = np.where(lin, abs(k) * (eps + dabs ** 2 / (2.0 * rs)), ds.max(-1))[..., None]
-        return G, C, (~lin, w)
+        # k (|w + D| - |w| - n.D) lies between 0 and k |D|^2 / (2 |w|): on the rate's side only
+        quad = abs(k) * dabs ** 2 / (2.0 * rs)
+        Clo = np.where(lin, abs(k) * eps + (quad if k < 0 else 0.0), ds.max(-1))[..., None]
+        Chi = np.where(lin, abs(k) * eps + (quad if k > 0 else 0.0), ds.max(-1))[..., None]
+        return G, Clo, Chi, (~lin, w)
     if kind == "grid":
         G, C = grid_linearization(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), dax)
         fin = np.isfinite(C)
         G = np.where(fin[..., None], G, 0.0)  # crude where no bound: no gradient, the whole change
         C = np.where(fin, C + np.hypot(G[..., 0], G[..., 1]) * eps[..., None], ds)
-        return G, C, None
+        return G, C, C, None
     raise ValueError(f"no scale linearisation for a {kind!r} field")
 
 
@@ -179,26 +185,32 @@ def grid_linearization(f, c, blo, bhi, dax):
     return G, np.where((one | strad)[..., None], C, np.inf)
 
 
-def cone(P, T, tau, Cf, near, w, eps, other=None):
+def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
     """Radial field, joints near the centre (the cone tip of s = 1 + k |p - c|, where an optimum that
     puts the most sensitive joint at the centre sits): for T k >= 0 and any g with |g| <= 1,
     T k (|w + D| - |w|) >= T k (g.D - (|w| - g.w)) (|x| >= g.x), and g.rho_k >= -|g| eps_k. The
     subgradient g is chosen to cancel the offset coefficient of the other joints and of ``other`` (n, 2)
     (the bed margin's term, or None) (clipped to the unit disc), joint after joint; where T k < 0 the
     crude penalty stays. Returns tau (n, J, 2) and the penalty (n,) replacing those joints' crude terms."""
-    pen = np.einsum("bje,bje->b", np.abs(T), Cf)
+    Cj = one_sided(T, Clo, Chi)  # per joint and axis
+    pen = Cj.sum((1, 2))
     rows = np.flatnonzero(near.any(1))
     if not len(rows):
         return tau, pen
     tau = tau.copy()
-    tau_r, pen_r = _cone_rows(P, T[rows], tau[rows], Cf[rows], near[rows], w[rows], eps[rows], pen[rows],
+    tau_r, pen_r = _cone_rows(P, T[rows], tau[rows], Cj[rows], near[rows], w[rows], eps[rows], pen[rows],
                               None if other is None else other[rows])
     tau[rows] = tau_r
     pen[rows] = pen_r
     return tau, pen
 
 
-def _cone_rows(P, T, tau, Cf, near, w, eps, pen, extra):
+def one_sided(T, Clo, Chi):
+    """The scales' penalties per joint and axis (n, J, E): T dS >= T G.DP - T+ Clo - T- Chi."""
+    return np.maximum(T, 0.0) * Clo + np.maximum(-T, 0.0) * Chi
+
+
+def _cone_rows(P, T, tau, Cj, near, w, eps, pen, extra):
     k = P.field.rate
     tk = T[..., 0] * k
     other = tau.sum(1) if extra is None else tau.sum(1) + extra
@@ -211,7 +223,7 @@ def _cone_rows(P, T, tau, Cf, near, w, eps, pen, extra):
         g = g / np.maximum(1.0, np.hypot(g[:, 0], g[:, 1]))[:, None]
         g = np.where(u[:, None], g, 0.0)
         alt = tk[:, j] * (r[:, j] - np.einsum("bx,bx->b", g, w[:, j]) + np.hypot(g[:, 0], g[:, 1]) * eps[:, j])
-        pen = np.where(u, pen - np.abs(T[:, j, 0]) * Cf[:, j, 0] + alt, pen)
+        pen = np.where(u, pen - Cj[:, j, 0] + alt, pen)
         tau[:, j] = np.where(u[:, None], tk[:, j, None] * g, tau[:, j])
         other = other + tau[:, j]
     return tau, pen

@@ -169,7 +169,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
     if field:
-        from .field_order import chains, cone, scale_linearization
+        from .field_order import chains, cone, one_sided, scale_linearization
 
         root, paths = chains(P)
         pr = pos[:, root]
@@ -186,7 +186,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                 p = P.pairs[e]
                 eps[:, k] += 0.5 * p.length * Dl[:, p.link_index] ** 2
                 U[:, k, p.link_index] += sg * p.length * np.stack([-np.sin(phis[e]), np.cos(phis[e])], -1)
-        Gf, Cf, near = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
+        Gf, Clo, Chi, near = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
         iso = Gf.shape[2] == 1
         # the offset's half-widths: with tau (.placement) its one coordinate, g.do = dtau
         hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) if P.tau else 0.5 * (hi[:, -2:] - lo[:, -2:])
@@ -199,7 +199,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     if Xl is not None:
         D.update(Xl=Xl)
     if field:
-        D.update(Tp=Tp, Gf=Gf, Cf=Cf, U=U, Ur=Ur, eps=eps, hxy=hxy, dTp=dTp)
+        D.update(Tp=Tp, Gf=Gf, Clo=Clo, Chi=Chi, U=U, Ur=Ur, eps=eps, hxy=hxy, dTp=dTp)
         if near is not None:
             D.update(near=near[0], wn=near[1])
     E = np.eye(nl)[lpair]  # pair -> link incidence (npr, nl)
@@ -228,10 +228,10 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             nu_ = d["nu"] if nu is None else nu
             bt = _bed_term(d, nu_) if "bed_k" in d else None
             if near is not None:
-                tau, pen = cone(P, T, tau, d["Cf"], d["near"], d["wn"], d["eps"],
+                tau, pen = cone(P, T, tau, d["Clo"], d["Chi"], d["near"], d["wn"], d["eps"],
                                 None if bt is None else bt.sum(1))
             else:
-                pen = np.einsum("bje,bje->b", np.abs(T), d["Cf"])
+                pen = one_sided(T, d["Clo"], d["Chi"]).sum((1, 2))
             if bt is not None:  # the bed margin's Lagrangian term (below): its joint's displacement
                 tau = tau + bt
                 pen = pen + nu_ * (d["eps"][np.arange(len(nu_)), d["bed_k"]] + d["bed_g"])
