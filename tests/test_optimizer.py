@@ -273,3 +273,20 @@ def test_random_watt_sixbars_against_grid(tmp_path, seed):
     assert closure_error(res) <= 1e-9
     grid = dense_best(res, (120, 120))
     assert res.value <= grid * (1 + 1e-6) and res.lower_bound <= grid
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_lower_bound_never_falls_during_a_search(tmp_path, seed):
+    """A part of a split box keeps its parent's bound where its own comes out lower (both are valid on
+    it): the lower bound the search reports after each round never falls. Random four-bars 1 and 2,
+    whose parts' own bounds fall below their parents' (without the inheritance the reported bound drops
+    in some rounds)."""
+    from pipeline.bench import random_spec
+
+    mech = write_spec(tmp_path, random_spec("fourbar", seed))
+    rec = []
+    res = optimize(mech, workers=1, time_limit=None, progress=lambda ub, lb, n: rec.append((ub, lb)))
+    assert res.certified and len(rec) >= 8
+    ub, lb = np.array(rec).T
+    falls = (np.diff(lb) < 0) & (lb[1:] < ub[1:])  # (a better incumbent below the bound ends the search)
+    assert not falls.any(), np.flatnonzero(falls)

@@ -262,6 +262,9 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
         lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2)
+        # a part's own bound can come out below its parent's (other centre, other witnesses); the
+        # parent's holds on it too, so each part keeps the larger: the search's lower bound never falls
+        lb2 = np.maximum(lb2, np.concatenate([LB[sel]] * parts))
         nbox += parts * n
         mask = np.ones(len(LB), bool)
         mask[sel] = False
