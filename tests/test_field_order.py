@@ -320,40 +320,77 @@ def boxes_checked(P, rng, n: int, e_lo: float, e_hi: float) -> int:
                for br in P.branch_sets for _ in range(n))
 
 
-def test_grid_linearization_bounds_the_scales_on_boxes_across_cell_lines():
-    """field_order.grid_linearization: |s(P) - s(c) - G.(P - c)| <= C0 for points P sampled in boxes of
-    every size around c, most of them straddling the grid's cell lines (uneven cells), and the bound is
-    nearly attained (it is the exact bilinear deviation on the box corners)."""
+def test_grid_terms_bound_the_scales_exactly_for_any_gradient():
+    """field_order.GridTerms: for the centre cell's gradient and for random gradients g, s(P) - s(c) -
+    g.(P - c) lies in [-Clo, Chi] for points P sampled in boxes of every size around c, most of them
+    straddling the grid's cell lines (uneven cells) and some leaving the grid (clamped there), and both
+    ends are attained at a box point (the penalties are the exact extremes over the box); the
+    choice of grid_gradients stays inside the cells' gradient range."""
     from pipeline.fields import make_field
-    from pipeline.optimizer.field_order import grid_linearization
+    from pipeline.optimizer.field_order import grid_gradients, grid_terms
 
     rng = np.random.default_rng(0)
-    f = make_field({"grid": {"x": [0, 100, 200], "y": [0, 70, 200],
+    f = make_field({"grid": {"x": [10, 100, 190], "y": [0, 70, 200],
                              "sx": rng.uniform(0.8, 1.5, (3, 3)).tolist(), "sy": rng.uniform(0.8, 1.5, (3, 3)).tolist()}})
     n = 300
     c = rng.uniform(0, 200, (n, 1, 2))
     w = 10 ** rng.uniform(0, 2.3, (n, 1, 2))
     blo = np.clip(c - rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
     bhi = np.clip(c + rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
-    G, C = grid_linearization(f, c, blo, bhi, np.maximum(c - blo, bhi - c))
-    assert np.isfinite(C).all()
-    straddle = 0
-    worst = 0.0
-    for k in range(n):
-        P = blo[k, 0] + rng.uniform(0, 1, (2000, 2)) * (bhi[k, 0] - blo[k, 0])
-        P[:4] = [[blo[k, 0, 0], blo[k, 0, 1]], [blo[k, 0, 0], bhi[k, 0, 1]], [bhi[k, 0, 0], blo[k, 0, 1]],
-                 [bhi[k, 0, 0], bhi[k, 0, 1]]]
-        dev = f.scale(P) - f.scale(c[k, 0]) - np.einsum("ex,px->pe", G[k, 0], P - c[k, 0])
-        assert np.all(np.abs(dev) <= C[k, 0] + 1e-15)
-        worst = max(worst, float(np.max(np.abs(dev).max(0) / np.maximum(C[k, 0], 1e-300))))
-        straddle += bool(((blo[k, 0, 0] < 100) & (bhi[k, 0, 0] > 100)) | ((blo[k, 0, 1] < 70) & (bhi[k, 0, 1] > 70)))
-    assert straddle >= n // 4
-    assert worst >= 0.9
-    # a box leaving the grid's rectangle gets no bound (the clamped field is not bilinear there)
-    g2 = make_field({"grid": {"x": [10, 100, 190], "y": [0, 70, 200], "sx": f.sx.tolist(), "sy": f.sy.tolist()}})
-    _, C2 = grid_linearization(g2, np.array([[[50.0, 50.0]]]), np.array([[[0.0, 40.0]]]), np.array([[[60.0, 60.0]]]),
-                               np.array([[[50.0, 10.0]]]))
-    assert np.isinf(C2).all()
+    terms = grid_terms(f, c, blo, bhi, np.zeros((n, 1)))
+    assert terms.fin.all()
+    gs = [terms.G, terms.G + rng.normal(0, 0.005, terms.G.shape)]
+    gs.append(grid_gradients(terms, rng.uniform(-1, 1, (n, 1, 2)), rng.normal(0, 0.01, (n, 2))))
+    assert np.all((gs[2] >= terms.gmin - 1e-15) & (gs[2] <= terms.gmax + 1e-15))
+    straddle = out = 0
+    for g in gs:
+        Clo, Chi = terms.penalties(g)
+        for k in range(n):
+            P = blo[k, 0] + rng.uniform(0, 1, (3000, 2)) * (bhi[k, 0] - blo[k, 0])
+            P[:4] = [[blo[k, 0, 0], blo[k, 0, 1]], [blo[k, 0, 0], bhi[k, 0, 1]], [bhi[k, 0, 0], blo[k, 0, 1]],
+                     [bhi[k, 0, 0], bhi[k, 0, 1]]]
+            dev = f.scale(P) - f.scale(c[k, 0]) - np.einsum("ex,px->pe", g[k, 0], P - c[k, 0])
+            assert np.all(dev >= -Clo[k, 0] - 1e-14) and np.all(dev <= Chi[k, 0] + 1e-14)
+            # attained: at a grid node or a box corner; sampling comes close
+            span = np.maximum(Clo[k, 0] + Chi[k, 0], 1e-12)
+            assert np.all(dev.min(0) <= -Clo[k, 0] + 0.1 * span) and np.all(dev.max(0) >= Chi[k, 0] - 0.1 * span)
+            straddle += bool(((blo[k, 0, 0] < 100) & (bhi[k, 0, 0] > 100)) | ((blo[k, 0, 1] < 70) & (bhi[k, 0, 1] > 70)))
+            out += bool((blo[k, 0, 0] < 10) | (bhi[k, 0, 0] > 190))
+    assert straddle >= len(gs) * n // 4 and out >= len(gs) * n // 10
+
+
+def test_grid_gradients_make_the_bound_second_order_at_a_valley_optimum(tmp_path):
+    """Grid seed 2's optimum puts its ground joint on the line y = 100 and another joint on x = 100, where
+    the field's slopes change sign (a valley). Boxes of shrinking width around it: with the gradients
+    chosen to cancel the offset's coefficient the bound's loss falls at least 15 times per tenfold
+    shrink (second order); with the centre cells' gradients it falls about tenfold (first order)."""
+    import pipeline.optimizer.field_order as fo
+
+    P = _problem(tmp_path, 2)
+    q, br = VALLEY_OPT, P.branch_sets[0]
+    v = float(P.evaluate_points(q[None], br, internal=True)[0])
+
+    def losses():
+        out = []
+        for r in (1e-3, 1e-4, 1e-5):
+            w = (P.dhi - P.dlo) * r
+            lb, bad, _, _ = P.evaluate_boxes((q - w / 2)[None], (q + w / 2)[None], br)
+            assert not bad[0] and lb[0] <= v
+            out.append((v - lb[0]) / v)
+        return out
+
+    new = losses()
+    assert new[1] < new[0] / 15 and new[2] < new[1] / 15, new
+    keep = fo.grid_gradients
+    fo.grid_gradients = lambda terms, T, other: np.where(terms.fin[..., None, None], terms.G, 0.0)
+    try:
+        old = losses()
+    finally:
+        fo.grid_gradients = keep
+    assert old[2] > 5 * new[2] and old[2] > old[1] / 20, (old, new)
+
+
+VALLEY_OPT = np.array([0.24783783, 4.97492982, 81.15722376, 99.99999998])
 
 
 # grid seed 14: at its optimum joint C sits on the bed margin (y = 195); the pose found by a local solve

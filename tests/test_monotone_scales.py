@@ -150,7 +150,7 @@ def test_monotone_bounds_are_tighter_than_the_hausdorff_penalty(tmp_path, seed, 
     """The same boxes bounded with the scales' Hausdorff penalty (monotone off): the monotone bound is
     at least as high on nearly every box, and higher on average, by at least a twentieth of what the
     Hausdorff bound leaves below the box centre's value (7-10 % here)."""
-    monkeypatch.setattr(PM, "FIELD_TIGHT", -1.0)  # the first- and second-order bounds only
+    monkeypatch.setattr(PM, "FIELD_LINEAR", False)  # the first- and second-order bounds only
     P = _spec(tmp_path, seed, field, {"box": [0.06, 0.03]})
     rng = np.random.default_rng(0)
     n = 4000

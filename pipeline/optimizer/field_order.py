@@ -25,22 +25,24 @@ The argument (one joint pair p = (i, j) of a link, weights W >= 0 over links; se
   bracket >= sum_{k in (i, j), axis e} T_{k,e} dS_{k,e} - min(2, kappa dphi)(|Da| + |Db|) - |Db|^2 / (2 (L - r_c)),
   T_{j,e} = n_a,e r^a_{j,e} - n_b,e r^b_{j,e}, T_{i,e} = -n_a,e r^a_{i,e} + n_b,e r^b_{i,e},
   |Da|, |Db| <= rho_i ds_i + rho_j ds_j (ds: the largest change of a scale over the box's feasible poses).
-* The scales' change, per joint k (T summed over pairs with their link weights):
-  dS_{k,e} - grad s_e(P_k(c)).DP_k lies in [-Clo_{k,e}, Chi_{k,e}], so
-  T dS >= T grad.DP - T+ Clo - T- Chi (T+, T- the positive and negative parts of T):
-  linear field: exact, Clo = Chi = 0; radial: |w + D| - |w| >= n.D and <= n.D + |D|^2 / (2|w|), so
-  |rate| Dmax^2 / (2|w|) on the rate's side only (Chi for a rate > 0: the scale is convex there; w =
-  P_k(c) - centre, used where |w| > 2 Dmax; nearer the centre, the cone tip, a subgradient bound:
-  :func:`cone`); grid (Clo = Chi = C): bilinear within the cell of the joint's centre position,
-  exact up to e Dx Dy, C = |e| Dx Dy, plus, for a (clipped) box straddling cell lines, the largest
-  difference of the neighbouring cells' bilinear polynomials from the centre cell's over the box
-  (:func:`grid_linearization`); outside the grid's rectangle ("crude") grad = 0 and C = ds_{k,e}.
+* The scales' change, per joint k (T summed over pairs with their link weights): with a gradient g,
+  dS_{k,e} - g.DP_k = s_e(P_k(q)) - s_e(P_k(c)) - g.DP_k lies in [-Clo_{k,e}, Chi_{k,e}], so
+  T dS >= T g.DP - T+ Clo - T- Chi (T+, T- the positive and negative parts; one-sided, because the
+  scales curve one way):
+  linear field: exact, Clo = Chi = 0; radial (g = grad s): |w + D| - |w| >= n.D and <= n.D + |D|^2 /
+  (2|w|): the quadratic term on the rate's side only (w = P_k(c) - centre, used where |w| > 2 Dmax;
+  nearer the centre, the cone tip, a subgradient bound: :func:`cone`); grid: any g, the penalties the
+  exact extremes of the (piecewise bilinear) residual over the joint's box, from its values at the
+  corners of the box's pieces between cell lines (:class:`GridTerms`), and g chosen per box to cancel
+  the offset's coefficient within the cells' gradients (:func:`grid_gradients`: at a valley of the
+  field, where an optimum puts its joints, the bound stays second order); for a big grid across cell
+  lines ("crude") g = 0 and Clo, Chi the scale's fall and rise over the box.
 * The joint's displacement DP_k = P_k(q) - P_k(c) is linear in the placement: along a chain of pairs
   from a ground joint (root), P_k = o + R(psi) p_root + sum_e sigma_e L_e u(phi_e), so
   DP_k = do + dpsi perp(R p_root) + sum_e sigma_e L_e u'(phi_e,c) dphi_e + rho_k, with
   |rho_k| <= eps_k = |p_root| hpsi^2 / 2 + sum_e L_e dphi_e^2 / 2 (|u(a+t) - u(a) - t u'(a)| <= t^2/2),
-  dphi_e the largest change of the pair's link angle over the box. The terms grad.rho_k add |grad| eps_k
-  to both penalties.
+  dphi_e the largest change of the pair's link angle over the box. The terms g.rho_k add |g| eps_k to
+  both penalties.
 So sum_p W_p (G - G(c)) >= [linear in do, dpsi and each link's dphi_l] - penalties, and the linear part
 joins the mean-value bound's slopes: do by -|coef| h per axis, the link angles with the interval
 Jacobian of the link angles (dphi_l = dpsi + dalpha_l(theta)). The offset's coefficient sum_k tau_k
@@ -48,19 +50,19 @@ vanishes at a placement optimum, so the bound is second order in x, y there.
 Only feasible poses matter (every joint inside the bed less its margin), which is why the joints'
 boxes clipped to that rectangle bound their positions.
 
-Cost: the recomputed witnesses and the per-joint terms make this bound dearer than the Hausdorff one,
-so :meth:`Problem.evaluate_boxes` computes it only for boxes where the cheaper bound is already nearly
-tight (``problem.FIELD_TIGHT``) and keeps the larger of the two (both valid).
+Cost: the recomputed witnesses and the per-joint terms make this bound dearer than the Hausdorff one;
+:meth:`Problem.evaluate_boxes` computes both for every box (``problem.FIELD_LINEAR``) and keeps the
+larger (both valid).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["chains", "scale_linearization", "cone", "one_sided", "grid_linearization"]
+__all__ = ["chains", "scale_linearization", "cone", "GridTerms", "grid_terms", "grid_gradients"]
 
 GRID_CELLS = 256
-"""Grids of at most this many cells bound a joint box straddling cell lines cell by cell
-(:func:`grid_linearization`); larger ones keep the crude penalty there (speed only)."""
+"""Grids of at most this many cells bound a joint box straddling cell lines piece by piece
+(:func:`grid_terms`); larger ones keep the crude penalty there (speed only)."""
 
 
 def chains(P):
@@ -88,18 +90,19 @@ def chains(P):
 
 
 def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
-    """Per joint and scale axis, the gradient G (n, J, E, 2) and the one-sided penalties Clo, Chi
-    (n, J, E) of the scales' linearisation at the centre positions ``bed`` (n, J, 2) (module doc:
-    s(P) - s(c) - G.DP lies in [-Clo, Chi]); E = 1 for isotropic fields (linear, radial), 2 for the
-    grid. ``eps`` (n, J): the chains' remainders. Fourth: for a radial field, (mask of the joints near
-    the centre, their offsets w from it), else None (see :func:`cone`)."""
+    """Per joint and scale axis, the gradient G (n, J, E, 2) of the scales' linearisation at the centre
+    positions ``bed`` (n, J, 2) and its one-sided penalties Clo, Chi (n, J, E): s_e(P) - s_e(c) -
+    G.(P - c) lies in [-Clo, Chi] for the joint's positions P (module doc), so T dS >= T G.DP - T+ Clo -
+    T- Chi (T+ and T- the positive and negative parts). E = 1 for isotropic fields (linear, radial), 2 for
+    the grid. ``eps`` (n, J): the chains' remainders. Fourth: for a radial field, (mask of the joints near
+    the centre, their offsets w from it) (see :func:`cone`); for a grid, the :class:`GridTerms` with which
+    the bound picks another gradient per joint (:func:`grid_gradients`); else None."""
     n, J = bed.shape[:2]
     kind = P.field.kind
     dlo = np.maximum(bed - clo, 0.0)
     dhi = np.maximum(chi - bed, 0.0)
     dax = np.maximum(dlo, dhi)  # largest |DP| per axis over the feasible poses (n, J, 2)
     dabs = np.hypot(dax[..., 0], dax[..., 1])
-    ds = np.maximum(s_hi - s_c, s_c - s_lo)  # (n, J, 2)
     if kind == "linear":
         g = np.asarray(P.field.gradient, float)
         G = np.broadcast_to(g, (n, J, 1, 2)).copy()
@@ -112,77 +115,125 @@ def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
         lin = r > 2.0 * dabs
         rs = np.where(lin, r, 1.0)
         G = np.where(lin[..., None], k * w / rs[..., None], 0.0)[:, :, None, :]
-        # k (|w + D| - |w| - n.D) lies between 0 and k |D|^2 / (2 |w|): on the rate's side only
+        # k (|w + D| - |w| - n.D) lies between 0 and k |D|^2 / (2 |w|): one-sided by the rate's sign
         quad = abs(k) * dabs ** 2 / (2.0 * rs)
-        Clo = np.where(lin, abs(k) * eps + (quad if k < 0 else 0.0), ds.max(-1))[..., None]
-        Chi = np.where(lin, abs(k) * eps + (quad if k > 0 else 0.0), ds.max(-1))[..., None]
-        return G, Clo, Chi, (~lin, w)
+        lo_ = np.where(lin, abs(k) * eps + (quad if k < 0 else 0.0), (s_c - s_lo).max(-1))
+        hi_ = np.where(lin, abs(k) * eps + (quad if k > 0 else 0.0), (s_hi - s_c).max(-1))
+        return G, lo_[..., None], hi_[..., None], (~lin, w)
     if kind == "grid":
-        G, C = grid_linearization(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), dax)
-        fin = np.isfinite(C)
-        G = np.where(fin[..., None], G, 0.0)  # crude where no bound: no gradient, the whole change
-        C = np.where(fin, C + np.hypot(G[..., 0], G[..., 1]) * eps[..., None], ds)
-        return G, C, C, None
+        terms = grid_terms(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), eps)
+        crude = ~terms.fin  # (n, J): no bound there (a big grid, the box across cell lines)
+        G = np.where(crude[..., None, None], 0.0, terms.G)
+        Clo, Chi = terms.penalties(G)
+        Clo = np.where(crude[..., None], s_c - s_lo, Clo)  # crude: no gradient, the whole change
+        Chi = np.where(crude[..., None], s_hi - s_c, Chi)
+        return G, Clo, Chi, terms
     raise ValueError(f"no scale linearisation for a {kind!r} field")
 
 
-def grid_linearization(f, c, blo, bhi, dax):
-    """Grid field: per point c (n, J, 2) and its box [blo, bhi] (holding c; ``dax`` (n, J, 2) the largest
-    |P - c| per axis over it), the gradient G (n, J, 2 axes, 2) of the scales at c and C0 (n, J, 2) with
-    |s_e(P) - s_e(c) - G_e.(P - c)| <= C0_e for every P of the box; C0 is inf where the box leaves the
-    grid's rectangle (the clamped field is not bilinear there) or the grid has more than ``GRID_CELLS``
-    cells.
+class GridTerms:
+    """A grid field's scales over each joint's box, as the linearisation needs them (:func:`grid_terms`).
 
-    Proof. Let b_Q be the bilinear polynomial of cell Q (extended to the plane) and Q_c the cell of c,
-    so s(c) = b_c(c) and, b_c being bilinear, b_c(P) = s(c) + G.(P - c) + e_c (Px - cx)(Py - cy) exactly
-    with G = grad b_c(c) and e_c its cross coefficient. For P in a cell Q, s(P) = b_Q(P), so
-    s(P) - s(c) - G.(P - c) = e_c (Px - cx)(Py - cy) + (b_Q - b_c)(P), at most |e_c| dax_x dax_y + the
-    largest |b_Q - b_c| over the box's part in Q in absolute value. b_Q - b_c is bilinear, and a
-    bilinear function's extremes over a rectangle lie at its corners: the corners of box and Q
-    suffice. (Inside one cell this is the exact |e| Dx Dy term; across a cell line it grows with how
-    far the box reaches past the line, where b_Q and b_c agree.)"""
-    x, y, v = f.x, f.y, f._v
+    Proof of the penalties. On every rectangle of the box between consecutive values of {box ends, grid
+    lines inside} (per axis) the (clamped) field is one bilinear polynomial (one cell, or a strip or
+    corner outside the grid where it is constant along an axis), so for any gradient g the residual
+    r(P) = s(P) - s(c) - g.(P - c) is bilinear there, and its extremes lie at the rectangle's corners.
+    Every such corner is a point of the product set ``pts``: max over the box of +-r is the max over
+    these points, exact (not only an upper bound) for every g. The chain remainder rho_k (|rho_k| <=
+    eps_k) adds |g| eps_k to both sides. So any g gives a valid linearisation, and the bound may choose
+    it (:func:`grid_gradients`); at a joint on a valley of the field (a cell line where the scale's slope
+    changes sign, where an optimum puts its joints) a gradient between the cells' cancels the offset's
+    coefficient and leaves only a second-order penalty, where the centre cell's gradient left a first-order
+    one (the scale rises on both sides)."""
+
+    def __init__(self, G, A, Dp, gmin, gmax, eps, fin):
+        self.G, self.A, self.Dp, self.gmin, self.gmax, self.eps, self.fin = G, A, Dp, gmin, gmax, eps, fin
+
+    def penalties(self, g, rows=None):
+        """Clo, Chi (n, J, E) for gradients g (n, J, E, 2) (of the boxes ``rows``, default all)."""
+        A, Dp, eps = (self.A, self.Dp, self.eps) if rows is None else (self.A[rows], self.Dp[rows], self.eps[rows])
+        r = A - np.einsum("bjex,bjpx->bjep", g, Dp)  # the residual at the points (n, J, E, npts)
+        pad = np.hypot(g[..., 0], g[..., 1]) * eps[..., None]
+        return (-r).max(-1) + pad, r.max(-1) + pad
+
+    def take(self, rows):
+        """The terms of boxes ``rows`` (index or mask)."""
+        return GridTerms(*(a[rows] for a in (self.G, self.A, self.Dp, self.gmin, self.gmax, self.eps, self.fin)))
+
+
+def grid_terms(f, c, blo, bhi, eps):
+    """:class:`GridTerms` of a grid field for points c (n, J, 2) in boxes [blo, bhi] (holding c): the
+    centre cell's gradient G at c (n, J, 2 axes, 2), the scales' change A = s(P) - s(c) (n, J, 2, npts)
+    and the displacements Dp = P - c (n, J, npts, 2) at the product points P, and per axis the range
+    [gmin, gmax] (n, J, 2, 2) of the gradients of the cells meeting the box over it (where
+    :func:`grid_gradients` clips its choice). Grids of more than ``GRID_CELLS`` cells take the box
+    corners only, so a box across their cell lines has no bound (``fin`` False: crude)."""
+    x, y = f.x, f.y
     nx, ny = len(x) - 1, len(y) - 1
     jx = np.clip(np.searchsorted(x, c[..., 0], side="right") - 1, 0, nx - 1)
     iy = np.clip(np.searchsorted(y, c[..., 1], side="right") - 1, 0, ny - 1)
+    G = _cell_gradients(f, c, c)
+    small = nx * ny <= GRID_CELLS
+    lx, ly = (x, y) if small else (x[:0], y[:0])
+    xs = np.concatenate([blo[..., :1], bhi[..., :1], np.broadcast_to(lx, blo.shape[:-1] + (len(lx),))], -1)
+    xs = np.where((xs >= blo[..., :1]) & (xs <= bhi[..., :1]), xs, blo[..., :1])
+    ys = np.concatenate([blo[..., 1:], bhi[..., 1:], np.broadcast_to(ly, blo.shape[:-1] + (len(ly),))], -1)
+    ys = np.where((ys >= blo[..., 1:]) & (ys <= bhi[..., 1:]), ys, blo[..., 1:])
+    pts = np.stack(np.broadcast_arrays(xs[..., :, None], ys[..., None, :]), -1)  # (n, J, nxs, nys, 2)
+    pts = pts.reshape(pts.shape[:2] + (-1, 2))
+    A = np.moveaxis(f.scale(pts) - f.scale(c)[..., None, :], -1, -2)  # (n, J, 2 axes, npts)
+    Dp = pts - c[..., None, :]
+    # gradients over the box: of every cell a product point's sub-rectangle lies in (the cell of each
+    # point nudged towards the box's middle), at the point: bilinear gradients are linear in the other
+    # coordinate, so their range over a sub-rectangle is that of its corners
+    mid = 0.5 * (blo + bhi)[..., None, :]
+    q = pts + 1e-9 * np.sign(mid - pts) * (np.abs(pts) + 1.0)
+    gq = _cell_gradients(f, q, pts)  # (n, J, npts, 2 axes, 2)
+    gmin, gmax = gq.min(2), gq.max(2)
+    one = ((blo[..., 0] >= x[jx]) & (bhi[..., 0] <= x[jx + 1]) & (blo[..., 1] >= y[iy]) & (bhi[..., 1] <= y[iy + 1]))
+    fin = one | small
+    return GridTerms(G, A, Dp, gmin, gmax, eps, fin)
 
-    def bil(i, j, px, py):  # b of cell (i, j) at points (px, py): (..., 2 axes)
-        dx, dy = x[j + 1] - x[j], y[i + 1] - y[i]
-        u = ((px - x[j]) / dx)[..., None]
-        w = ((py - y[i]) / dy)[..., None]
-        return ((1 - w) * ((1 - u) * v[i, j] + u * v[i, j + 1]) + w * ((1 - u) * v[i + 1, j] + u * v[i + 1, j + 1]))
 
+def _cell_gradients(f, q, at):
+    """Gradient (..., 2 axes, 2) at points ``at`` of the bilinear polynomial of the cell holding q (the
+    clamped field's: 0 along an axis where q lies outside the grid)."""
+    x, y, v = f.x, f.y, f._v
+    nx, ny = len(x) - 1, len(y) - 1
+    jx = np.clip(np.searchsorted(x, q[..., 0], side="right") - 1, 0, nx - 1)
+    iy = np.clip(np.searchsorted(y, q[..., 1], side="right") - 1, 0, ny - 1)
     dx = (x[jx + 1] - x[jx])[..., None]
     dy = (y[iy + 1] - y[iy])[..., None]
-    v00, v01, v10, v11 = v[iy, jx], v[iy, jx + 1], v[iy + 1, jx], v[iy + 1, jx + 1]  # (n, J, 2 axes)
-    wx = (c[..., 0:1] - x[jx][..., None]) / dx
-    wy = (c[..., 1:2] - y[iy][..., None]) / dy
-    gx = ((1 - wy) * (v01 - v00) + wy * (v11 - v10)) / dx
-    gy = ((1 - wx) * (v10 - v00) + wx * (v11 - v01)) / dy
-    e = (v11 - v10 - v01 + v00) / (dx * dy)
-    G = np.stack([gx, gy], -1)
-    C = np.abs(e) * (dax[..., 0] * dax[..., 1])[..., None]
-    ingrid = (blo[..., 0] >= x[0]) & (bhi[..., 0] <= x[-1]) & (blo[..., 1] >= y[0]) & (bhi[..., 1] <= y[-1])
-    one = ((blo[..., 0] >= x[jx]) & (bhi[..., 0] <= x[jx + 1]) & (blo[..., 1] >= y[iy]) & (bhi[..., 1] <= y[iy + 1]))
-    strad = ingrid & ~one
-    if strad.any():
-        if nx * ny > GRID_CELLS:
-            return G, np.where(one[..., None], C, np.inf)
-        k = np.nonzero(strad)
-        lo_, hi_, ic, jc = blo[k], bhi[k], iy[k], jx[k]
-        extra = np.zeros((len(ic), 2))
-        for i in range(ny):
-            for j in range(nx):
-                x0, x1 = np.maximum(lo_[:, 0], x[j]), np.minimum(hi_[:, 0], x[j + 1])
-                y0, y1 = np.maximum(lo_[:, 1], y[i]), np.minimum(hi_[:, 1], y[i + 1])
-                hit = (x0 <= x1) & (y0 <= y1) & ~((ic == i) & (jc == j))
-                if not hit.any():
-                    continue
-                for px, py in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
-                    dif = np.abs(bil(i, j, px, py) - bil(ic, jc, px, py))
-                    extra = np.where(hit[:, None], np.maximum(extra, dif), extra)
-        C[k] = C[k] + extra
-    return G, np.where((one | strad)[..., None], C, np.inf)
+    v00, v01, v10, v11 = v[iy, jx], v[iy, jx + 1], v[iy + 1, jx], v[iy + 1, jx + 1]
+    wx = (np.clip(at[..., 0:1], x[0], x[-1]) - x[jx][..., None]) / dx
+    wy = (np.clip(at[..., 1:2], y[0], y[-1]) - y[iy][..., None]) / dy
+    inx = (q[..., 0:1] >= x[0]) & (q[..., 0:1] <= x[-1])
+    iny = (q[..., 1:2] >= y[0]) & (q[..., 1:2] <= y[-1])
+    gx = np.where(inx, ((1 - wy) * (v01 - v00) + wy * (v11 - v10)) / dx, 0.0)
+    gy = np.where(iny, ((1 - wx) * (v10 - v00) + wx * (v11 - v01)) / dy, 0.0)
+    return np.stack([gx, gy], -1)
+
+
+def grid_gradients(terms, T, other):
+    """The bound's choice of each joint's gradients under a grid field (any choice is valid:
+    :class:`GridTerms`): joint after joint and axis after axis, the gradient that cancels the offset's
+    coefficient of the rest (``other`` (n, 2): the other terms' coefficient, e.g. the bed margin's)
+    clipped to the range of the cells' gradients over the joint's box; joints without a bound (crude)
+    keep gradient 0. T (n, J, 2 axes): the scales' coefficients. Returns g (n, J, 2, 2)."""
+    g = np.where(terms.fin[..., None, None], terms.G, 0.0)
+    tot = np.einsum("bje,bjex->bx", T, g) + other
+    J, E = T.shape[1:]
+    for j in range(J):
+        for e in range(E):
+            t = T[:, j, e]
+            use = terms.fin[:, j] & (t != 0.0)
+            rest = tot - t[:, None] * g[:, j, e]
+            want = -rest / np.where(use, t, 1.0)[:, None]
+            ge = np.clip(want, terms.gmin[:, j, e], terms.gmax[:, j, e])
+            ge = np.where(use[:, None], ge, g[:, j, e])
+            g[:, j, e] = ge
+            tot = rest + t[:, None] * ge
+    return g
 
 
 def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
@@ -192,7 +243,7 @@ def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
     subgradient g is chosen to cancel the offset coefficient of the other joints and of ``other`` (n, 2)
     (the bed margin's term, or None) (clipped to the unit disc), joint after joint; where T k < 0 the
     crude penalty stays. Returns tau (n, J, 2) and the penalty (n,) replacing those joints' crude terms."""
-    Cj = one_sided(T, Clo, Chi)  # per joint and axis
+    Cj = np.maximum(T, 0.0) * Clo + np.maximum(-T, 0.0) * Chi  # per joint and axis, the one-sided penalty
     pen = Cj.sum((1, 2))
     rows = np.flatnonzero(near.any(1))
     if not len(rows):
@@ -203,11 +254,6 @@ def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
     tau[rows] = tau_r
     pen[rows] = pen_r
     return tau, pen
-
-
-def one_sided(T, Clo, Chi):
-    """The scales' penalties per joint and axis (n, J, E): T dS >= T G.DP - T+ Clo - T- Chi."""
-    return np.maximum(T, 0.0) * Clo + np.maximum(-T, 0.0) * Chi
 
 
 def _cone_rows(P, T, tau, Cj, near, w, eps, pen, extra):

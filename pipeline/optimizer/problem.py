@@ -16,10 +16,12 @@ from .rails import line_box_bounds, line_terms, line_values
 
 __all__ = ["Pair", "Problem"]
 
-FIELD_TIGHT = 3e-2
-"""Boxes get the field's linear scale terms (second order in the offset) where the cheaper second-order
-bound is within this share of the centre's value and the scales' Hausdorff penalty is at least half of
-what it loses (a speed choice only: both bounds are valid)."""
+FIELD_LINEAR = True
+"""Under a field every box also gets the bound with the scales' linear terms (second order in the offset,
+:mod:`.field_order`), and keeps the larger of the two (both valid). Gating it to boxes whose cheaper bound
+was already within 3 % of the centre's value (as before) left the wide boxes of the grid fields, most of
+a search there, with the scales' Hausdorff penalty (first order in the offset): grid seed 14 stopped at a
+gap of 1.6e-2 after 60k boxes and certifies in 42k without the gate."""
 
 SUBDIVIDE = 4
 """Pieces of each pair's angle interval in the first-order bound of boxes where some configuration does
@@ -414,7 +416,6 @@ class Problem:
         if not self.uniform:
             # bound tightening: the scales range over the joint boxes clipped to the bed less its margin
             s_lo, s_hi, clo, chi = self.box_scales(fr)
-        pen_tot = 0.0  # the scales' Hausdorff penalties (which the field's linear terms replace)
         extra = None if self.uniform else (s_lo, s_hi, clo, chi)
         centres = (cq, cok, cpos, a_c)
         slides = (iv.slide_lo, iv.slide_hi) if self.line_terms else None
@@ -445,7 +446,6 @@ class Problem:
                 dsi = 0.5 * np.max(s_hi[:, p.ii] - s_lo[:, p.ii], axis=1)
                 dsj = 0.5 * np.max(s_hi[:, p.jj] - s_lo[:, p.jj], axis=1)
                 pen = 2.0 * (self.rho[p.i] * dsi + self.rho[p.j] * dsj)
-                pen_tot = pen_tot + pen * (self.weights[p.link_index] if self.kind != "max" else 1.0)
                 if p.monotone:  # V_p(q) >= V_p(phi, smallest scales over the box): no penalty
                     si, sj, pen = s_lo[:, p.ii], s_lo[:, p.jj], 0.0
             lip = p.lip if self.uniform else self.scaled_lip(p, si, sj)
@@ -480,13 +480,9 @@ class Problem:
             tab = np.stack([t.query(ang_lo[:, li] + lo[:, 0], ang_hi[:, li] + hi[:, 0])
                             for li, t in enumerate(self.tables)], -1)
             lb1 = np.maximum(lb1, self._combine(tab))
-        if not self.uniform and not self.corner:
-            # the scales' linear terms (second order in the offset, field_order) cost more: only where
-            # the cheaper bound is already within FIELD_TIGHT of the centre's value and the scales'
-            # Hausdorff penalty is most of what it loses (speed only)
-            vc = self._combine(value_c)
-            loss = vc - lb2
-            k = np.flatnonzero(np.isfinite(lb2) & (loss <= FIELD_TIGHT * np.abs(vc)) & (pen_tot >= 0.5 * loss))
+        if not self.uniform and not self.corner and FIELD_LINEAR:
+            # the scales' linear terms (second order in the offset, field_order)
+            k = np.flatnonzero(np.isfinite(lb2))
             if len(k):
                 lb2[k] = np.maximum(lb2[k], self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),

@@ -169,7 +169,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
     if field:
-        from .field_order import chains, cone, one_sided, scale_linearization
+        from .field_order import GridTerms, chains, cone, grid_gradients, scale_linearization
 
         root, paths = chains(P)
         pr = pos[:, root]
@@ -186,7 +186,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                 p = P.pairs[e]
                 eps[:, k] += 0.5 * p.length * Dl[:, p.link_index] ** 2
                 U[:, k, p.link_index] += sg * p.length * np.stack([-np.sin(phis[e]), np.cos(phis[e])], -1)
-        Gf, Clo, Chi, near = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
+        Gf, Clo, Chi, more = scale_linearization(P, bed, s_c, s_lo, s_hi, scales[2][idx], scales[3][idx], eps)
+        near = more if P.field.kind == "radial" else None
+        grid = more if P.field.kind == "grid" else None
         iso = Gf.shape[2] == 1
         # the offset's half-widths: with tau (.placement) its one coordinate, g.do = dtau
         hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) if P.tau else 0.5 * (hi[:, -2:] - lo[:, -2:])
@@ -200,17 +202,21 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         D.update(Xl=Xl)
     if field:
         D.update(Tp=Tp, Gf=Gf, Clo=Clo, Chi=Chi, U=U, Ur=Ur, eps=eps, hxy=hxy, dTp=dTp)
+        if grid is not None:  # the arrays, so that _rows slices them with the rest
+            D.update(grid=(grid.G, grid.A, grid.Dp, grid.gmin, grid.gmax, grid.eps, grid.fin))
         if near is not None:
             D.update(near=near[0], wn=near[1])
     E = np.eye(nl)[lpair]  # pair -> link incidence (npr, nl)
     D.update(dF=dF, dS=dS, mu=np.zeros((n, npr)), nu=np.zeros(n))
 
-    def bound(W, lam=None, d=None, mu=None, nu=None, offset=False):
+    def bound(W, lam=None, d=None, mu=None, nu=None, offset=False, adapt=False):
         """The bound for link weights W (n, nl) >= 0; ``lam`` (n,): multiplier of the most active
         link-angle constraint (see below); ``d``: the per-box arrays (default ``D``, every box); ``mu``
         (n, npr) in [0, 1]: the pairs' runner-up weights (.kinks; default ``d["mu"]``); ``nu`` (n,) >= 0:
         the bed margin's multiplier (under a field with the offset searched; default ``d["nu"]``);
-        ``offset``: return the offset's coefficients (n, 2) instead (under a field)."""
+        ``offset``: return the offset's coefficients (n, 2) instead (under a field); ``adapt``: under a
+        grid field, each joint's gradient chosen for these weights (field_order.grid_gradients; dearer,
+        so the searches below hold the centre cells' gradients and the result gets one such call)."""
         d = D if d is None else d
         mu = d["mu"] if mu is None else mu
         Fl_ = d["Fl"] + (mu * d["dF"]) @ E
@@ -224,14 +230,22 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             T = np.einsum("bp,bpjx->bjx", W[:, lpair], d["Tp"] + mu[:, :, None, None] * d["dTp"])
             if iso:
                 T = T.sum(-1, keepdims=True)
-            tau = np.einsum("bje,bjex->bjx", T, d["Gf"])
             nu_ = d["nu"] if nu is None else nu
             bt = _bed_term(d, nu_) if "bed_k" in d else None
-            if near is not None:
-                tau, pen = cone(P, T, tau, d["Clo"], d["Chi"], d["near"], d["wn"], d["eps"],
-                                None if bt is None else bt.sum(1))
+            if adapt and "grid" in d:  # each joint's gradient chosen to cancel the offset's coefficient
+                gt = GridTerms(*d["grid"])
+                g = grid_gradients(gt, T, np.zeros((len(T), 2)) if bt is None else bt.sum(1))
+                tau = np.einsum("bje,bjex->bjx", T, g)
+                plo, phi_ = gt.penalties(g)
+                fin = gt.fin[..., None]
+                pen = _one_sided(T, np.where(fin, plo, d["Clo"]), np.where(fin, phi_, d["Chi"]))
             else:
-                pen = one_sided(T, d["Clo"], d["Chi"]).sum((1, 2))
+                tau = np.einsum("bje,bjex->bjx", T, d["Gf"])
+                if near is not None:
+                    tau, pen = cone(P, T, tau, d["Clo"], d["Chi"], d["near"], d["wn"], d["eps"],
+                                    None if bt is None else bt.sum(1))
+                else:
+                    pen = _one_sided(T, d["Clo"], d["Chi"])
             if bt is not None:  # the bed margin's Lagrangian term (below): its joint's displacement
                 tau = tau + bt
                 pen = pen + nu_ * (d["eps"][np.arange(len(nu_)), d["bed_k"]] + d["bed_g"])
@@ -327,8 +341,16 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         lb = _mix_ties(bound, D, Wb, lam, lb, tie)
     if field and not P.tau and ok.any():  # the bed margin, the runner-up weights held
         lb = _bed_lagrangian(P, bound, D, Wb, lam, lb, bed, scales[2][idx], scales[3][idx], ok)
+    if field and grid is not None and ok.any():  # the weights and multipliers found, the gradients chosen
+        lb = np.maximum(lb, bound(Wb, lam=lam, adapt=True))
     out[idx] = np.where(ok, lb, -np.inf)
     return out
+
+
+def _one_sided(T, Clo, Chi):
+    """The scales' penalty (n,): T dS >= T G.DP - T+ Clo - T- Chi summed over joints and axes."""
+    return (np.einsum("bje,bje->b", np.maximum(T, 0.0), Clo)
+            + np.einsum("bje,bje->b", np.maximum(-T, 0.0), Chi))
 
 
 def _bed_term(d, nu):
