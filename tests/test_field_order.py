@@ -191,6 +191,28 @@ def test_polygon_witnesses_are_the_farthest_and_nearest_points_of_the_difference
     assert on.any(axis=1).all()
 
 
+@pytest.mark.parametrize("seed", [1, 2])  # radial, grid
+def test_a_cut_skips_only_boxes_the_search_prunes(tmp_path, seed):
+    """evaluate_boxes(cut=c) computes the dearer linear-scales bound only for boxes whose cheaper bound
+    is at most c: every box whose full bound is at most c gets the same bound, every other one a bound
+    above c (so the search prunes the same boxes), and some boxes skip the dearer bound."""
+    P = _problem(tmp_path, seed)
+    rng = np.random.default_rng(1)
+    c = rng.uniform(P.dlo, P.dhi, (600, P.D))
+    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -0.5, (600, P.D))
+    lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+    br = P.branch_sets[0]
+    full, bad, _, _ = P.evaluate_boxes(lo, hi, br)
+    ok = ~bad & np.isfinite(full)
+    cut = float(np.quantile(full[ok], 0.4))
+    part, _, _, _ = P.evaluate_boxes(lo, hi, br, cut=cut)
+    low = ok & (full <= cut)
+    assert low.sum() >= 50
+    np.testing.assert_array_equal(part[low], full[low])
+    assert np.all(part[ok & ~low] > cut)
+    assert np.any(part[ok & ~low] < full[ok & ~low])  # the dearer bound was skipped there
+
+
 def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):
     """evaluate_boxes takes the max of the cheap bound and, where it is nearly tight, the linear one."""
     P = _problem(tmp_path, 1)

@@ -402,10 +402,11 @@ class Problem:
             s_lo, s_hi = np.maximum(s_lo, t_lo), np.minimum(s_hi, t_hi)
         return s_lo, s_hi, clo, chi
 
-    def evaluate_boxes(self, lo, hi, br, split: bool = False):
+    def evaluate_boxes(self, lo, hi, br, split: bool = False, cut: float = math.inf):
         """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) and (uniform field) the centres'
         values (B,) for boxes of one branch set; with ``split``, also the axis to split each along
-        (:func:`split_axes`)."""
+        (:func:`split_axes`). ``cut``: the search prunes boxes whose bound exceeds it, so the dearer
+        bounds are computed only for boxes whose cheaper bound does not (speed only)."""
         B = lo.shape[0]
         fr = self.box_frame(lo, hi, br)
         iv, status, ang_lo, ang_hi, blo, bhi = (fr[k] for k in ("iv", "status", "ang_lo", "ang_hi", "blo", "bhi"))
@@ -482,7 +483,7 @@ class Problem:
             lb1 = np.maximum(lb1, self._combine(tab))
         if not self.uniform and not self.corner and FIELD_LINEAR:
             # the scales' linear terms (second order in the offset, field_order)
-            k = np.flatnonzero(np.isfinite(lb2))
+            k = np.flatnonzero(np.isfinite(lb2) & (np.maximum(lb1, lb2) <= cut))
             if len(k):
                 lb2[k] = np.maximum(lb2[k], self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),

@@ -154,15 +154,15 @@ class _Pool:
         finally:
             _WORKER_PROBLEM = None
 
-    def eval(self, P: Problem, LO, HI, BR):
+    def eval(self, P: Problem, LO, HI, BR, cut=math.inf):
         if self.n <= 1 or len(LO) < self.min_boxes:
-            return _eval(P, LO, HI, BR)
+            return _eval(P, LO, HI, BR, cut)
         if self.pool is None:
             self._start()
             if self.pool is None:
-                return _eval(P, LO, HI, BR)
+                return _eval(P, LO, HI, BR, cut)
         parts = np.array_split(np.arange(len(LO)), self.n)
-        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k]) for k in parts])
+        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k], cut) for k in parts])
         return tuple(np.concatenate([r[i] for r in res]) for i in range(3))
 
     def close(self):
@@ -261,7 +261,9 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
-        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2)
+        # boxes whose bound exceeds the cut are pruned below: no dearer bound for those (speed only)
+        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2, ub - 0.5 * gap * abs(ub) if np.isfinite(ub) and not all_optima
+                                   else math.inf)
         # a part's own bound can come out below its parent's (other centre, other witnesses); the
         # parent's holds on it too, so each part keeps the larger: the search's lower bound never falls
         lb2 = np.maximum(lb2, np.concatenate([LB[sel]] * parts))
@@ -476,9 +478,9 @@ def parametrization(mech, Linkage):
     return lk
 
 
-def _eval(P: Problem, LO, HI, BR):
+def _eval(P: Problem, LO, HI, BR, cut=math.inf):
     """Lower bound (inf when surely infeasible), centre value (inf when infeasible) and the axis to split
-    along of boxes."""
+    along of boxes (``cut``: :meth:`Problem.evaluate_boxes`)."""
     LB = np.full(len(LO), np.inf)
     UBX = np.full(len(LO), np.inf)
     AX = np.zeros(len(LO), int)
@@ -486,7 +488,7 @@ def _eval(P: Problem, LO, HI, BR):
         idx = np.flatnonzero(BR == bi)
         if not len(idx):
             continue
-        lb, bad, good, ubx, AX[idx] = P.evaluate_boxes(LO[idx], HI[idx], br, split=True)
+        lb, bad, good, ubx, AX[idx] = P.evaluate_boxes(LO[idx], HI[idx], br, split=True, cut=cut)
         lb = np.where(bad, np.inf, lb)
         LB[idx] = lb
         live = idx[~bad]
