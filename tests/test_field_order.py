@@ -31,6 +31,13 @@ def _random_box(P, rng, e_lo, e_hi):
     return np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
 
 
+def _random_boxes(P, rng, n, e_lo, e_hi):
+    """n random boxes (lo, hi) (n, D), relative widths 10^U(e_lo, e_hi) per box, in the domain."""
+    c = rng.uniform(P.dlo, P.dhi, (n, P.D))
+    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(e_lo, e_hi, (n, P.D))
+    return np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+
+
 def _linear_bound(P, lo, hi, br):
     """evaluate_boxes' bound with every box given the field's linear scale terms."""
     orig = P._second_order
@@ -197,10 +204,7 @@ def test_a_cut_skips_only_boxes_the_search_prunes(tmp_path, seed):
     is at most c: every box whose full bound is at most c gets the same bound, every other one a bound
     above c (so the search prunes the same boxes), and some boxes skip the dearer bound."""
     P = _problem(tmp_path, seed)
-    rng = np.random.default_rng(1)
-    c = rng.uniform(P.dlo, P.dhi, (600, P.D))
-    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -0.5, (600, P.D))
-    lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+    lo, hi = _random_boxes(P, np.random.default_rng(1), 600, -4, -0.5)
     br = P.branch_sets[0]
     full, bad, _, _ = P.evaluate_boxes(lo, hi, br)
     ok = ~bad & np.isfinite(full)
@@ -214,12 +218,9 @@ def test_a_cut_skips_only_boxes_the_search_prunes(tmp_path, seed):
 
 
 def test_cheap_pass_unchanged_and_full_pass_only_raises_the_box_bound(tmp_path):
-    """evaluate_boxes takes the max of the cheap bound and, where it is nearly tight, the linear one."""
+    """evaluate_boxes takes the max of the cheap bound and the linear one."""
     P = _problem(tmp_path, 1)
-    rng = np.random.default_rng(0)
-    c = rng.uniform(P.dlo, P.dhi, (400, P.D))
-    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4, -1, (400, P.D))
-    lo, hi = np.maximum(c - w / 2, P.dlo), np.minimum(c + w / 2, P.dhi)
+    lo, hi = _random_boxes(P, np.random.default_rng(0), 400, -4, -1)
     br = P.branch_sets[0]
     lb, bad, _, _ = P.evaluate_boxes(lo, hi, br)
     orig = P._second_order
