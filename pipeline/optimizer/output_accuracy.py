@@ -263,10 +263,11 @@ class AccuracyProblem(Problem):
         return val
 
     # -------------------------------------------------------------- boxes
-    def evaluate_boxes(self, lo, hi, br, split: bool = False):
+    def evaluate_boxes(self, lo, hi, br, split: bool = False, cut: float = math.inf):
         """Lower bounds, surely infeasible, surely feasible and (uniform field) the centres' values of
         boxes of one branch set (module doc: the bound and its proof); with ``split``, also the axis to
-        split each along (the static rule of :func:`~.problem.split_axes`)."""
+        split each along (the static rule of :func:`~.problem.split_axes`). ``cut`` (the search's pruning
+        level) is taken for :meth:`Problem.evaluate_boxes`' signature: one bound here, nothing to skip."""
         out = self._evaluate_boxes(lo, hi, br)
         return out + (split_axes(self, lo, hi),) if split else out
 
