@@ -192,7 +192,8 @@ def test_polygon_witnesses_are_the_farthest_and_nearest_points_of_the_difference
     np.testing.assert_allclose(np.linalg.norm(d + mmin, axis=1), near, rtol=0, atol=1e-12)
     assert len(d) > 2 * bounds.WITNESS_CHUNK  # more than one chunk
     # on a segment: collinear with its ends and between them
-    cross = np.abs(np.cross(wit.sb[None] - wit.sa[None], mmin[:, None, :] - wit.sa[None]))
+    e, m = ab[None], mmin[:, None, :] - wit.sa[None]
+    cross = np.abs(e[..., 0] * m[..., 1] - e[..., 1] * m[..., 0])
     along = np.einsum("kij,ij->ki", mmin[:, None, :] - wit.sa[None], ab) / den
     on = (cross <= 1e-15) & (along >= -1e-12) & (along <= 1 + 1e-12)
     assert on.any(axis=1).all()
@@ -360,7 +361,7 @@ def test_grid_terms_bound_the_scales_exactly_for_any_gradient():
     w = 10 ** rng.uniform(0, 2.3, (n, 1, 2))
     blo = np.clip(c - rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
     bhi = np.clip(c + rng.uniform(0, 1, (n, 1, 2)) * w, 0, 200)
-    terms = grid_terms(f, c, blo, bhi, np.zeros((n, 1)))
+    terms = grid_terms(f, c, blo, bhi, np.zeros((n, 1)), np.zeros((n, 1, 2)), np.zeros((n, 1, 2)))
     assert terms.fin.all()
     gs = [terms.G, terms.G + rng.normal(0, 0.005, terms.G.shape)]
     gs.append(grid_gradients(terms, rng.uniform(-1, 1, (n, 1, 2)), rng.normal(0, 0.01, (n, 2))))
@@ -405,7 +406,7 @@ def test_grid_gradients_make_the_bound_second_order_at_a_valley_optimum(tmp_path
     new = losses()
     assert new[1] < new[0] / 15 and new[2] < new[1] / 15, new
     keep = fo.grid_gradients
-    fo.grid_gradients = lambda terms, T, other: np.where(terms.fin[..., None, None], terms.G, 0.0)
+    fo.grid_gradients = lambda terms, T, other: terms.G  # the centre cells' gradients
     try:
         old = losses()
     finally:

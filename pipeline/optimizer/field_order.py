@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["chains", "scale_linearization", "cone", "GridTerms", "grid_terms", "grid_gradients"]
+__all__ = ["chains", "scale_linearization", "cone", "one_sided", "GridTerms", "grid_terms", "grid_gradients"]
 
 GRID_CELLS = 256
 """Grids of at most this many cells bound a joint box straddling cell lines piece by piece
@@ -121,13 +121,8 @@ def scale_linearization(P, bed, s_c, s_lo, s_hi, clo, chi, eps):
         hi_ = np.where(lin, abs(k) * eps + (quad if k > 0 else 0.0), (s_hi - s_c).max(-1))
         return G, lo_[..., None], hi_[..., None], (~lin, w)
     if kind == "grid":
-        terms = grid_terms(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), eps)
-        crude = ~terms.fin  # (n, J): no bound there (a big grid, the box across cell lines)
-        G = np.where(crude[..., None, None], 0.0, terms.G)
-        Clo, Chi = terms.penalties(G)
-        Clo = np.where(crude[..., None], s_c - s_lo, Clo)  # crude: no gradient, the whole change
-        Chi = np.where(crude[..., None], s_hi - s_c, Chi)
-        return G, Clo, Chi, terms
+        terms = grid_terms(P.field, bed, np.minimum(clo, bed), np.maximum(chi, bed), eps, s_c - s_lo, s_hi - s_c)
+        return (terms.G,) + terms.penalties(terms.G) + (terms,)
     raise ValueError(f"no scale linearisation for a {kind!r} field")
 
 
@@ -146,24 +141,29 @@ class GridTerms:
     coefficient and leaves only a second-order penalty, where the centre cell's gradient left a first-order
     one (the scale rises on both sides)."""
 
-    def __init__(self, G, A, Dp, gmin, gmax, eps, fin):
-        self.G, self.A, self.Dp, self.gmin, self.gmax, self.eps, self.fin = G, A, Dp, gmin, gmax, eps, fin
+    FIELDS = ("G", "A", "Dp", "gmin", "gmax", "eps", "fin", "fall", "rise")
 
-    def penalties(self, g, rows=None):
-        """Clo, Chi (n, J, E) for gradients g (n, J, E, 2) (of the boxes ``rows``, default all)."""
-        A, Dp, eps = (self.A, self.Dp, self.eps) if rows is None else (self.A[rows], self.Dp[rows], self.eps[rows])
-        r = A - np.einsum("bjex,bjpx->bjep", g, Dp)  # the residual at the points (n, J, E, npts)
-        pad = np.hypot(g[..., 0], g[..., 1]) * eps[..., None]
-        return (-r).max(-1) + pad, r.max(-1) + pad
+    def __init__(self, *arrays):
+        for k, a in zip(self.FIELDS, arrays):
+            setattr(self, k, a)
 
-    def take(self, rows):
-        """The terms of boxes ``rows`` (index or mask)."""
-        return GridTerms(*(a[rows] for a in (self.G, self.A, self.Dp, self.gmin, self.gmax, self.eps, self.fin)))
+    def arrays(self) -> tuple:
+        """The per-box arrays (so that the bound's row slicing takes them with the rest)."""
+        return tuple(getattr(self, k) for k in self.FIELDS)
+
+    def penalties(self, g):
+        """Clo, Chi (n, J, E) for gradients g (n, J, E, 2); a crude joint (``fin`` False, its gradient 0)
+        keeps the scale's whole fall and rise over its box."""
+        r = self.A - np.einsum("bjex,bjpx->bjep", g, self.Dp)  # the residual at the points (n, J, E, npts)
+        pad = np.hypot(g[..., 0], g[..., 1]) * self.eps[..., None]
+        fin = self.fin[..., None]
+        return (np.where(fin, (-r).max(-1) + pad, self.fall), np.where(fin, r.max(-1) + pad, self.rise))
 
 
-def grid_terms(f, c, blo, bhi, eps):
-    """:class:`GridTerms` of a grid field for points c (n, J, 2) in boxes [blo, bhi] (holding c): the
-    centre cell's gradient G at c (n, J, 2 axes, 2), the scales' change A = s(P) - s(c) (n, J, 2, npts)
+def grid_terms(f, c, blo, bhi, eps, fall, rise):
+    """:class:`GridTerms` of a grid field for points c (n, J, 2) in boxes [blo, bhi] (holding c; ``fall``,
+    ``rise`` (n, J, 2): the scales' largest fall and rise over them, the crude penalties): the centre
+    cell's gradient G at c (n, J, 2 axes, 2; 0 for crude joints), the scales' change A = s(P) - s(c) (n, J, 2, npts)
     and the displacements Dp = P - c (n, J, npts, 2) at the product points P, and per axis the range
     [gmin, gmax] (n, J, 2, 2) of the gradients of the cells meeting the box over it (where
     :func:`grid_gradients` clips its choice). Grids of more than ``GRID_CELLS`` cells take the box
@@ -192,7 +192,8 @@ def grid_terms(f, c, blo, bhi, eps):
     gmin, gmax = gq.min(2), gq.max(2)
     one = ((blo[..., 0] >= x[jx]) & (bhi[..., 0] <= x[jx + 1]) & (blo[..., 1] >= y[iy]) & (bhi[..., 1] <= y[iy + 1]))
     fin = one | small
-    return GridTerms(G, A, Dp, gmin, gmax, eps, fin)
+    G = np.where(fin[..., None, None], G, 0.0)
+    return GridTerms(G, A, Dp, gmin, gmax, eps, fin, fall, rise)
 
 
 def _cell_gradients(f, q, at):
@@ -220,7 +221,7 @@ def grid_gradients(terms, T, other):
     coefficient of the rest (``other`` (n, 2): the other terms' coefficient, e.g. the bed margin's)
     clipped to the range of the cells' gradients over the joint's box; joints without a bound (crude)
     keep gradient 0. T (n, J, 2 axes): the scales' coefficients. Returns g (n, J, 2, 2)."""
-    g = np.where(terms.fin[..., None, None], terms.G, 0.0)
+    g = terms.G.copy()
     tot = np.einsum("bje,bjex->bx", T, g) + other
     J, E = T.shape[1:]
     for j in range(J):
@@ -243,7 +244,7 @@ def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
     subgradient g is chosen to cancel the offset coefficient of the other joints and of ``other`` (n, 2)
     (the bed margin's term, or None) (clipped to the unit disc), joint after joint; where T k < 0 the
     crude penalty stays. Returns tau (n, J, 2) and the penalty (n,) replacing those joints' crude terms."""
-    Cj = np.maximum(T, 0.0) * Clo + np.maximum(-T, 0.0) * Chi  # per joint and axis, the one-sided penalty
+    Cj = one_sided(T, Clo, Chi)
     pen = Cj.sum((1, 2))
     rows = np.flatnonzero(near.any(1))
     if not len(rows):
@@ -254,6 +255,11 @@ def cone(P, T, tau, Clo, Chi, near, w, eps, other=None):
     tau[rows] = tau_r
     pen[rows] = pen_r
     return tau, pen
+
+
+def one_sided(T, Clo, Chi):
+    """The scales' penalties per joint and axis (n, J, E): T dS >= T G.DP - T+ Clo - T- Chi."""
+    return np.maximum(T, 0.0) * Clo + np.maximum(-T, 0.0) * Chi
 
 
 def _cone_rows(P, T, tau, Cj, near, w, eps, pen, extra):

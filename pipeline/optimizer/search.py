@@ -213,6 +213,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     rounds = next_local = 0
     every = LOCAL_EVERY
     while True:
+        cut = math.inf  # the pruning level (none before an incumbent)
         if np.isfinite(ub):
             if not scale_checked:
                 P.check_scale(ub)  # the optimum is at most ub: refuse when rounding would eat the gap
@@ -262,8 +263,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
         br2 = np.concatenate([br] * parts)
         # boxes whose bound exceeds the cut are pruned below: no dearer bound for those (speed only)
-        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2, ub - 0.5 * gap * abs(ub) if np.isfinite(ub) and not all_optima
-                                   else math.inf)
+        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2, cut)
         # a part's own bound can come out below its parent's (other centre, other witnesses); the
         # parent's holds on it too, so each part keeps the larger: the search's lower bound never falls
         lb2 = np.maximum(lb2, np.concatenate([LB[sel]] * parts))

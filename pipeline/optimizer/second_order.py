@@ -169,7 +169,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     hpsi = 0.5 * (hi[:, 0] - lo[:, 0])
     t = 0.5 * (hi[:, 1:1 + P.m] - lo[:, 1:1 + P.m])
     if field:
-        from .field_order import GridTerms, chains, cone, grid_gradients, scale_linearization
+        from .field_order import GridTerms, chains, cone, grid_gradients, one_sided, scale_linearization
 
         root, paths = chains(P)
         pr = pos[:, root]
@@ -203,7 +203,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     if field:
         D.update(Tp=Tp, Gf=Gf, Clo=Clo, Chi=Chi, U=U, Ur=Ur, eps=eps, hxy=hxy, dTp=dTp)
         if grid is not None:  # the arrays, so that _rows slices them with the rest
-            D.update(grid=(grid.G, grid.A, grid.Dp, grid.gmin, grid.gmax, grid.eps, grid.fin))
+            D.update(grid=grid.arrays())
         if near is not None:
             D.update(near=near[0], wn=near[1])
     E = np.eye(nl)[lpair]  # pair -> link incidence (npr, nl)
@@ -236,16 +236,14 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                 gt = GridTerms(*d["grid"])
                 g = grid_gradients(gt, T, np.zeros((len(T), 2)) if bt is None else bt.sum(1))
                 tau = np.einsum("bje,bjex->bjx", T, g)
-                plo, phi_ = gt.penalties(g)
-                fin = gt.fin[..., None]
-                pen = _one_sided(T, np.where(fin, plo, d["Clo"]), np.where(fin, phi_, d["Chi"]))
+                pen = one_sided(T, *gt.penalties(g)).sum((1, 2))
             else:
                 tau = np.einsum("bje,bjex->bjx", T, d["Gf"])
                 if near is not None:
                     tau, pen = cone(P, T, tau, d["Clo"], d["Chi"], d["near"], d["wn"], d["eps"],
                                     None if bt is None else bt.sum(1))
                 else:
-                    pen = _one_sided(T, d["Clo"], d["Chi"])
+                    pen = one_sided(T, d["Clo"], d["Chi"]).sum((1, 2))
             if bt is not None:  # the bed margin's Lagrangian term (below): its joint's displacement
                 tau = tau + bt
                 pen = pen + nu_ * (d["eps"][np.arange(len(nu_)), d["bed_k"]] + d["bed_g"])
@@ -345,12 +343,6 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         lb = np.maximum(lb, bound(Wb, lam=lam, adapt=True))
     out[idx] = np.where(ok, lb, -np.inf)
     return out
-
-
-def _one_sided(T, Clo, Chi):
-    """The scales' penalty (n,): T dS >= T G.DP - T+ Clo - T- Chi summed over joints and axes."""
-    return (np.einsum("bje,bje->b", np.maximum(T, 0.0), Clo)
-            + np.einsum("bje,bje->b", np.maximum(-T, 0.0), Chi))
 
 
 def _bed_term(d, nu):
