@@ -245,6 +245,21 @@ class Witness:
             self.den = np.where(den > 0, den, 1.0)
             self.saab = np.einsum("ij,ij->i", self.sa, self.ab)
             self.sa2 = np.einsum("ij,ij->i", self.sa, self.sa)
+            # under scales: every vertex of one convex piece against every edge of the other (their
+            # nearest points, Lemma 1.1), as unscaled end points (ri, rj) of segments whose scaled ends
+            # are diag(sj) rj - diag(si) ri (_nearest)
+            ends = []
+            for A in Ri.convex_pieces():
+                for Bp in Rj.convex_pieces():
+                    A, Bp = np.asarray(A, float), np.asarray(Bp, float)
+                    ea = [(k, (k + 1) % len(A)) for k in range(len(A))] if len(A) > 1 else [(0, 0)]
+                    eb = [(k, (k + 1) % len(Bp)) for k in range(len(Bp))] if len(Bp) > 1 else [(0, 0)]
+                    for a in A:  # a vertex of Ri's piece against an edge of Rj's
+                        ends += [(a, Bp[k], a, Bp[l]) for k, l in eb]
+                    for b in Bp:  # an edge of Ri's piece against a vertex of Rj's
+                        ends += [(A[k], b, A[l], b) for k, l in ea]
+            e = np.array(ends)  # (S, 4, 2): ri1, rj1, ri2, rj2
+            self.ri1, self.rj1, self.dri, self.drj = e[:, 0], e[:, 1], e[:, 2] - e[:, 0], e[:, 3] - e[:, 1]
         rmax = (Ri.circumradius + Rj.circumradius) * smax
         self.K = 2 * _kf(self.L, rmax) if rmax < self.L else np.inf
 
@@ -359,49 +374,26 @@ def _farthest(wit: Witness, d, si, sj):
 def _nearest(wit: Witness, d, si, sj):
     """The D_min witness points (r_i, r_j) of polygonal regions at joint vectors d (K, 2) and scales si,
     sj (K, 2): over every pair of convex pieces, every vertex of one scaled piece against every edge of
-    the other (their nearest points, Lemma 1.1); r the unscaled points (a foot on an edge is the same
-    convex combination of the unscaled edge's ends)."""
+    the other (their nearest points, Lemma 1.1; the segments :class:`Witness` keeps); r the unscaled
+    points (a foot on an edge is the same convex combination of the unscaled edge's ends). Rows in
+    chunks, per coordinate as outer products (no BLAS call)."""
     K = len(d)
-    rows = np.arange(K)
-    cands = []
-    for A in wit.Ri.convex_pieces():
-        for Bp in wit.Rj.convex_pieces():
-            A = np.asarray(A, float)
-            Bp = np.asarray(Bp, float)
-            As = si[:, None, :] * A[None]
-            Bs = d[:, None, :] + sj[:, None, :] * Bp[None]
-            best = np.full(K, np.inf)
-            r_i = np.zeros((K, 2))
-            r_j = np.zeros((K, 2))
-            for P_, Q_, Pu, Qu, sign in ((As, Bs, A, Bp, 1.0), (Bs, As, Bp, A, -1.0)):
-                ne = Q_.shape[1]
-                a = Q_
-                b = np.roll(Q_, -1, axis=1) if ne > 1 else Q_
-                ab = b - a
-                den = np.einsum("kej,kej->ke", ab, ab)
-                den = np.where(den > 0, den, 1.0)
-                t = np.einsum("kvej,kej->kve", P_[:, :, None, :] - a[:, None, :, :], ab) / den[:, None, :]
-                t = np.clip(t, 0.0, 1.0)
-                foot = a[:, None, :, :] + t[..., None] * ab[:, None, :, :]
-                diff = foot - P_[:, :, None, :]
-                dist = np.einsum("kvej,kvej->kve", diff, diff).reshape(K, -1)
-                kk = np.argmin(dist, axis=1)
-                dd = dist[rows, kk]
-                vi, ei = kk // ne, kk % ne
-                tt = t.reshape(K, -1)[rows, kk]
-                Qb = np.roll(Qu, -1, axis=0) if len(Qu) > 1 else Qu
-                edge_pt = Qu[ei] + tt[:, None] * (Qb[ei] - Qu[ei])  # unscaled point of the edge's piece
-                vert = Pu[vi]
-                pi_, pj_ = (vert, edge_pt) if sign > 0 else (edge_pt, vert)
-                upd = dd < best
-                best = np.where(upd, dd, best)
-                r_i = np.where(upd[:, None], pi_, r_i)
-                r_j = np.where(upd[:, None], pj_, r_j)
-            cands.append((best, r_i, r_j))
-    k = np.argmin(np.stack([c[0] for c in cands], 1), axis=1)
-    RI = np.stack([c[1] for c in cands], 1)
-    RJ = np.stack([c[2] for c in cands], 1)
-    return RI[rows, k], RJ[rows, k]
+    rb_i, rb_j = np.empty((K, 2)), np.empty((K, 2))
+    for c in range(0, K, WITNESS_CHUNK):
+        sl = slice(c, c + WITNESS_CHUNK)
+        dc, ic, jc = d[sl], si[sl], sj[sl]
+        # per coordinate x, y: the segment's first end e (rows, S) and its direction g
+        e = [dc[:, x:x + 1] + jc[:, x:x + 1] * wit.rj1[:, x] - ic[:, x:x + 1] * wit.ri1[:, x] for x in (0, 1)]
+        g = [jc[:, x:x + 1] * wit.drj[:, x] - ic[:, x:x + 1] * wit.dri[:, x] for x in (0, 1)]
+        gg = g[0] * g[0] + g[1] * g[1]
+        eg = e[0] * g[0] + e[1] * g[1]
+        t = np.clip(-eg / np.where(gg > 0, gg, 1.0), 0.0, 1.0)
+        q = e[0] * e[0] + e[1] * e[1] + t * (2.0 * eg + t * gg)  # |e + t g|^2
+        k = np.argmin(q, axis=1)
+        tk = t[np.arange(len(dc)), k][:, None]
+        rb_i[sl] = wit.ri1[k] + tk * wit.dri[k]
+        rb_j[sl] = wit.rj1[k] + tk * wit.drj[k]
+    return rb_i, rb_j
 
 
 def _pieces(R) -> list:
