@@ -485,7 +485,7 @@ def test_local_solve_reaches_an_optimum_on_the_margin_that_box_centres_miss(tmp_
 def test_local_solves_go_on_after_ones_that_find_nothing(tmp_path, monkeypatch):
     """search: a local solve that finds nothing doubles the wait for the next one, up to
     LOCAL_MAX_EVERY rounds, so a long search keeps solving (the lowest boxes change as it goes on).
-    With every solve finding nothing, over a search of R rounds (the gallery four-bar, small rounds, a
+    With every solve finding nothing, over a search of R rounds (a random four-bar, small rounds, a
     gap it does not reach) they come at rounds 0, 4, 12, 28, then every 16th: at least R / 16."""
     import pipeline.optimizer.search as S
 
@@ -497,8 +497,8 @@ def test_local_solves_go_on_after_ones_that_find_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(S, "_local", none)
     seen = []
-    p = tmp_path / "fourbar9.yaml"
-    p.write_text(yaml.safe_dump(random_spec("fourbar", 9), sort_keys=False))
+    p = tmp_path / "fourbar11.yaml"  # 7,408 boxes to the gap
+    p.write_text(yaml.safe_dump(random_spec("fourbar", 11), sort_keys=False))
     res = S.optimize(load_spec(p), max_boxes=3_000, batch=8, workers=1, time_limit=None,
                      progress=lambda *a: seen.append(a))
     rounds = len(seen) - 1  # progress is called once before the first round

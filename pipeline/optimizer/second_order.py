@@ -14,7 +14,9 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     """Mean-value (second-order) lower bound of the objective over boxes.
 
     Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
-    witness functions psi_p <= V_p (fixed points of M, smooth, |psi''| <= K_p). For any weights W_l >= 0,
+    witness functions psi_p <= V_p (fixed points of M, smooth, |psi''| <= K_p); side witnesses taken at
+    other angles of each pair's range (the fan, :func:`_fan_gain`) raise the constant above
+    psi_p(phi_c) - K_p dmax^2 / 2, the slope kept. For any weights W_l >= 0,
     sum_l W_l V_l(q) >= sum_l W_l F_l + lin(W) - sum_l W_l Q_l, where the linear term
     sum_l W_l A_l (dpsi + dalpha_l(theta)) is bounded with the interval enclosure of the link angles'
     Jacobian (mean value theorem) and dphi^2 with the angle intervals.
@@ -139,23 +141,40 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         # largest |dphi| over the box: angle interval vs the centre's angle (same 2 pi branch)
         mid = 0.5 * (ang_lo[:, li] + ang_hi[:, li])
         ac = a_c[:, li] + TWO_PI * np.round((mid - a_c[:, li]) / TWO_PI)
-        dmax = np.maximum(ang_hi[:, li] - ac, ac - ang_lo[:, li]) + 0.5 * (hi[:, 0] - lo[:, 0])
+        hp = 0.5 * (hi[:, 0] - lo[:, 0])
+        dlo, dhi = ang_lo[:, li] - ac - hp, ang_hi[:, li] - ac + hp  # dphi's range over the box
+        dmax = np.maximum(dhi, -dlo)
         Rl[li] += p.round
         si = sj = None
         if scales is not None:
             s_p = s_lo if (p.monotone and not field) else s_c
             si, sj = s_p[:, p.ii], s_p[:, p.jj]
+        sides = []  # the fan's side witnesses (_fan_gain): (delta, value, slope, penalty)
         if field:
-            val, slope, good, K, a1 = _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e)
+            val, slope, good, K, a1, Ti, Tj, pen = _field_pair(P, p, phi, s_c, ds, dmax)
+            Tp[:, e, p.ii] += Ti
+            Tp[:, e, p.jj] += Tj
+            Pl[:, li] += pen
+            for delta in _fan(dlo, dhi):
+                v_, s_, g_, _, _, Ti_, Tj_, pen_ = _field_pair(P, p, phi + delta, s_c, ds, dmax + np.abs(delta))
+                # held at the centre witness's scale coefficients: the difference over the scales' range
+                mis = (_spread(Ti_ - Ti, s_lo[:, p.ii] - s_c[:, p.ii], s_hi[:, p.ii] - s_c[:, p.ii])
+                       + _spread(Tj_ - Tj, s_lo[:, p.jj] - s_c[:, p.jj], s_hi[:, p.jj] - s_c[:, p.jj]))
+                sides.append((delta, np.where(g_, v_, -np.inf), s_, pen_ - pen + mis))
         else:
             val, slope, good, m1 = witness_terms(p.wit, phi, si, sj, with_point=True)
             K = p.wit.K if si is None else _centre_k(P, p, si, sj)
             a1 = (None, m1)
+            for delta in _fan(dlo, dhi):
+                v_, s_, g_ = witness_terms(p.wit, phi + delta, si, sj)
+                sides.append((delta, np.where(g_, v_, -np.inf), s_, 0.0))
         ok &= good
+        gain = _fan_gain(val, slope, K, dlo, dhi, sides)
         Fl[:, li] += val
         Sl[:, li] += slope
-        Ql[:, li] += 0.5 * K * dmax ** 2
+        Ql[:, li] += 0.5 * K * dmax ** 2 - gain
         _runner_up(P, p, e, phi, si, sj, a1, dmax, K, dF, dS, tie, dTp)
+        dF[:, e] -= gain  # the runner-up's own minorant does not gain (_fan_gain)
         if field:
             Dl[:, li] = dmax
             phis.append(phi)
@@ -485,11 +504,11 @@ def _centre_k(P, p, si, sj):
     return np.where(rc < L, 2.0 * _kf(L, np.where(rc < L, rc, 0.0)), np.inf)
 
 
-def _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e):
+def _field_pair(P, p, phi, s_c, ds, dmax):
     """One pair's witness value, slope, validity, curvature bound K and D_max points (ai, aj) at the centre
-    scales, its scale
-    coefficients T (into ``Tp[:, e]``) and its cross and quadratic penalties (added to ``Pl``): see
-    :mod:`.field_order`. The witnesses are recomputed here with their region points kept apart."""
+    scales, its scale coefficients T at joints i and j (n, 2) each and its cross and quadratic penalties
+    (n,) for angle changes up to ``dmax``: see :mod:`.field_order`. The witnesses are recomputed here with
+    their region points kept apart."""
     L = p.length
     u = np.stack([np.cos(phi), np.sin(phi)], -1)
     up = np.stack([-np.sin(phi), np.cos(phi)], -1)
@@ -508,12 +527,56 @@ def _field_pair(P, p, phi, s_c, ds, dmax, Tp, Pl, e):
     slope = L * (np.einsum("ki,ki->k", up, a) / na - np.einsum("ki,ki->k", up, b) / nb)
     K = 2.0 * _kf(L, rs)
     ua, ub = a / na[:, None], b / nb[:, None]
-    Tp[:, e, p.jj] += ua * aj - ub * bj
-    Tp[:, e, p.ii] += -ua * ai + ub * bi
     dab = P.rho[p.i] * ds[:, p.ii] + P.rho[p.j] * ds[:, p.jj]
     kappa = L * (L + rs) / (L - rs) ** 2
-    Pl[:, p.link_index] += np.minimum(2.0, kappa * dmax) * 2.0 * dab + dab ** 2 / (2.0 * (L - rs))
-    return val, slope, good, K, (ai, aj)
+    pen = np.minimum(2.0, kappa * dmax) * 2.0 * dab + dab ** 2 / (2.0 * (L - rs))
+    return val, slope, good, K, (ai, aj), -ua * ai + ub * bi, ua * aj - ub * bj, pen
+
+
+FAN = (1.0 / 6.0, 5.0 / 6.0)
+"""Where the fan's side witnesses sit in a pair's angle range [dlo, dhi] (:func:`_fan_gain`)."""
+
+
+def _fan(dlo, dhi):
+    """The side witnesses' angle offsets from the centre (:data:`FAN`)."""
+    return [dlo + f * (dhi - dlo) for f in FAN]
+
+
+def _spread(dT, lo, hi):
+    """max over ds in [lo, hi] (n, 2) of -dT . ds (n,): the cost of holding coefficients dT off."""
+    return np.sum(np.maximum(-dT * lo, -dT * hi), axis=1)
+
+
+def _fan_gain(F0, S0, K, dlo, dhi, sides):
+    """What a fan of witnesses adds to a pair's minorant over its angle range x in [dlo, dhi].
+
+    The centre witness gives psi_0(x) >= F0 + S0 x - K x^2 / 2, so the bound charges K dmax^2 / 2. Each
+    side witness, a fixed point pair taken at angle offset delta, gives another minorant of V,
+    q(x) = F + S (x - delta) - K (x - delta)^2 / 2 - pen (``pen``: what holding it to the centre's scale
+    terms costs), and V >= max_k q_k. With the bound's slope S0 kept, the best constant is
+    F' = min_x [max_k q_k(x) - S0 x], exact: q_k(x) = c_k + m_k x - K x^2 / 2 (one K), so the function
+    is a concave quadratic plus a convex piecewise-linear one, and its minimum lies at an end of the
+    range or where two of the lines c_k + m_k x cross. The gain F' - (F0 - K dmax^2 / 2) >= 0 (the
+    centre witness alone gives that much) is returned (0 where K is not finite)."""
+    K = np.broadcast_to(K, np.shape(F0))
+    fin = np.isfinite(K)
+    K = np.where(fin, K, 0.0)
+    c = [F0] + [F - pen - S * dl - 0.5 * K * dl ** 2 for dl, F, S, pen in sides]
+    m = [S0] + [S + K * dl for dl, F, S, pen in sides]
+    C, M = np.stack(c, 1), np.stack(m, 1)
+    good = np.isfinite(C) & np.isfinite(M)  # a side witness that is not valid (or centre's: no gain)
+    C, M = np.where(good, C, -np.inf), np.where(good, M, 0.0)
+    fin &= good[:, 0]
+    xs = [dlo, dhi]
+    for a in range(len(c)):
+        for b in range(a + 1, len(c)):
+            dm = M[:, a] - M[:, b]
+            x = np.divide(C[:, b] - C[:, a], dm, out=np.array(dlo, float), where=dm != 0.0)
+            xs.append(np.clip(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), dlo, dhi))
+    X = np.stack(xs, 1)
+    H = np.max(C[:, None, :] + M[:, None, :] * X[..., None], axis=2) - (0.5 * K[:, None] * X + S0[:, None]) * X
+    gain = H.min(1) - (F0 - 0.5 * K * np.maximum(dhi, -dlo) ** 2)
+    return np.where(fin & np.isfinite(gain), np.maximum(gain, 0.0), 0.0)
 
 
 def _golden(f, a, b, iters):
