@@ -167,6 +167,30 @@ def test_witness_points_give_the_scaled_witnesses():
             assert np.all(np.einsum("ki,ki->k", r, u) <= h + 1e-12)
 
 
+def test_scaled_polygon_witnesses_realise_the_exact_extremes():
+    """Under scales the polygonal witnesses (hull-vertex pairs for D_max, the nearest point over every
+    vertex-edge segment of the scaled convex pieces for D_min) give |d + m_max| = D_max and
+    |d + m_min| = D_min of the exact distances (pipeline.distances), to rounding, for random polygonal
+    regions, anisotropic scales and joint vectors whose regions do not overlap."""
+    from pipeline.distances import extremal
+
+    rng = np.random.default_rng(11)
+    pairs = 0
+    while pairs < 12:
+        Ri, Rj = make_region(_region(rng)), make_region(_region(rng))
+        wit = Witness(Ri, Rj, 30.0, 1.5)
+        if not wit.poly:
+            continue
+        pairs += 1
+        phi = rng.uniform(0, 2 * np.pi, 300)
+        d = 30.0 * rng.uniform(0.2, 1.0, (300, 1)) * np.stack([np.cos(phi), np.sin(phi)], -1)
+        si, sj = rng.uniform(0.8, 1.5, (300, 2)), rng.uniform(0.8, 1.5, (300, 2))
+        mmax, mmin = wit(d, si, sj)
+        ex = extremal(Ri, Rj, d, si, sj, tol=1e-13)
+        np.testing.assert_allclose(np.linalg.norm(d + mmax, axis=1), ex.dmax, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(np.linalg.norm(d + mmin, axis=1), ex.dmin, rtol=0, atol=1e-11)
+
+
 @pytest.mark.parametrize("ri,rj", [
     ({"box": {"hx": 0.03, "hy": 0.05}}, {"polygon": [[0.05, 0], [0.01, 0.01], [0, 0.05], [-0.05, 0], [0, -0.05]]}),
     ({"points": [[0.03, 0.01], [-0.02, 0.03], [0.01, -0.04]]}, {"polygon": [[-0.03, -0.02], [0.04, -0.01], [0.02, 0.03]]}),
