@@ -9,6 +9,14 @@ from .bounds import TWO_PI, _kf, witness_points, witness_terms
 
 __all__ = ["second_order"]
 
+ITERS = 20
+"""Golden-section steps per multiplier or weight search (the bracket shrinks to 0.618^20 = 6.6e-5 of the
+interval; was 30, 24 for the max mixture). Speed only: every evaluated multiplier gives a valid bound.
+A multiplier off by d costs about d times the slope's jump times the box's width, first order, so the
+runner-up weights at a D_max kink (where the minimax optimum of a single link sits) keep 30 steps
+(:data:`TIE_ITERS`)."""
+TIE_ITERS = 30
+
 def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
                  linear_scales=True):
     """Mean-value (second-order) lower bound of the objective over boxes.
@@ -303,7 +311,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             order = np.argsort(-Fl, axis=1)
             e1, e2 = eye[order[:, 0]], eye[order[:, 1]]
             best, xb = _golden(lambda x: bound(x[:, None] * e1 + (1.0 - x[:, None]) * e2),
-                               np.zeros(n), np.ones(n), 24)
+                               np.zeros(n), np.ones(n), ITERS)
             Wb = np.where((best > lb)[:, None], xb[:, None] * e1 + (1.0 - xb[:, None]) * e2, Wb)
             lb = np.maximum(lb, best)
     # Lagrangian term for the link-angle limits. Where the optimum lies on a limit the objective's slope
@@ -349,7 +357,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                   else np.eye(nl)[np.argmax(Fl, axis=1)])
             D.update(Cg=Cg, g_c=g_c)
             top = 2.0 * np.sum(np.abs(Wl * Sl), axis=1) + 1e-300
-            best, xl = _golden(lambda x: bound(Wl, lam=x), np.zeros(n), top, 30)
+            best, xl = _golden(lambda x: bound(Wl, lam=x), np.zeros(n), top, ITERS)
             better = use & (best > lb)
             Wb = np.where(better[:, None], Wl, Wb)
             lam = np.where(better, xl, 0.0)
@@ -373,7 +381,7 @@ def _bed_term(d, nu):
     return bt
 
 
-def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = 30):
+def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int | None = None):
     """Raise ``lb`` by a Lagrangian term for the bed margin, where an optimum under a field often sits (the
     scales grow towards one edge: the objective's slope in the offset does not vanish there, and a plain
     bound stays first order in x, y). For a feasible pose every joint has g = sigma (P_k,e - edge) + 1e-9
@@ -418,7 +426,7 @@ def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = 30)
     # the offset's coefficient along the edge's axis at nu = 0 sets the search interval
     coef = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)), offset=True)
     top = 2.0 * np.abs(coef[np.arange(len(rows)), d_["bed_e"]]) + 1e-300
-    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters)
+    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters or ITERS)
     lb = lb.copy()
     better = best > lb[rows]
     lb[rows] = np.where(better, best, lb[rows])
@@ -456,7 +464,7 @@ STEP = 1e-6
 """The runner-up weight at which :func:`_mix_ties` tests whether mixing raises a bound at all."""
 
 
-def _mix_ties(bound, D, W, lam, lb, tie, iters: int = 30):
+def _mix_ties(bound, D, W, lam, lb, tie, iters: int = TIE_ITERS):
     """Raise the bounds ``lb`` (n,) at link weights W (and link-angle multipliers ``lam``, None: none)
     by the pairs' runner-up weights mu (.kinks): one
     golden-section search per tied pair over its boxes, the other pairs' mu held (coordinate ascent of
