@@ -17,6 +17,7 @@ runner-up weights at a D_max kink (where the minimax optimum of a single link si
 (:data:`TIE_ITERS`)."""
 TIE_ITERS = 30
 
+
 def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
                  linear_scales=True):
     """Mean-value (second-order) lower bound of the objective over boxes.
@@ -381,7 +382,7 @@ def _bed_term(d, nu):
     return bt
 
 
-def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int | None = None):
+def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = ITERS):
     """Raise ``lb`` by a Lagrangian term for the bed margin, where an optimum under a field often sits (the
     scales grow towards one edge: the objective's slope in the offset does not vanish there, and a plain
     bound stays first order in x, y). For a feasible pose every joint has g = sigma (P_k,e - edge) + 1e-9
@@ -426,7 +427,7 @@ def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int | Non
     # the offset's coefficient along the edge's axis at nu = 0 sets the search interval
     coef = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)), offset=True)
     top = 2.0 * np.abs(coef[np.arange(len(rows)), d_["bed_e"]]) + 1e-300
-    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters or ITERS)
+    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters)
     lb = lb.copy()
     better = best > lb[rows]
     lb[rows] = np.where(better, best, lb[rows])
