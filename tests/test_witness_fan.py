@@ -45,8 +45,10 @@ def test_fan_gain_is_the_exact_minimum_of_the_best_minorant():
     base = F0 - 0.5 * K * np.maximum(dhi, -dlo) ** 2
     assert np.all(base + gain <= brute + 1e-12)
     # the scan's minimum is above the true one by at most its step times the function's slope
-    slope = (np.abs(S0) + K * np.maximum(dhi, -dlo) + np.abs(S0)
-             + np.max([np.abs(S) + K * np.abs(dl) for dl, _, S, _ in sides], axis=0))
+    # (each piece q_k(x) - S0 x has slope S_k - K (x - delta_k) - S0, the centre's -K x)
+    reach = np.maximum(dhi, -dlo)
+    slope = np.maximum(K * reach, np.abs(S0) + np.max([np.abs(S) + K * (reach + np.abs(dl))
+                                                       for dl, _, S, _ in sides], axis=0))
     assert np.all(base + gain >= brute - slope * (dhi - dlo) / 20000 - 1e-12)
     assert np.all(gain >= 0) and (gain > 1e-3).mean() > 0.5
     assert np.all(np.abs(so._fan_gain(F0, S0, K, dlo, dhi, [])) <= 1e-15)
