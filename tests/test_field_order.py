@@ -523,7 +523,7 @@ def test_local_solves_go_on_after_ones_that_find_nothing(tmp_path, monkeypatch):
     seen = []
     p = tmp_path / "fourbar11.yaml"  # 7,408 boxes to the gap
     p.write_text(yaml.safe_dump(random_spec("fourbar", 11), sort_keys=False))
-    res = S.optimize(load_spec(p), max_boxes=3_000, batch=8, workers=1, time_limit=None,
+    res = S.optimize(load_spec(p), max_boxes=3_000, batch=4, workers=1, time_limit=None,
                      progress=lambda *a: seen.append(a))
     rounds = len(seen) - 1  # progress is called once before the first round
     assert not res.certified and rounds >= 100

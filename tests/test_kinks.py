@@ -219,7 +219,7 @@ def test_split_axes_take_the_input_at_a_toggle(tmp_path):
             ax = int(split_axes(P, lo[None], hi[None], fr)[0])
             assert static == 0
             assert ax == (1 if wt == 1e-6 else 0), (e, wt, fr["status"][0])
-            assert P.evaluate_boxes(lo[None], hi[None], br, split=True)[4][0] == ax
+            assert int(np.argmax(P.evaluate_boxes(lo[None], hi[None], br, split=True)[4][0])) == ax
             checked += 1
     assert checked >= 2
 

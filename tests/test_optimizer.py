@@ -290,3 +290,69 @@ def test_the_lower_bound_never_falls_during_a_search(tmp_path, seed):
     ub, lb = np.array(rec).T
     falls = (np.diff(lb) < 0) & (lb[1:] < ub[1:])  # (a better incumbent below the bound ends the search)
     assert not falls.any(), np.flatnonzero(falls)
+
+
+def test_split_boxes_tile_each_box_along_its_costliest_axes():
+    """search.split_boxes: the 2^k parts of each box tile it (inside it, pairwise disjoint, volumes
+    summing to its own), and each bisection takes the axis of largest score, that score halved after:
+    a box whose first axis costs more than twice the second is cut in four slabs across the first,
+    one with equal scores into quarters across both."""
+    from pipeline.optimizer.search import split_boxes
+
+    rng = np.random.default_rng(3)
+    lo = rng.uniform(-1, 1, (40, 3))
+    hi = lo + rng.uniform(0.1, 2, (40, 3))
+    score = rng.uniform(0, 1, (40, 3))
+    for k in (1, 2, 3, 4):
+        plo, phi, parent = split_boxes(lo, hi, score, k)
+        assert len(plo) == len(lo) * 2 ** k
+        vol = np.prod(phi - plo, axis=1)
+        assert np.allclose(np.bincount(parent, vol), np.prod(hi - lo, axis=1), rtol=1e-12)
+        assert np.all(plo >= lo[parent]) and np.all(phi <= hi[parent])
+        for b in range(len(lo)):
+            r = np.flatnonzero(parent == b)
+            ov = np.minimum(phi[r, None], phi[None, r]) - np.maximum(plo[r, None], plo[None, r])
+            inter = np.prod(np.clip(ov, 0, None), axis=2)
+            assert np.allclose(inter[~np.eye(len(r), dtype=bool)], 0.0)
+    one = np.array([[0.0, 0.0]]), np.array([[1.0, 1.0]])
+    plo, phi, _ = split_boxes(*one, np.array([[4.5, 1.0]]), 2)
+    assert sorted(plo[:, 0]) == [0.0, 0.25, 0.5, 0.75] and np.all(phi[:, 1] == 1.0)
+    plo, phi, _ = split_boxes(*one, np.array([[1.0, 1.0]]), 2)
+    assert sorted(map(tuple, plo)) == [(0.0, 0.0), (0.0, 0.5), (0.5, 0.0), (0.5, 0.5)]
+
+
+def test_rounds_split_few_boxes_more_ways():
+    """search._levels: a round of n selected boxes splits each in 2^k parts, the most that keep it
+    within ROUND_PARTS * batch boxes (at least 2 parts, at most 2^MAX_LEVELS)."""
+    from pipeline.optimizer.search import MAX_LEVELS, ROUND_PARTS, _levels
+
+    batch = 512
+    for n in range(1, batch + 1):
+        k = _levels(n, batch)
+        assert 1 <= k <= MAX_LEVELS
+        assert k == 1 or n * 2 ** k <= ROUND_PARTS * batch
+        assert k == MAX_LEVELS or n * 2 ** (k + 1) > ROUND_PARTS * batch
+    assert _levels(batch, batch) == 2 and _levels(1, batch) == MAX_LEVELS
+
+
+def test_workers_do_not_change_the_search(tmp_path, monkeypatch):
+    """The search's rounds evaluated by two forked workers (rounds of 256 boxes or more, _Pool) give
+    the very boxes, bounds and optimum of one process: a field four-bar to a box limit."""
+    from pipeline.bench import random_spec
+    import pipeline.optimizer.search as S
+
+    mech = write_spec(tmp_path, random_spec("fourbar_field", 23))
+    pooled = []
+    ev = S._Pool.eval
+
+    def spy(self, P, LO, HI, BR, cut=math.inf):
+        pooled.append(self.pool is not None or (self.n > 1 and len(LO) >= self.min_boxes))
+        return ev(self, P, LO, HI, BR, cut)
+
+    monkeypatch.setattr(S._Pool, "eval", spy)
+    one = optimize(mech, workers=1, time_limit=None, max_boxes=12_000)
+    assert not any(pooled)
+    two = optimize(mech, workers=2, time_limit=None, max_boxes=12_000)
+    assert sum(pooled) >= 5
+    assert (one.boxes, one.value, one.lower_bound) == (two.boxes, two.value, two.lower_bound)
+    assert np.array_equal(one.q, two.q)

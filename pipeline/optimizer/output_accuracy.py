@@ -51,7 +51,7 @@ import math
 import numpy as np
 
 from .bounds import EPS, ROUND_FACTOR, TWO_PI
-from .problem import Problem, split_axes
+from .problem import Problem, split_scores
 
 __all__ = ["AccuracyProblem", "problem_for", "p997_search", "P997_SAMPLES", "P997_ANGLES", "P997_STOP"]
 
@@ -265,11 +265,11 @@ class AccuracyProblem(Problem):
     # -------------------------------------------------------------- boxes
     def evaluate_boxes(self, lo, hi, br, split: bool = False, cut: float = math.inf):
         """Lower bounds, surely infeasible, surely feasible and (uniform field) the centres' values of
-        boxes of one branch set (module doc: the bound and its proof); with ``split``, also the axis to
-        split each along (the static rule of :func:`~.problem.split_axes`). ``cut`` (the search's pruning
-        level) is taken for :meth:`Problem.evaluate_boxes`' signature: one bound here, nothing to skip."""
+        boxes of one branch set (module doc: the bound and its proof); with ``split``, also what each
+        axis' width costs the bound (the static rule of :func:`~.problem.split_scores`). ``cut`` (the
+        search's pruning level) is taken for :meth:`Problem.evaluate_boxes`' signature: one bound here, nothing to skip."""
         out = self._evaluate_boxes(lo, hi, br)
-        return out + (split_axes(self, lo, hi),) if split else out
+        return out + (split_scores(self, lo, hi),) if split else out
 
     def _evaluate_boxes(self, lo, hi, br):
         B = lo.shape[0]

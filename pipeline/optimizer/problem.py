@@ -404,9 +404,10 @@ class Problem:
 
     def evaluate_boxes(self, lo, hi, br, split: bool = False, cut: float = math.inf):
         """Lower bounds (B,), surely-infeasible (B,), surely-feasible (B,) and (uniform field) the centres'
-        values (B,) for boxes of one branch set; with ``split``, also the axis to split each along
-        (:func:`split_axes`). ``cut``: the search prunes boxes whose bound exceeds it, so the dearer
-        bounds are computed only for boxes whose cheaper bound does not (speed only)."""
+        values (B,) for boxes of one branch set; with ``split``, also what each axis' width costs the
+        bound (B, D) (:func:`split_scores`; the search splits the largest). ``cut``: the search prunes
+        boxes whose bound exceeds it, so the dearer bounds are computed only for boxes whose cheaper bound
+        does not (speed only)."""
         B = lo.shape[0]
         fr = self.box_frame(lo, hi, br)
         iv, status, ang_lo, ang_hi, blo, bhi = (fr[k] for k in ("iv", "status", "ang_lo", "ang_hi", "blo", "bhi"))
@@ -500,7 +501,7 @@ class Problem:
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         out = (lb1, bad, good, ubx)
-        return out + (split_axes(self, lo, hi, fr),) if split else out
+        return out + (split_scores(self, lo, hi, fr),) if split else out
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -558,8 +559,15 @@ SPLIT_RESOLUTION = 1e-12
 
 
 def split_axes(P: Problem, lo, hi, fr=None):
-    """The axis to bisect, per box (speed only: every split is valid): the one whose width costs the
-    bound most, the static sensitivities :attr:`Problem.sens` times the widths. With the box's frame
+    """The axis to bisect, per box: the largest of :func:`split_scores`."""
+    return np.argmax(split_scores(P, lo, hi, fr), axis=1)
+
+
+def split_scores(P: Problem, lo, hi, fr=None):
+    """Per box and axis (B, D), what the axis' width costs the bound; the search bisects the largest
+    (speed only: every split is valid), and halves its score for the next split of the same round
+    (:func:`.search.split_boxes`). The cost is the static sensitivities :attr:`Problem.sens` times the
+    widths. With the box's frame
     ``fr`` (:meth:`Problem.box_frame`), the input angle of a one-input linkage costs instead the links'
     angle spread over the box (the interval kinematics) in the rotation's units
     (:attr:`Problem.split_weights`, per link; the rotation's cost is its width times their sum). Near a
@@ -573,5 +581,4 @@ def split_axes(P: Problem, lo, hi, fr=None):
         cost = np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI) @ P.split_weights
         score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1])
     score = score + 1e-12 * w / (P.dhi - P.dlo)  # ties: the widest relative to its domain
-    score = np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)
-    return np.argmax(score, axis=1)
+    return np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)

@@ -14,11 +14,11 @@ from .pose import SPEC_FIELD, pose_json
 from .output_accuracy import P997_STOP, p997_search, problem_for
 from .problem import Problem
 
-__all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization"]
+__all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization", "split_boxes"]
 
 ROUND_SECONDS = 2.0
 """A search round (one batch of boxes split and bounded) longer than this halves the batch, so that a time
-limit is met within about a round. Set well above a normal round (512 boxes, 0.1-0.3 s here) so that
+limit is met within about a round. Set well above a normal round (up to 2,048 boxes, 0.1-0.4 s here) so that
 the boxes a search visits, and its figures at a box limit, do not depend on the machine's load."""
 
 
@@ -113,6 +113,7 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
                               f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
     LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
+    keep_heap()
     pool = _Pool(P, workers)
     try:
         return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
@@ -122,11 +123,42 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         pool.close()
 
 
+HEAP = ((-1, 512 << 20), (-2, 64 << 20), (-3, 64 << 20))
+"""glibc ``mallopt`` settings for the search (M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD, bytes): keep
+freed memory in the heap and serve arrays up to 64 MB from it. A bound evaluation allocates and frees
+thousands of temporaries of 0.1-2 MB; by default each of these is a fresh ``mmap`` and every page of it
+faults on first touch, and two processes faulting at once (the workers) ran about 1.5x slower each
+here than one alone: with these settings they run at one's speed (a round of 1,024 field four-bar
+boxes: 265 ms per worker before, 169 after), and one process about 5 % faster."""
+_HEAP_SET = False
+
+
+def keep_heap() -> bool:
+    """Apply :data:`HEAP` to this process once (its forked workers inherit it); False where the C library
+    is not glibc (nothing changed). Speed only: the settings change where memory comes from, not what
+    is computed; a process keeps at most 512 MB of freed heap."""
+    global _HEAP_SET
+    if _HEAP_SET:
+        return True
+    import ctypes
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        _HEAP_SET = all(libc.mallopt(k, v) == 1 for k, v in HEAP)
+    except (OSError, AttributeError):
+        return False
+    return _HEAP_SET
+
+
 class _Pool:
     """Forked worker processes evaluating chunks of boxes (``_eval``) for one Problem; a no-op with one
-    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process."""
+    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process (a round's
+    fixed cost, paid by each worker on its share, outweighs the gain below that: :data:`ROUND_PARTS`)."""
 
-    min_boxes = 1024
+    min_boxes = 256
 
     def __init__(self, P: Problem, workers: int | None):
         import os
@@ -185,14 +217,14 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
     LB = np.full(len(LO), -np.inf)
     UBX = np.full(len(LO), np.inf)
-    AX = np.zeros(len(LO), int)  # per box, the axis to split it along (Problem.evaluate_boxes)
+    SC = np.zeros(LO.shape)  # per box and axis, what its width costs the bound (Problem.evaluate_boxes)
     for s0 in range(0, len(LO), 1024):
         if s0 and time.monotonic() > stop_at:  # the first chunk always: a pose to report, however short
             break
         k = slice(s0, s0 + 1024)
-        LB[k], UBX[k], AX[k] = pool.eval(P, LO[k], HI[k], BR[k])
+        LB[k], UBX[k], SC[k] = pool.eval(P, LO[k], HI[k], BR[k])
     keep = LB < np.inf
-    LO, HI, BR, LB, UBX, AX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], AX[keep]
+    LO, HI, BR, LB, UBX, SC = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], SC[keep]
     ub = np.inf
     best = None
     nbox = len(keep)
@@ -224,7 +256,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             keep = LB <= cut
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
-            LO, HI, BR, LB, UBX, AX = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], AX[keep]
+            LO, HI, BR, LB, UBX, SC = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], SC[keep]
         glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
         if progress is not None:
             progress(ub * P.wscale, glb * P.wscale, nbox)
@@ -251,23 +283,15 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         else:
             nsel = min(batch, len(LB))
             sel = np.argpartition(LB, nsel - 1)[:nsel] if nsel < len(LB) else np.arange(len(LB))
-        lo, hi, br, ax = LO[sel], HI[sel], BR[sel], AX[sel]
         n = len(sel)
-        parts = 2 if n * 2 >= batch // 4 else 8  # few live boxes: split many ways, fewer rounds
-        rows = np.arange(n)
-        a0, a1 = lo[rows, ax], hi[rows, ax]
-        lo2 = np.concatenate([lo] * parts)
-        hi2 = np.concatenate([hi] * parts)
-        for k in range(parts):
-            lo2[k * n + rows, ax] = a0 + (a1 - a0) * (k / parts)
-            hi2[k * n + rows, ax] = a0 + (a1 - a0) * ((k + 1) / parts)
-        br2 = np.concatenate([br] * parts)
+        lo2, hi2, parent = split_boxes(LO[sel], HI[sel], SC[sel], _levels(n, batch))
+        br2 = BR[sel][parent]
         # boxes whose bound exceeds the cut are pruned below: no dearer bound for those (speed only)
-        lb2, ubx2, ax2 = pool.eval(P, lo2, hi2, br2, cut)
+        lb2, ubx2, sc2 = pool.eval(P, lo2, hi2, br2, cut)
         # a part's own bound can come out below its parent's (other centre, other witnesses); the
         # parent's holds on it too, so each part keeps the larger: the search's lower bound never falls
-        lb2 = np.maximum(lb2, np.concatenate([LB[sel]] * parts))
-        nbox += parts * n
+        lb2 = np.maximum(lb2, LB[sel][parent])
+        nbox += len(lo2)
         mask = np.ones(len(LB), bool)
         mask[sel] = False
         ok = np.isfinite(lb2)
@@ -276,7 +300,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         BR = np.concatenate([BR[mask], br2[ok]])
         LB = np.concatenate([LB[mask], lb2[ok]])
         UBX = np.concatenate([UBX[mask], ubx2[ok]])
-        AX = np.concatenate([AX[mask], ax2[ok]])
+        SC = np.concatenate([SC[mask], sc2[ok]])
         update(lo2[ok], hi2[ok], br2[ok], ubx2[ok])
         if rounds >= next_local and len(LB) and ub - float(np.min(LB)) > gap * abs(ub):
             got = _local(P, LO, HI, BR, LB, ub, np.random.default_rng(rounds))
@@ -466,6 +490,45 @@ def _polish(P: Problem, q, br, value, step, iters: int = 24, rng=None, ndir: int
     return q, value
 
 
+ROUND_PARTS = 4
+"""A search round aims at ``ROUND_PARTS * batch`` boxes (2,048 at the default batch): a round of fewer
+selected boxes splits each more ways (:func:`_levels`). A round costs a fixed ~70 ms (the bound's few
+hundred numpy calls) besides ~0.16 ms per box (a field four-bar here), so rounds of a few hundred boxes,
+the tail of most searches, are paid for mostly by that fixed part; splitting each box in 4, 8 or 16
+then costs little more than in 2, takes as many rounds fewer, and fills the workers (:class:`_Pool`).
+On six field four-bars (2 workers) a target of 1,024 boxes took 44 s in all, 2,048 took 37 s and 4,096
+40 s (more boxes: 1.3x)."""
+MAX_LEVELS = 4
+
+
+def _levels(n: int, batch: int) -> int:
+    """Bisections per selected box in a round of ``n`` (1: in two; k: in 2^k parts): as many as keep the
+    round within ``ROUND_PARTS * batch`` boxes, at least 1 and at most :data:`MAX_LEVELS`."""
+    k = 1
+    while k < MAX_LEVELS and n * 2 ** (k + 1) <= ROUND_PARTS * batch:
+        k += 1
+    return k
+
+
+def split_boxes(lo, hi, score, levels: int = 1):
+    """Bisect boxes ``levels`` times: each time along the axis of largest score (:func:`.problem.split_scores`),
+    whose score then halves (its width did), so one box may be split along several axes, or twice along
+    one. Returns the parts' corners (n 2^levels, D) and each part's box (index into ``lo``)."""
+    lo, hi, score = np.array(lo, float), np.array(hi, float), np.array(score, float)
+    parent = np.arange(len(lo))
+    for _ in range(levels):
+        n = len(lo)
+        rows = np.arange(n)
+        ax = np.argmax(score, axis=1)
+        mid = 0.5 * (lo[rows, ax] + hi[rows, ax])
+        score[rows, ax] *= 0.5
+        lo, hi = np.concatenate([lo, lo]), np.concatenate([hi, hi])
+        hi[rows, ax] = mid
+        lo[n + rows, ax] = mid
+        score, parent = np.concatenate([score, score]), np.concatenate([parent, parent])
+    return lo, hi, parent
+
+
 def parametrization(mech, Linkage):
     """The linkage with inputs chosen for the search: for a Grashof four-bar, a link that fully rotates
     (its input angle then has no toggle, where the angles' Lipschitz constants blow up)."""
@@ -479,16 +542,16 @@ def parametrization(mech, Linkage):
 
 
 def _eval(P: Problem, LO, HI, BR, cut=math.inf):
-    """Lower bound (inf when surely infeasible), centre value (inf when infeasible) and the axis to split
-    along of boxes (``cut``: :meth:`Problem.evaluate_boxes`)."""
+    """Lower bound (inf when surely infeasible), centre value (inf when infeasible) and the split scores
+    (B, D) of boxes (``cut``: :meth:`Problem.evaluate_boxes`)."""
     LB = np.full(len(LO), np.inf)
     UBX = np.full(len(LO), np.inf)
-    AX = np.zeros(len(LO), int)
+    SC = np.zeros(LO.shape)
     for bi, br in enumerate(P.branch_sets):
         idx = np.flatnonzero(BR == bi)
         if not len(idx):
             continue
-        lb, bad, good, ubx, AX[idx] = P.evaluate_boxes(LO[idx], HI[idx], br, split=True, cut=cut)
+        lb, bad, good, ubx, SC[idx] = P.evaluate_boxes(LO[idx], HI[idx], br, split=True, cut=cut)
         lb = np.where(bad, np.inf, lb)
         LB[idx] = lb
         live = idx[~bad]
@@ -496,7 +559,7 @@ def _eval(P: Problem, LO, HI, BR, cut=math.inf):
             UBX[live] = ubx[~bad]
         elif len(live):
             UBX[live] = P.evaluate_points(0.5 * (LO[live] + HI[live]), br, internal=True)
-    return LB, UBX, AX
+    return LB, UBX, SC
 
 
 def _clusters(LO, HI, UBX, ub, gap, wscale=1.0):
