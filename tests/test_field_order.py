@@ -529,3 +529,73 @@ def test_local_solves_go_on_after_ones_that_find_nothing(tmp_path, monkeypatch):
     assert not res.certified and rounds >= 100
     assert len(calls) >= rounds // S.LOCAL_MAX_EVERY
     assert len(calls) <= 4 + rounds // S.LOCAL_MAX_EVERY
+
+
+# grid seed 17: at its optimum joint C sits on the low y margin and joint D on the low x margin (a local
+# solve's pose, the offset in its box)
+TWO_EDGES_OPT = np.array([3.6532826950409003, 2.1271943238178825, 24.39494892732405, 24.88635133161491])
+
+
+def test_two_bed_terms_raise_the_bound_where_two_joints_are_on_the_margin(tmp_path, monkeypatch):
+    """second_order._bed_lagrangian with BED_TERMS = 2: over boxes around an optimum with two joints on
+    the margin along different axes, centred inside the bed, the bound is never below the bound with one
+    term, is above it on most boxes, and never above the objective at feasible poses of the box."""
+    from pipeline.optimizer import second_order as so
+
+    P = _problem(tmp_path, 17)
+    br = (1,)
+    pos, ok = P.poses(TWO_EDGES_OPT[None], br)
+    m = P.margin
+    assert ok[0] and abs(pos[0, 2, 1] - m) < 1e-6 and abs(pos[0, 3, 0] - m) < 1e-6  # C on y, D on x
+    v_opt = float(P.evaluate_points(TWO_EDGES_OPT[None], br, internal=True)[0])
+    assert np.isfinite(v_opt)
+    rng = np.random.default_rng(17)
+    raised = boxes = 0
+    for r in (1e-4, 3e-4, 1e-3):
+        for shift in (0.25, 0.4):
+            w = (P.dhi - P.dlo) * r
+            c = TWO_EDGES_OPT.copy()
+            c[2:] += shift * w[2:]  # x and y: the optimum stays inside the box, the centre inside the bed
+            lo, hi = c - w / 2, c + w / 2
+            lb2, bad = _linear_bound(P, lo[None], hi[None], br)
+            monkeypatch.setattr(so, "BED_TERMS", 1)
+            lb1, _ = _linear_bound(P, lo[None], hi[None], br)
+            monkeypatch.setattr(so, "BED_TERMS", 2)
+            assert not bad[0] and np.isfinite(lb2[0])
+            q = rng.uniform(lo, hi, (4000, P.D))
+            v = P.evaluate_points(q, br, internal=True)
+            assert lb2[0] <= min(v_opt, v.min()), (r, shift, lb2[0], v_opt, v.min())
+            assert lb2[0] >= lb1[0]
+            raised += lb2[0] > lb1[0] + 0.05 * (v_opt - lb1[0])
+            boxes += 1
+    assert raised >= boxes - 2, (raised, boxes)
+
+
+def test_local_candidates_keep_the_offset_in_its_box(tmp_path):
+    """placement.into_offset_box: poses whose offset puts a joint outside the bed less its margin get the
+    nearest offset that fits (every joint inside, to rounding; poses already inside unchanged), and the
+    shape and turn are never changed."""
+    from pipeline.optimizer.placement import into_offset_box
+
+    P = _problem(tmp_path, 17)
+    br = (1,)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(P.dlo, P.dhi, (400, P.D))
+    out = into_offset_box(P, q, br)
+    assert np.array_equal(out[:, :2], q[:, :2])
+    pos, ok = P.poses(out, br)
+    pos0, _ = P.poses(q, br)
+    X, Y = P.bed
+    m = P.margin
+    inside0 = np.all((pos0 >= m - 1e-9) & (pos0 <= np.array([X, Y]) - m + 1e-9), axis=(1, 2))
+    inside = np.all((pos >= m - 1e-9) & (pos <= np.array([X, Y]) - m + 1e-9), axis=(1, 2))
+    turned = pos - out[:, None, -2:]
+    fits = np.all(turned.max(1) - turned.min(1) <= np.array([X, Y]) - 2 * m, axis=1)
+    assert np.all(inside[ok & fits]) and (ok & fits & ~inside0).sum() >= 50
+    assert np.array_equal(out[ok & inside0], q[ok & inside0])
+    # the nearest such offset: per axis, on the margin exactly where it moved
+    moved = ok & fits & ~inside0
+    d = out[moved, -2:] - q[moved, -2:]
+    lowx = np.abs(pos[moved].min(1) - m) < 1e-9
+    highx = np.abs(pos[moved].max(1) - (np.array([X, Y]) - m)) < 1e-9
+    assert np.all((d == 0) | lowx | highx)

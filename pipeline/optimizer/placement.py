@@ -30,7 +30,7 @@ import numpy as np
 from .bounds import EPS
 
 __all__ = ["corner", "corner_offset", "tau_mode", "tau_domain", "tau_offset", "tau_classify", "tau_scales",
-           "clipped_scales"]
+           "clipped_scales", "into_offset_box"]
 
 
 def corner(P, lo_min, lo_max, hi_min, hi_max, g=None):
@@ -137,3 +137,29 @@ def clipped_scales(P, blo, bhi):
     chi = np.clip(bhi, inner_lo, inner_hi)
     s_lo, s_hi = P.field.scale_range(clo.reshape(-1, 2), chi.reshape(-1, 2))
     return s_lo.reshape(B, -1, 2), s_hi.reshape(B, -1, 2), clo, chi
+
+
+def into_offset_box(P, q, br):
+    """Poses q (K, D) with the offset (x, y) moved to the nearest point of its offset box (module doc),
+    where the offset is a search variable (radial and grid fields; q unchanged otherwise, and where the
+    box is empty or the pose does not close). The local solves' candidates (:func:`.search._polish`):
+    at an optimum with joints on the bed margin along both axes (two edges active) a pattern search in
+    (psi, theta, x, y) stalls, every step along an axis leaving the bed; with the offset kept in its box
+    a change of shape or turn is tried with the offset that follows the edges. Feasibility is still
+    decided by :meth:`.problem.Problem.evaluate_points`."""
+    q = np.array(q, float)
+    if P.uniform or P.corner or P.tau:
+        return q
+    sol = P.lk.solve(q[:, 1:1 + P.m], np.asarray(br, int))
+    ok = np.asarray(sol.ok, bool)
+    if not ok.any():
+        return q
+    turned = P.lk.place(sol.pos[ok], q[ok, 0], np.zeros((int(ok.sum()), 2)))
+    m = P.margin
+    lo = m - turned.min(axis=1)
+    hi = np.asarray(P.bed, float) - m - turned.max(axis=1)
+    lo, hi = np.maximum(lo, P.dlo[-2:]), np.minimum(hi, P.dhi[-2:])
+    fits = np.all(lo <= hi, axis=1)
+    t = q[ok, -2:]
+    q[np.flatnonzero(ok)[fits], -2:] = np.clip(t[fits], lo[fits], hi[fits])
+    return q

@@ -12,6 +12,7 @@ from ..errors import InfeasibleError, KinematicsError
 from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries, same_region
 from .pose import SPEC_FIELD, pose_json
 from .output_accuracy import P997_STOP, p997_search, problem_for
+from .placement import into_offset_box
 from .problem import Problem
 
 __all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parametrization", "split_boxes"]
@@ -456,6 +457,7 @@ def _local(P: Problem, LO, HI, BR, LB, ub, rng):
     v = np.full(len(q), np.inf)
     for bi in np.unique(BR[low]):  # one evaluation per branch set
         r = np.flatnonzero(BR[box] == bi)
+        q[r] = into_offset_box(P, q[r], P.branch_sets[bi])
         v[r] = P.evaluate_points(q[r], P.branch_sets[bi], internal=True)
     j = int(np.argmin(v))
     if not np.isfinite(v[j]):  # no feasible sample
@@ -479,6 +481,7 @@ def _polish(P: Problem, q, br, value, step, iters: int = 24, rng=None, ndir: int
         dirs = rng.normal(size=(ndir, D))
         dirs = np.concatenate([np.eye(D), dirs / np.linalg.norm(dirs, axis=1, keepdims=True)])
         cand = np.clip(np.concatenate([q + dirs * step, q - dirs * step]), P.dlo, P.dhi)
+        cand = into_offset_box(P, cand, br)
         v = P.evaluate_points(cand, br, internal=True)
         k = int(np.argmin(v))
         if v[k] < value:

@@ -235,13 +235,14 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         if near is not None:
             D.update(near=near[0], wn=near[1])
     E = np.eye(nl)[lpair]  # pair -> link incidence (npr, nl)
-    D.update(dF=dF, dS=dS, mu=np.zeros((n, npr)), nu=np.zeros(n))
+    D.update(dF=dF, dS=dS, mu=np.zeros((n, npr)), nu=np.zeros((n, BED_TERMS)))
 
     def bound(W, lam=None, d=None, mu=None, nu=None, offset=False, adapt=False):
         """The bound for link weights W (n, nl) >= 0; ``lam`` (n,): multiplier of the most active
         link-angle constraint (see below); ``d``: the per-box arrays (default ``D``, every box); ``mu``
-        (n, npr) in [0, 1]: the pairs' runner-up weights (.kinks; default ``d["mu"]``); ``nu`` (n,) >= 0:
-        the bed margin's multiplier (under a field with the offset searched; default ``d["nu"]``);
+        (n, npr) in [0, 1]: the pairs' runner-up weights (.kinks; default ``d["mu"]``); ``nu``
+        (n, BED_TERMS) >= 0: the bed margin terms' multipliers (under a field with the offset searched;
+        default ``d["nu"]``);
         ``offset``: return the offset's coefficients (n, 2) instead (under a field); ``adapt``: under a
         grid field, each joint's gradient chosen for these weights (field_order.grid_gradients; dearer,
         so the searches below hold the centre cells' gradients and the result gets one such call)."""
@@ -274,7 +275,7 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
                     pen = one_sided(T, d["Clo"], d["Chi"]).sum((1, 2))
             if bt is not None:  # the bed margin's Lagrangian term (below): its joint's displacement
                 tau = tau + bt
-                pen = pen + nu_ * (d["eps"][np.arange(len(nu_)), d["bed_k"]] + d["bed_g"])
+                pen = pen + np.sum(nu_ * (np.take_along_axis(d["eps"], d["bed_k"], 1) + d["bed_g"]), axis=1)
             if offset:
                 return tau.sum(1)
             A = A + np.einsum("bjx,bjlx->bl", tau, d["U"])
@@ -373,28 +374,36 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     return out
 
 
+BED_TERMS = 2
+"""Bed margin terms per box (:func:`_bed_lagrangian`): an optimum under a field often has two joints on
+the margin (one at the low x edge, another at the low y edge: the scales grow away from a corner), and
+one multiplier cancels the objective's slope across one edge only (random field four-bar 17: 1,024
+joint-box pairs live at 60k boxes, gap 1.3e-3, with one term)."""
+
+
 def _bed_term(d, nu):
-    """Per joint the bed term's coefficients (n, J, 2) of the displacement DP_k: -nu sigma at the chosen
-    joint's axis (:func:`_bed_lagrangian`)."""
+    """Per joint the bed terms' coefficients (n, J, 2) of the displacement DP_k: -nu_t sigma_t at each
+    term's joint and axis (:func:`_bed_lagrangian`; ``nu`` (n, BED_TERMS))."""
     n = len(nu)
     bt = np.zeros((n,) + d["eps"].shape[1:] + (2,))
-    bt[np.arange(n), d["bed_k"], d["bed_e"]] = -nu * d["bed_s"]
+    np.add.at(bt, (np.arange(n)[:, None], d["bed_k"], d["bed_e"]), -nu * d["bed_s"])
     return bt
 
 
 def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = ITERS):
-    """Raise ``lb`` by a Lagrangian term for the bed margin, where an optimum under a field often sits (the
+    """Raise ``lb`` by Lagrangian terms for the bed margin, where an optimum under a field often sits (the
     scales grow towards one edge: the objective's slope in the offset does not vanish there, and a plain
     bound stays first order in x, y). For a feasible pose every joint has g = sigma (P_k,e - edge) + 1e-9
     >= 0 (the feasibility test's tolerance; sigma = +1 for the low edge m, -1 for the high edge X_e - m),
-    so F >= F - nu g for every nu >= 0, and along the chains (:mod:`.field_order`)
+    so F >= F - sum_t nu_t g_t for all nu_t >= 0, and along the chains (:mod:`.field_order`)
     g(q) = g(c) + sigma DP_k,e(q) with DP_k = do + dpsi perp(R p_root) + sum_l U_kl dphi_l + rho_k,
-    |rho_k| <= eps_k: the term adds -nu sigma to joint k's coefficient of DP_k (beside the scales' own)
-    and the constant -nu g(c) - nu eps_k. One term per box: the joint and edge of least slack at the
-    centre among the joint boxes that reach the edge (``clo``/``chi``: clipped there); nu by
-    golden-section search on [0, 2 |the offset's coefficient along that axis|] (concave in nu; every
-    nu >= 0 is valid for the feasible poses), where the bound rises from nu = 0 at all. The best nu is
-    kept in ``D["nu"]``."""
+    |rho_k| <= eps_k: each term adds -nu_t sigma_t to its joint's coefficient of DP_k (beside the scales'
+    own) and the constant -nu_t g_t(c) - nu_t eps_k. :data:`BED_TERMS` terms per box: the joints and
+    edges of least slack at the centre among the joint boxes that reach the edge (``clo``/``chi``:
+    clipped there). The multipliers by coordinate ascent (the bound is concave in nu; every nu >= 0 is
+    valid for the feasible poses): per term in turn, the others held, golden-section search on [0, 2 |the
+    offset's coefficient along its axis|], where the bound rises from the term's current nu at all. The
+    best nu are kept in ``D["nu"]``."""
     X, Y = P.bed
     m = P.margin
     n = len(lb)
@@ -404,34 +413,48 @@ def _bed_lagrangian(P, bound, D, W, lam, lb, bed, clo, chi, ok, iters: int = ITE
     sl = np.stack([bed - lo_e, hi_e - bed], -1) + 1e-9
     reach = np.stack([clo <= lo_e, chi >= hi_e], -1)
     sl = np.where(reach, sl, np.inf).reshape(n, -1)
-    kk = np.argmin(sl, axis=1)
-    use = ok & np.isfinite(sl[np.arange(n), kk])
+    T = min(BED_TERMS, sl.shape[1])
+    kk = np.argsort(sl, axis=1)[:, :T]
+    slt = np.take_along_axis(sl, kk, 1)
+    use = ok[:, None] & np.isfinite(slt)
     if not use.any():
         return lb
-    rows = np.flatnonzero(use)
-    k, rest = np.divmod(kk[rows], 4)
+    k, rest = np.divmod(kk, 4)
     e, side = np.divmod(rest, 2)
-    D.update(bed_k=np.zeros(n, int), bed_e=np.zeros(n, int), bed_s=np.zeros(n), bed_g=np.zeros(n))
-    D["bed_k"][rows], D["bed_e"][rows] = k, e
-    D["bed_s"][rows] = np.where(side == 0, 1.0, -1.0)
-    D["bed_g"][rows] = sl[rows, kk[rows]]
-    d_ = _rows(D, rows)
-    Wr, lr = W[rows], None if lam is None else lam[rows]
-    probe = lb[rows]  # the bound at nu = 0 (these weights, multipliers and runner-up weights gave lb)
-    step = 1e-6 * (np.abs(probe) + 1.0)
-    up = bound(Wr, lam=lr, d=d_, nu=step) > probe  # concave in nu: no rise from nu = 0, its maximum is at 0
-    if not up.any():
-        return lb
-    rows, d_ = rows[up], _rows(d_, up)
-    Wr, lr = W[rows], None if lam is None else lam[rows]
-    # the offset's coefficient along the edge's axis at nu = 0 sets the search interval
-    coef = bound(Wr, lam=lr, d=d_, nu=np.zeros(len(rows)), offset=True)
-    top = 2.0 * np.abs(coef[np.arange(len(rows)), d_["bed_e"]]) + 1e-300
-    best, xb = _golden(lambda x: bound(Wr, lam=lr, d=d_, nu=x), np.zeros(len(rows)), top, iters)
+    pad = ((0, 0), (0, BED_TERMS - T))
+    D.update(bed_k=np.pad(np.where(use, k, 0), pad), bed_e=np.pad(np.where(use, e, 0), pad),
+             bed_s=np.pad(np.where(use, np.where(side == 0, 1.0, -1.0), 0.0), pad),
+             bed_g=np.pad(np.where(use, slt, 0.0), pad))
     lb = lb.copy()
-    better = best > lb[rows]
-    lb[rows] = np.where(better, best, lb[rows])
-    D["nu"][rows[better]] = xb[better]
+    for t in range(T):
+        rows = np.flatnonzero(use[:, t])
+        if not len(rows):
+            continue
+        d_ = _rows(D, rows)
+        Wr, lr = W[rows], None if lam is None else lam[rows]
+        base = d_["nu"]  # the multipliers found so far (lb holds their bound)
+        probe = lb[rows]
+        nu = base.copy()
+        nu[:, t] += 1e-6 * (np.abs(probe) + 1.0)
+        up = bound(Wr, lam=lr, d=d_, nu=nu) > probe  # concave: no rise from here, its maximum is here
+        if not up.any():
+            continue
+        rows, d_, base = rows[up], _rows(d_, up), base[up]
+        Wr, lr = W[rows], None if lam is None else lam[rows]
+        nu = base.copy()
+        nu[:, t] = 0.0
+        # the offset's coefficient along the term's axis without it sets the search interval
+        coef = bound(Wr, lam=lr, d=d_, nu=nu, offset=True)
+        top = 2.0 * np.abs(coef[np.arange(len(rows)), d_["bed_e"][:, t]]) + 1e-300
+
+        def f(x):
+            nu_ = base.copy()
+            nu_[:, t] = x
+            return bound(Wr, lam=lr, d=d_, nu=nu_)
+        best, xb = _golden(f, np.zeros(len(rows)), top, iters)
+        better = best > lb[rows]
+        lb[rows] = np.where(better, best, lb[rows])
+        D["nu"][rows[better], t] = xb[better]
     return lb
 
 
