@@ -267,7 +267,8 @@ class AccuracyProblem(Problem):
         """Lower bounds, surely infeasible, surely feasible and (uniform field) the centres' values of
         boxes of one branch set (module doc: the bound and its proof); with ``split``, also what each
         axis' width costs the bound (the static rule of :func:`~.problem.split_scores`). ``cut`` (the
-        search's pruning level) is taken for :meth:`Problem.evaluate_boxes`' signature: one bound here, nothing to skip."""
+        search's pruning level) is taken for :meth:`Problem.evaluate_boxes`' signature: one bound here,
+        nothing to skip."""
         out = self._evaluate_boxes(lo, hi, br)
         return out + (split_scores(self, lo, hi),) if split else out
 

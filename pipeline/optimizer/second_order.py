@@ -377,8 +377,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
 BED_TERMS = 2
 """Bed margin terms per box (:func:`_bed_lagrangian`): an optimum under a field often has two joints on
 the margin (one at the low x edge, another at the low y edge: the scales grow away from a corner), and
-one multiplier cancels the objective's slope across one edge only (random field four-bar 17: 1,024
-joint-box pairs live at 60k boxes, gap 1.3e-3, with one term)."""
+one multiplier cancels the objective's slope across one edge only (random field four-bar 17, joints C
+and D on the low y and low x edges: gap 1.3e-3 at 60k boxes with one term, 1.7e-5 with two)."""
 
 
 def _bed_term(d, nu):
