@@ -200,7 +200,7 @@ def test_split_axes_take_the_input_at_a_toggle(tmp_path):
     its input 1e-6 rad wide and its rotation 1e-5, is split along the input, although the static rule
     (the sensitivities times the widths) would split the rotation. An input as narrow as its rounding
     (SPLIT_RESOLUTION) is no longer split."""
-    from pipeline.optimizer.problem import SPLIT_RESOLUTION, split_axes
+    from pipeline.optimizer.problem import SPLIT_RESOLUTION, split_scores
 
     P = _problem(tmp_path, "stephenson", 6)
     folds = [(br, e) for br in P.branch_sets for e in _toggles(P.lk, np.asarray(br, int))]
@@ -216,7 +216,7 @@ def test_split_axes_take_the_input_at_a_toggle(tmp_path):
             if fr["status"][0] == 0:
                 continue
             static = int(np.argmax(w * P.sens))
-            ax = int(split_axes(P, lo[None], hi[None], fr)[0])
+            ax = int(np.argmax(split_scores(P, lo[None], hi[None], fr)[0]))
             assert static == 0
             assert ax == (1 if wt == 1e-6 else 0), (e, wt, fr["status"][0])
             assert int(np.argmax(P.evaluate_boxes(lo[None], hi[None], br, split=True)[4][0])) == ax

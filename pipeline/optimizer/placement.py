@@ -155,10 +155,10 @@ def into_offset_box(P, q, br):
     if not ok.any():
         return q
     turned = P.lk.place(sol.pos[ok], q[ok, 0], np.zeros((int(ok.sum()), 2)))
-    m = P.margin
-    lo = m - turned.min(axis=1)
-    hi = np.asarray(P.bed, float) - m - turned.max(axis=1)
-    lo, hi = np.maximum(lo, P.dlo[-2:]), np.minimum(hi, P.dhi[-2:])
+    e_lo, e_hi = turned.min(axis=1), turned.max(axis=1)
+    one = np.ones(2)  # the offset box's lowest and highest corners (corner's rule, per axis)
+    lo = np.maximum(corner(P, e_lo, e_lo, e_hi, e_hi, one)[0], P.dlo[-2:])
+    hi = np.minimum(corner(P, e_lo, e_lo, e_hi, e_hi, -one)[0], P.dhi[-2:])
     fits = np.all(lo <= hi, axis=1)
     t = q[ok, -2:]
     q[np.flatnonzero(ok)[fits], -2:] = np.clip(t[fits], lo[fits], hi[fits])

@@ -248,7 +248,7 @@ class Problem:
         lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in self.pairs])
         w = self.weights[[p.link_index for p in self.pairs]]
         # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
-        # these units is what its input interval costs the bound (split_axes), the rotation's their sum
+        # these units is what its input interval costs the bound (split_scores), the rotation's their sum
         self.split_weights = np.bincount([p.link_index for p in self.pairs], w * lips, len(self.links))
         S[0] = float(self.split_weights.sum()) + 1e-9
         if self.m:
@@ -555,12 +555,7 @@ class Problem:
 
 
 SPLIT_RESOLUTION = 1e-12
-"""Relative width (of the axis' domain) below which :func:`split_axes` no longer splits an axis."""
-
-
-def split_axes(P: Problem, lo, hi, fr=None):
-    """The axis to bisect, per box: the largest of :func:`split_scores`."""
-    return np.argmax(split_scores(P, lo, hi, fr), axis=1)
+"""Relative width (of the axis' domain) below which :func:`split_scores` no longer splits an axis."""
 
 
 def split_scores(P: Problem, lo, hi, fr=None):
