@@ -356,3 +356,22 @@ def test_workers_do_not_change_the_search(tmp_path, monkeypatch):
     assert sum(pooled) >= 5
     assert (one.boxes, one.value, one.lower_bound) == (two.boxes, two.value, two.lower_bound)
     assert np.array_equal(one.q, two.q)
+
+
+def test_a_search_without_a_time_limit_does_not_depend_on_the_round_times(tmp_path, monkeypatch):
+    """Only a search with a time limit halves its batch after a slow round (ROUND_SECONDS): without one,
+    the boxes visited and the figures at a box limit are the same however long each round takes (a
+    loaded machine must not change a search). Every round counts as slow here, against none."""
+    from pipeline.bench import random_spec
+    import pipeline.optimizer.search as S
+
+    mech = write_spec(tmp_path, random_spec("fourbar", 11))
+    monkeypatch.setattr(S, "ROUND_SECONDS", math.inf)
+    calm = optimize(mech, workers=1, time_limit=None, max_boxes=4_000)
+    monkeypatch.setattr(S, "ROUND_SECONDS", 0.0)
+    slow = optimize(mech, workers=1, time_limit=None, max_boxes=4_000)
+    assert (calm.boxes, calm.value, calm.lower_bound) == (slow.boxes, slow.value, slow.lower_bound)
+    assert np.array_equal(calm.q, slow.q)
+    # with a limit, the slow rounds do halve the batch: the same box limit is reached in other boxes
+    limited = optimize(mech, workers=1, time_limit=3600.0, max_boxes=4_000)
+    assert (limited.boxes, limited.lower_bound) != (calm.boxes, calm.lower_bound)

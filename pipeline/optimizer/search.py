@@ -19,8 +19,10 @@ __all__ = ["Result", "optimize", "search_symmetries", "circuit_domains", "parame
 
 ROUND_SECONDS = 2.0
 """A search round (one batch of boxes split and bounded) longer than this halves the batch, so that a time
-limit is met within about a round. Set well above a normal round (up to 2,048 boxes, 0.1-0.4 s here) so that
-the boxes a search visits, and its figures at a box limit, do not depend on the machine's load."""
+limit is met within about a round. Set well above a normal round (up to 2,048 boxes, 0.1-0.4 s here). Only a
+search with a time limit (or deadline) adapts its batch: without one, the boxes it visits, and its figures at
+a box limit, are a function of its inputs alone, not of the machine's load (a loaded CI machine once took
+longer than this per round and changed a search's boxes)."""
 
 
 @dataclass
@@ -313,7 +315,8 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
                 ub, best = got
         rounds += 1
         last_round = time.monotonic() - round_t0
-        if last_round > ROUND_SECONDS and batch > 32:  # keep rounds short so that a limit is met closely
+        # keep rounds short so that a limit is met closely (only where there is one: see ROUND_SECONDS)
+        if math.isfinite(stop_at) and last_round > ROUND_SECONDS and batch > 32:
             batch //= 2
     if best is None:
         src = getattr(mech, "source", mech.name)
