@@ -599,3 +599,52 @@ def test_local_candidates_keep_the_offset_in_its_box(tmp_path):
     lowx = np.abs(pos[moved].min(1) - m) < 1e-9
     highx = np.abs(pos[moved].max(1) - (np.array([X, Y]) - m)) < 1e-9
     assert np.all((d == 0) | lowx | highx)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 6])  # radial, grid, linear
+def test_a_box_bound_does_not_depend_on_the_other_boxes_of_the_call(tmp_path, seed):
+    """Boxes are independent: each box's bound is the same evaluated with 59 others as alone (up to the
+    rounding of a batched sum, far inside the bounds' rounding budget). The radial field's cone term
+    once carried one box's coefficients into another's: joints near the centre in some boxes of a call
+    made the other boxes add their offset coefficients twice, a bound up to 4e-4 lower in a batch (the
+    search's rounds, and the pool's halves of them, then depended on what else was in them)."""
+    P = _problem(tmp_path, seed)
+    lo, hi = _random_boxes(P, np.random.default_rng(3), 60, -3, -0.7)
+    br = P.branch_sets[0]
+    together = P.evaluate_boxes(lo, hi, br)[0]
+    alone = np.array([P.evaluate_boxes(lo[k:k + 1], hi[k:k + 1], br)[0][0] for k in range(len(lo))])
+    assert np.isfinite(alone).sum() >= 40
+    np.testing.assert_allclose(together, alone, rtol=1e-10, atol=0)
+
+
+def test_a_max_splits_only_along_the_axes_of_the_links_that_can_raise_its_bound(tmp_path):
+    """Random field four-bar 22 (max of the links' variabilities): on a box where the ground link's is the
+    largest and the others stay below the box's bound (a live box of its search), only the ground link is
+    a contender (problem.contenders), and as the ground link's angle is the rotation alone, the input's
+    split score falls to nothing, while without contenders it was comparable to the others'. The reason
+    holds: splitting the input gains nothing there, splitting x or y gains."""
+    from pipeline.optimizer.problem import contenders, split_scores
+
+    P = _problem(tmp_path, 22)
+    assert P.kind == "max" and P.links[0] == "ground"
+    lo = np.array([[5.9641173, 1.71805848, 5.0, 28.75]])
+    hi = np.array([[5.988661, 1.76714587, 52.5, 52.5]])
+    br = P.branch_sets[0]
+    lb, _, _, _, sc = P.evaluate_boxes(lo, hi, br, split=True)
+    static = split_scores(P, lo, hi, P.box_frame(lo, hi, br))
+    assert static[0, 1] > 0.5 * static[0].max()
+    assert sc[0, 1] < 1e-9 * sc[0].max()
+
+    def gain(ax):
+        L, H = np.repeat(lo, 2, 0), np.repeat(hi, 2, 0)
+        H[0, ax] = L[1, ax] = 0.5 * (lo[0, ax] + hi[0, ax])
+        return P.evaluate_boxes(L, H, br)[0].min() - lb[0]
+    assert gain(1) <= 0.0 < 1e-4 < min(gain(2), gain(3))
+    # contenders: the bound's link, and a link whose centre value (plus its slack) reaches the bound
+    W = np.array([[1.0, 0.0, 0.0, 0.0], [np.nan] * 4])
+    per_link = np.array([[0.30, 0.10, 0.20, 0.25], [0.30, 0.10, 0.20, 0.25]])
+    value_c = np.array([[0.31, 0.12, 0.25, 0.27], [0.31, 0.12, 0.25, 0.27]])
+    got = contenders(P, W, per_link, value_c, np.array([0.305, 0.305]))
+    np.testing.assert_array_equal(got, [[1, 0, 0, 0], [1, 0, 0, 0]])
+    got = contenders(P, W, per_link, value_c, np.array([0.28, 0.28]))  # 0.30 and 0.29 reach it
+    np.testing.assert_array_equal(got, [[1, 0, 1, 1], [1, 0, 1, 1]])

@@ -375,3 +375,51 @@ def test_a_search_without_a_time_limit_does_not_depend_on_the_round_times(tmp_pa
     # with a limit, the slow rounds do halve the batch: the same box limit is reached in other boxes
     limited = optimize(mech, workers=1, time_limit=3600.0, max_boxes=4_000)
     assert (limited.boxes, limited.lower_bound) != (calm.boxes, calm.lower_bound)
+
+
+class _AxisGains:
+    """A stand-in for the search's pool: a box's bound rises by gains[a] per unit of axis a's width removed
+    (so a bisection along a gains gains[a] * width / 2)."""
+
+    def __init__(self, gains):
+        self.gains = np.asarray(gains, float)
+
+    def eval(self, P, LO, HI, BR, cut=math.inf):
+        lb = -((HI - LO) * self.gains).sum(1)
+        return lb, np.full(len(LO), np.inf), np.zeros(LO.shape)
+
+
+def test_calibration_rescales_each_axis_by_its_measured_gain_over_its_score():
+    """search._calibrate: with equal scores, the multipliers are the axes' gains relative to the best
+    (floored at 1e-3 of it); with scores that already match the gains, all 1; gains capped at the
+    pruning level; no gain at all keeps the previous multipliers."""
+    from pipeline.optimizer.search import _calibrate
+
+    n = 6
+    lo, hi = np.zeros((n, 3)), np.ones((n, 3))
+    lb = -np.full(n, 1.0 + 10.0 + 0.0)
+    br = np.zeros(n, int)
+    calib0 = np.array([0.5, 0.5, 0.5])
+    m, used = _calibrate(None, _AxisGains([1.0, 10.0, 0.0]), lo, hi, br, lb, np.ones((n, 3)), math.inf, calib0)
+    np.testing.assert_allclose(m, [0.1, 1.0, 1e-3])
+    assert used == 2 * 3 * n
+    m, _ = _calibrate(None, _AxisGains([1.0, 10.0, 4.0]), lo, hi, br, -np.full(n, 15.0),
+                      np.tile([1.0, 10.0, 4.0], (n, 1)), math.inf, calib0)
+    np.testing.assert_allclose(m, [1.0, 1.0, 1.0])
+    # a cut just above the box's bound: every axis' half reaches it, the gains are equal (capped)
+    m, _ = _calibrate(None, _AxisGains([1.0, 10.0, 4.0]), lo, hi, br, -np.full(n, 15.0), np.ones((n, 3)),
+                      -14.9, calib0)
+    np.testing.assert_allclose(m, [1.0, 1.0, 1.0])
+    m, _ = _calibrate(None, _AxisGains([0.0, 0.0, 0.0]), lo, hi, br, -np.zeros(n), np.ones((n, 3)), math.inf, calib0)
+    np.testing.assert_array_equal(m, calib0)
+
+
+def test_calibrated_splits_certify_a_grid_field_fourbar_in_far_fewer_boxes(tmp_path):
+    """Random field four-bar 5 (grid, weighted): its static split scores rated the offset's axes far above
+    the input, whose splits gained most; with the calibrated scores (PROBE_EVERY) the search certifies
+    within 40,000 boxes, where it needed 102,460 before."""
+    from pipeline.bench import random_spec
+
+    res = optimize(write_spec(tmp_path, random_spec("fourbar_field", 5)), workers=1, time_limit=None,
+                   max_boxes=40_000)
+    assert res.certified, (res.gap, res.boxes)

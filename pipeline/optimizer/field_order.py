@@ -271,11 +271,12 @@ def _cone_rows(P, T, tau, Cj, near, w, eps, pen, extra):
         u = near[:, j] & (tk[:, j] > 0)
         if not u.any():
             continue
-        g = -other / np.where(u, tk[:, j], 1.0)[:, None]
+        rest = other - tau[:, j]  # the coefficient of every term but this joint's
+        g = -rest / np.where(u, tk[:, j], 1.0)[:, None]
         g = g / np.maximum(1.0, np.hypot(g[:, 0], g[:, 1]))[:, None]
         g = np.where(u[:, None], g, 0.0)
         alt = tk[:, j] * (r[:, j] - np.einsum("bx,bx->b", g, w[:, j]) + np.hypot(g[:, 0], g[:, 1]) * eps[:, j])
         pen = np.where(u, pen - Cj[:, j, 0] + alt, pen)
         tau[:, j] = np.where(u[:, None], tk[:, j, None] * g, tau[:, j])
-        other = other + tau[:, j]
+        other = rest + tau[:, j]
     return tau, pen

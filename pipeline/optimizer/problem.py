@@ -269,7 +269,11 @@ class Problem:
                         dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
                         amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
             S[1:1 + self.m] = amp + 1e-9
-        tot = sum(2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs)
+        # per link, its pairs' part of the scales' cost (the offset's axes: split_scores with contenders)
+        self.split_scale_weights = np.bincount([p.link_index for p in self.pairs],
+                                               [2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs],
+                                               len(self.links))
+        tot = float(self.split_scale_weights.sum())
         if self.tau:  # every scale moves by d tau
             S[self.D - 1] = tot + 1e-9
         elif not self.uniform and not self.corner:
@@ -421,8 +425,10 @@ class Problem:
         extra = None if self.uniform else (s_lo, s_hi, clo, chi)
         centres = (cq, cok, cpos, a_c)
         slides = (iv.slide_lo, iv.slide_hi) if self.line_terms else None
+        got = {}  # the bounds' link weights (contenders: which links' widths the split counts)
         lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, slides=slides,
-                                 linear_scales=False)
+                                 linear_scales=False, weights_out=got)
+        Wb = got.get("W")
         # boxes where some configuration does not close (toggles) and the second-order bound does not
         # apply: the first-order one refined over SUBDIVIDE pieces of each pair's angle interval
         part = np.flatnonzero((status == 2) & ~np.isfinite(lb2)) if SUBDIVIDE > 1 else np.zeros(0, int)
@@ -486,10 +492,15 @@ class Problem:
             # the scales' linear terms (second order in the offset, field_order)
             k = np.flatnonzero(np.isfinite(lb2) & (np.maximum(lb1, lb2) <= cut))
             if len(k):
-                lb2[k] = np.maximum(lb2[k], self._second_order(
+                more = {}
+                lbk = self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
                     centres=tuple(x[k] for x in centres),
-                    slides=None if slides is None else tuple(x[k] for x in slides), linear_scales=True))
+                    slides=None if slides is None else tuple(x[k] for x in slides), linear_scales=True,
+                    weights_out=more)
+                if Wb is not None and "W" in more:
+                    Wb[k] = np.where((lbk > lb2[k])[:, None], more["W"], Wb[k])
+                lb2[k] = np.maximum(lb2[k], lbk)
         lb1 = np.maximum(lb1, lb2)
         ubx = None
         if self.uniform:
@@ -501,7 +512,7 @@ class Problem:
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         out = (lb1, bad, good, ubx)
-        return out + (split_scores(self, lo, hi, fr),) if split else out
+        return out + (split_scores(self, lo, hi, fr, contenders(self, Wb, per_link, value_c, lb1)),) if split else out
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -547,18 +558,36 @@ class Problem:
         return np.where(a_hi - a_lo >= TWO_PI, 0.0, out)
 
     def _second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
-                      linear_scales=True):
+                      linear_scales=True, weights_out=None):
         """The mean-value (second-order) lower bound over boxes: :func:`.second_order.second_order`."""
         from .second_order import second_order
 
-        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides, linear_scales)
+        return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides, linear_scales,
+                            weights_out)
 
 
 SPLIT_RESOLUTION = 1e-12
 """Relative width (of the axis' domain) below which :func:`split_scores` no longer splits an axis."""
 
 
-def split_scores(P: Problem, lo, hi, fr=None):
+def contenders(P: Problem, W, per_link, value_c, lb):
+    """For a max objective, per box and link (B, nl), 1.0 for the links whose widths can raise the box's
+    bound ``lb`` (B,), 0.0 for the others: the links of the bound's own weights ``W`` (from
+    :func:`.second_order.second_order`, NaN rows where it does not apply) and those that may exceed
+    ``lb`` somewhere in the box (the value at the centre ``value_c`` plus the first-order slack
+    ``value_c`` - ``per_link``, mirrored above it). A link below the bound everywhere cannot raise it,
+    so :func:`split_scores` counts only the contenders' widths (speed only: which axis a box is split
+    along). None for other objectives (every link counts with its weight)."""
+    if P.kind != "max":
+        return None
+    up = 2.0 * value_c - per_link >= lb[:, None]
+    if W is not None:
+        up |= np.isfinite(W) & (W > 0.0)
+    up[np.arange(len(up)), np.argmax(per_link, axis=1)] = True
+    return up.astype(float)
+
+
+def split_scores(P: Problem, lo, hi, fr=None, links=None):
     """Per box and axis (B, D), what the axis' width costs the bound; the search bisects the largest
     (speed only: every split is valid), and halves its score for the next split of the same round
     (:func:`.search.split_boxes`). The cost is the static sensitivities :attr:`Problem.sens` times the
@@ -569,11 +598,23 @@ def split_scores(P: Problem, lo, hi, fr=None):
     toggle the spread shrinks like the square root of the input's width, not linearly, and a static rate
     there splits the rotation again and again while the input's loss dominates. An axis split down to
     the rounding of its coordinates (:data:`SPLIT_RESOLUTION`) gains nothing more (the intervals'
-    padding stays): the others then."""
+    padding stays): the others then. ``links`` (B, nl, from :func:`contenders`; None: all): the links
+    whose widths count, each axis' cost then their share of it (a max whose largest link is the ground
+    link, whose angle is the rotation alone, gains nothing from splitting the input: random field
+    four-bar 22's live boxes were split along it nearly half the time)."""
     w = hi - lo
     score = w * P.sens
+    sw = P.split_weights
+    if links is not None:
+        share = (links @ sw) / max(float(sw.sum()), 1e-300)
+        score[:, 0] *= share
+        score[:, 1:1 + P.m] *= share[:, None]
+        if not P.uniform and not P.corner:
+            tot = max(float(P.split_scale_weights.sum()), 1e-300)
+            score[:, 1 + P.m:] *= ((links @ P.split_scale_weights) / tot)[:, None]
+        sw = links * sw
     if fr is not None and P.m == 1:
-        cost = np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI) @ P.split_weights
+        cost = np.einsum("bl,bl->b", np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI), np.broadcast_to(sw, fr["ang_hi"].shape))
         score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1])
     score = score + 1e-12 * w / (P.dhi - P.dlo)  # ties: the widest relative to its domain
     return np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)

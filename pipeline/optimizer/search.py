@@ -247,6 +247,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     last_round = 0.0
     rounds = next_local = 0
     every = LOCAL_EVERY
+    calib = np.ones(P.D)  # the split scores' per-axis multipliers (_calibrate)
     while True:
         cut = math.inf  # the pruning level (none before an incumbent)
         if np.isfinite(ub):
@@ -287,7 +288,11 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             nsel = min(batch, len(LB))
             sel = np.argpartition(LB, nsel - 1)[:nsel] if nsel < len(LB) else np.arange(len(LB))
         n = len(sel)
-        lo2, hi2, parent = split_boxes(LO[sel], HI[sel], SC[sel], _levels(n, batch))
+        if rounds % PROBE_EVERY == 0 and np.isfinite(cut) and P.D > 1:
+            pick = sel[np.unique(np.linspace(0, n - 1, min(n, PROBE_BOXES)).astype(int))]
+            calib, used = _calibrate(P, pool, LO[pick], HI[pick], BR[pick], LB[pick], SC[pick], cut, calib)
+            nbox += used
+        lo2, hi2, parent = split_boxes(LO[sel], HI[sel], SC[sel] * calib, _levels(n, batch))
         br2 = BR[sel][parent]
         # boxes whose bound exceeds the cut are pruned below: no dearer bound for those (speed only)
         lb2, ubx2, sc2 = pool.eval(P, lo2, hi2, br2, cut)
@@ -506,6 +511,15 @@ On six field four-bars (2 workers) a target of 1,024 boxes took 44 s in all, 2,0
 40 s (more boxes: 1.3x)."""
 MAX_LEVELS = 4
 
+PROBE_EVERY = 4
+PROBE_BOXES = 32
+"""Every PROBE_EVERY rounds (once there is an incumbent) up to PROBE_BOXES of the boxes selected are bisected
+along every axis in turn and the halves bounded: what each axis' split actually gained, against what
+:func:`.problem.split_scores` expected, rescales the scores per axis for the rounds after
+(:func:`_calibrate`; speed only). The static scores are first-order rates: under a grid field they
+rated the offset's axes 10x too high against the input (random field four-bar 5: the input's split gained
+17x the y axis', which the scores chose in 130 of 200 boxes)."""
+
 
 def _levels(n: int, batch: int) -> int:
     """Bisections per selected box in a round of ``n`` (1: in two; k: in 2^k parts): as many as keep the
@@ -514,6 +528,34 @@ def _levels(n: int, batch: int) -> int:
     while k < MAX_LEVELS and n * 2 ** (k + 1) <= ROUND_PARTS * batch:
         k += 1
     return k
+
+
+def _calibrate(P, pool, lo, hi, br, lb, score, cut, calib):
+    """Per-axis multipliers of the split scores (:data:`PROBE_EVERY`): boxes [lo, hi] (branch sets ``br``,
+    bounds ``lb``, scores ``score`` (n, D)) are bisected along each axis and their halves bounded; an
+    axis' gain is the smaller half's bound (capped at the pruning level ``cut``, past which a half is
+    pruned) above the box's, and its multiplier is its gains' sum over its scores' sum, relative to the
+    largest axis' (at least 1e-3 of it, so that every axis stays splittable). No gain anywhere, or no
+    finite bound: ``calib`` is kept. Returns (multipliers (D,), boxes bounded)."""
+    n, D = lo.shape
+    L, H = [], []
+    for a in range(D):
+        mid = 0.5 * (lo[:, a] + hi[:, a])
+        h1, l2 = hi.copy(), lo.copy()
+        h1[:, a] = mid
+        l2[:, a] = mid
+        L += [lo, l2]
+        H += [h1, hi]
+    v = pool.eval(P, np.concatenate(L), np.concatenate(H), np.tile(br, 2 * D), cut)[0].reshape(D, 2, n)
+    half = np.minimum(np.min(v, axis=1), cut)  # (D, n)
+    ok = np.isfinite(lb) & np.all(np.isfinite(half), axis=0)
+    gain = np.maximum(half[:, ok] - lb[ok], 0.0).sum(axis=1)
+    cost = score[ok].sum(axis=0)
+    if not ok.any() or not np.any(gain > 0.0):
+        return calib, 2 * D * n
+    m = np.where(cost > 0.0, gain / np.where(cost > 0.0, cost, 1.0), 0.0)
+    m = m / np.max(m)
+    return np.maximum(m, 1e-3), 2 * D * n
 
 
 def split_boxes(lo, hi, score, levels: int = 1):

@@ -19,7 +19,7 @@ TIE_ITERS = 30
 
 
 def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=None, slides=None,
-                 linear_scales=True):
+                 linear_scales=True, weights_out=None):
     """Mean-value (second-order) lower bound of the objective over boxes.
 
     Per link l, V_l(q) >= sum_{p in l} [psi_p(phi_c) + psi_p'(phi_c) dphi_l - K_p dphi_l^2 / 2] with the
@@ -47,13 +47,16 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     configuration closes (status 1) and, without field terms or sliders, for boxes with a toggle (status
     2) whose centre closes, the link angles' change then taken from their intervals link by link;
     -inf elsewhere. Every lower bound subtracts the pairs' rounding
-    budget. Prismatic joints' rail offsets enter their rail link like pairs, with their own witnesses
+    budget. ``weights_out`` (a dict, or None): receives "W" (B, nl), each box's link weights of its
+    bound (NaN where there is none), for the split rule (:func:`.problem.contenders`). Prismatic joints' rail offsets enter their rail link like pairs, with their own witnesses
     (:func:`.rails.line_witness_terms`; ``slides``: the slide dyads' station intervals (B, n_dyads) x 2).
     """
     from ..kinematics import angle_jacobian_intervals
 
     B = lo.shape[0]
     out = np.full(B, -np.inf)
+    if weights_out is not None:
+        weights_out["W"] = np.full((B, len(P.links)), np.nan)
     # boxes with a toggle (status 2: some configuration does not close) get the bound too, their link
     # angles' change taken from the angle intervals (below), where the scales are not linearised
     # (field_order) and there are no sliders
@@ -371,6 +374,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     if field and grid is not None and ok.any():  # the weights and multipliers found, the gradients chosen
         lb = np.maximum(lb, bound(Wb, lam=lam, adapt=True))
     out[idx] = np.where(ok, lb, -np.inf)
+    if weights_out is not None:
+        weights_out["W"][idx] = np.where(ok[:, None], Wb, np.nan)
     return out
 
 
