@@ -512,7 +512,9 @@ class Problem:
                 feas = self.cons.feasible(pb, self.lk.link_angles(pb), True)
                 ubx[k] = np.where(feas, self._combine(value_c[k]), np.inf)
         out = (lb1, bad, good, ubx)
-        return out + (split_scores(self, lo, hi, fr, contenders(self, Wb, per_link, value_c, lb1)),) if split else out
+        if not split:
+            return out
+        return out + (split_scores(self, lo, hi, fr, contenders(self, Wb, per_link, value_c, lb1)),)
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -614,7 +616,8 @@ def split_scores(P: Problem, lo, hi, fr=None, links=None):
             score[:, 1 + P.m:] *= ((links @ P.split_scale_weights) / tot)[:, None]
         sw = links * sw
     if fr is not None and P.m == 1:
-        cost = np.einsum("bl,bl->b", np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI), np.broadcast_to(sw, fr["ang_hi"].shape))
+        spread = np.minimum(fr["ang_hi"] - fr["ang_lo"], TWO_PI)
+        cost = np.einsum("bl,bl->b", spread, np.broadcast_to(sw, spread.shape))
         score[:, 1] = np.where(np.isfinite(cost), cost, score[:, 1])
     score = score + 1e-12 * w / (P.dhi - P.dlo)  # ties: the widest relative to its domain
     return np.where(w > SPLIT_RESOLUTION * (P.dhi - P.dlo), score, 0.0)

@@ -288,7 +288,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             nsel = min(batch, len(LB))
             sel = np.argpartition(LB, nsel - 1)[:nsel] if nsel < len(LB) else np.arange(len(LB))
         n = len(sel)
-        if rounds % PROBE_EVERY == 0 and np.isfinite(cut) and P.D > 1:
+        if rounds % PROBE_EVERY == 0 and np.isfinite(cut) and not P.uniform and P.D > 1:
             pick = sel[np.unique(np.linspace(0, n - 1, min(n, PROBE_BOXES)).astype(int))]
             calib, used = _calibrate(P, pool, LO[pick], HI[pick], BR[pick], LB[pick], SC[pick], cut, calib)
             nbox += used
@@ -513,12 +513,14 @@ MAX_LEVELS = 4
 
 PROBE_EVERY = 4
 PROBE_BOXES = 32
-"""Every PROBE_EVERY rounds (once there is an incumbent) up to PROBE_BOXES of the boxes selected are bisected
-along every axis in turn and the halves bounded: what each axis' split actually gained, against what
+"""Under a field, every PROBE_EVERY rounds (once there is an incumbent) up to PROBE_BOXES of the boxes
+selected are bisected along every axis in turn and the halves bounded: what each axis' split actually gained, against what
 :func:`.problem.split_scores` expected, rescales the scores per axis for the rounds after
 (:func:`_calibrate`; speed only). The static scores are first-order rates: under a grid field they
 rated the offset's axes 10x too high against the input (random field four-bar 5: the input's split gained
-17x the y axis', which the scores chose in 130 of 200 boxes)."""
+17x the y axis', which the scores chose in 130 of 200 boxes: 102,460 boxes to the gap before, 28,080
+after). Not for a uniform field (psi and the input only), where the static scores serve: there it cost
+the Stephenson six-bars 3x the boxes at their slowest (19,664 to 64,124)."""
 
 
 def _levels(n: int, batch: int) -> int:
@@ -554,8 +556,9 @@ def _calibrate(P, pool, lo, hi, br, lb, score, cut, calib):
     if not ok.any() or not np.any(gain > 0.0):
         return calib, 2 * D * n
     m = np.where(cost > 0.0, gain / np.where(cost > 0.0, cost, 1.0), 0.0)
-    m = m / np.max(m)
-    return np.maximum(m, 1e-3), 2 * D * n
+    if not np.max(m) > 0.0:  # gains only on axes scored 0 (split to their resolution): nothing to rescale
+        return calib, 2 * D * n
+    return np.maximum(m / np.max(m), 1e-3), 2 * D * n
 
 
 def split_boxes(lo, hi, score, levels: int = 1):

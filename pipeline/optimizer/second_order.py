@@ -47,9 +47,10 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
     configuration closes (status 1) and, without field terms or sliders, for boxes with a toggle (status
     2) whose centre closes, the link angles' change then taken from their intervals link by link;
     -inf elsewhere. Every lower bound subtracts the pairs' rounding
-    budget. ``weights_out`` (a dict, or None): receives "W" (B, nl), each box's link weights of its
-    bound (NaN where there is none), for the split rule (:func:`.problem.contenders`). Prismatic joints' rail offsets enter their rail link like pairs, with their own witnesses
+    budget. Prismatic joints' rail offsets enter their rail link like pairs, with their own witnesses
     (:func:`.rails.line_witness_terms`; ``slides``: the slide dyads' station intervals (B, n_dyads) x 2).
+    ``weights_out`` (a dict, or None) receives "W" (B, nl): each box's link weights in its bound (NaN
+    where there is none), for the split rule (:func:`.problem.contenders`).
     """
     from ..kinematics import angle_jacobian_intervals
 
