@@ -514,9 +514,9 @@ MAX_LEVELS = 4
 PROBE_EVERY = 4
 PROBE_BOXES = 32
 """Under a field, every PROBE_EVERY rounds (once there is an incumbent) up to PROBE_BOXES of the boxes
-selected are bisected along every axis in turn and the halves bounded: what each axis' split actually gained, against what
-:func:`.problem.split_scores` expected, rescales the scores per axis for the rounds after
-(:func:`_calibrate`; speed only). The static scores are first-order rates: under a grid field they
+selected are bisected along every axis in turn and the halves bounded: what each axis' split actually
+gained, against what :func:`.problem.split_scores` expected, rescales the scores per axis for the rounds
+after (:func:`_calibrate`; speed only). The static scores are first-order rates: under a grid field they
 rated the offset's axes 10x too high against the input (random field four-bar 5: the input's split gained
 17x the y axis', which the scores chose in 130 of 200 boxes: 102,460 boxes to the gap before, 28,080
 after). Not for a uniform field (psi and the input only), where the static scores serve: there it cost
