@@ -156,7 +156,7 @@ class Problem:
         self.dlo = np.array([d[1] for d in dims])
         self.dhi = np.array([d[2] for d in dims])
         self.branch_sets = self._branch_sets()
-        self.sens = self._sensitivities()
+        self.sens = split_sensitivities(self)
         self.gap = float(gap)
         # uniform field, max objective: each link's variability is a function of its direction angle
         # alone; its certified range-minimum table bounds it over any angle interval
@@ -241,53 +241,6 @@ class Problem:
         """Every branch-sign combination the spec allows (all 2^n_dyads without ``branch:``)."""
         want = getattr(self.mech, "branch", None)
         return [tuple(int(v) for v in sg) for sg in self.lk.branch_combinations(want)] or [()]
-
-    def _sensitivities(self):
-        """Heuristic per-dimension sensitivities for choosing the split axis (speed only, not bounds)."""
-        S = np.zeros(self.D)
-        lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in self.pairs])
-        w = self.weights[[p.link_index for p in self.pairs]]
-        # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
-        # these units is what its input interval costs the bound (split_scores), the rotation's their sum
-        self.split_weights = np.bincount([p.link_index for p in self.pairs], w * lips, len(self.links))
-        S[0] = float(self.split_weights.sum()) + 1e-9
-        if self.m:
-            rng = np.random.default_rng(0)
-            th = rng.uniform(0, TWO_PI, (256, self.m))
-            amp = np.zeros(self.m)
-            for br in self.branch_sets[:4]:
-                base = self.lk.solve(th, np.array(br, int))
-                a0 = self.lk.link_angles(base.pos)
-                for k in range(self.m):
-                    th2 = th.copy()
-                    th2[:, k] += 1e-6
-                    s2 = self.lk.solve(th2, np.array(br, int))
-                    a1 = self.lk.link_angles(s2.pos)
-                    ok = base.ok & s2.ok
-                    if ok.any():
-                        da = np.abs(((a1 - a0 + np.pi) % TWO_PI - np.pi)[ok]) / 1e-6
-                        dv = da[:, [p.link_index for p in self.pairs]] * (w * lips)
-                        amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
-            S[1:1 + self.m] = amp + 1e-9
-        # per link, its pairs' part of the scales' cost (the offset's axes: split_scores with contenders)
-        self.split_scale_weights = np.bincount([p.link_index for p in self.pairs],
-                                               [2 * (self.rho[p.i] + self.rho[p.j]) for p in self.pairs],
-                                               len(self.links))
-        tot = float(self.split_scale_weights.sum())
-        if self.tau:  # every scale moves by d tau
-            S[self.D - 1] = tot + 1e-9
-        elif not self.uniform and not self.corner:
-            # per-axis rate of change of the field's scales, sampled over the bed
-            rng = np.random.default_rng(1)
-            pts = rng.uniform(0, 1, (512, 2)) * np.array(self.bed)
-            h = 1e-3 * max(self.bed)
-            base = self.field.scale(pts)
-            for k in range(2):
-                dp = np.zeros(2)
-                dp[k] = h
-                rate = float(np.max(np.abs(self.field.scale(pts + dp) - base))) / h
-                S[self.D - 2 + k] = tot * rate + 1e-9
-        return S
 
     # -------------------------------------------------------------- points
     def poses(self, q, br):
@@ -566,6 +519,56 @@ class Problem:
 
         return second_order(self, lo, hi, br, ang_lo, ang_hi, status, scales, centres, slides, linear_scales,
                             weights_out)
+
+
+def split_sensitivities(P: Problem):
+    """Heuristic per-dimension sensitivities (D,) for choosing the split axis (speed only, not bounds):
+    :attr:`Problem.sens`, with the per-link weights :func:`split_scores` takes (``P.split_weights``,
+    ``P.split_scale_weights``, set here)."""
+    S = np.zeros(P.D)
+    lips = np.array([p.lip if np.isfinite(p.lip) else 1.0 for p in P.pairs])
+    w = P.weights[[p.link_index for p in P.pairs]]
+    # per link, the weighted Lipschitz constants of its pairs: a box's angle spread link by link in
+    # these units is what its input interval costs the bound (split_scores), the rotation's their sum
+    P.split_weights = np.bincount([p.link_index for p in P.pairs], w * lips, len(P.links))
+    S[0] = float(P.split_weights.sum()) + 1e-9
+    if P.m:
+        rng = np.random.default_rng(0)
+        th = rng.uniform(0, TWO_PI, (256, P.m))
+        amp = np.zeros(P.m)
+        for br in P.branch_sets[:4]:
+            base = P.lk.solve(th, np.array(br, int))
+            a0 = P.lk.link_angles(base.pos)
+            for k in range(P.m):
+                th2 = th.copy()
+                th2[:, k] += 1e-6
+                s2 = P.lk.solve(th2, np.array(br, int))
+                a1 = P.lk.link_angles(s2.pos)
+                ok = base.ok & s2.ok
+                if ok.any():
+                    da = np.abs(((a1 - a0 + np.pi) % TWO_PI - np.pi)[ok]) / 1e-6
+                    dv = da[:, [p.link_index for p in P.pairs]] * (w * lips)
+                    amp[k] = max(amp[k], float(np.percentile(dv.sum(1), 90)))
+        S[1:1 + P.m] = amp + 1e-9
+    # per link, its pairs' part of the scales' cost (the offset's axes: split_scores with contenders)
+    P.split_scale_weights = np.bincount([p.link_index for p in P.pairs],
+                                           [2 * (P.rho[p.i] + P.rho[p.j]) for p in P.pairs],
+                                           len(P.links))
+    tot = float(P.split_scale_weights.sum())
+    if P.tau:  # every scale moves by d tau
+        S[P.D - 1] = tot + 1e-9
+    elif not P.uniform and not P.corner:
+        # per-axis rate of change of the field's scales, sampled over the bed
+        rng = np.random.default_rng(1)
+        pts = rng.uniform(0, 1, (512, 2)) * np.array(P.bed)
+        h = 1e-3 * max(P.bed)
+        base = P.field.scale(pts)
+        for k in range(2):
+            dp = np.zeros(2)
+            dp[k] = h
+            rate = float(np.max(np.abs(P.field.scale(pts + dp) - base))) / h
+            S[P.D - 2 + k] = tot * rate + 1e-9
+    return S
 
 
 SPLIT_RESOLUTION = 1e-12
