@@ -644,7 +644,7 @@ def test_a_max_splits_only_along_the_axes_of_the_links_that_can_raise_its_bound(
     W = np.array([[1.0, 0.0, 0.0, 0.0], [np.nan] * 4])
     per_link = np.array([[0.30, 0.10, 0.20, 0.25], [0.30, 0.10, 0.20, 0.25]])
     value_c = np.array([[0.31, 0.12, 0.25, 0.27], [0.31, 0.12, 0.25, 0.27]])
-    got = contenders(P, W, per_link, value_c, np.array([0.305, 0.305]))
+    got = contenders(W, per_link, value_c, np.array([0.305, 0.305]))
     np.testing.assert_array_equal(got, [[1, 0, 0, 0], [1, 0, 0, 0]])
-    got = contenders(P, W, per_link, value_c, np.array([0.28, 0.28]))  # 0.30 and 0.29 reach it
+    got = contenders(W, per_link, value_c, np.array([0.28, 0.28]))  # 0.30 and 0.29 reach it
     np.testing.assert_array_equal(got, [[1, 0, 1, 1], [1, 0, 1, 1]])

@@ -378,10 +378,10 @@ class Problem:
         extra = None if self.uniform else (s_lo, s_hi, clo, chi)
         centres = (cq, cok, cpos, a_c)
         slides = (iv.slide_lo, iv.slide_hi) if self.line_terms else None
-        got = {}  # the bounds' link weights (contenders: which links' widths the split counts)
+        # a max's bound's link weights: which links' widths the split counts (contenders)
+        got = {} if split and self.kind == "max" else None
         lb2 = self._second_order(lo, hi, br, ang_lo, ang_hi, status, extra, centres=centres, slides=slides,
                                  linear_scales=False, weights_out=got)
-        Wb = got.get("W")
         # boxes where some configuration does not close (toggles) and the second-order bound does not
         # apply: the first-order one refined over SUBDIVIDE pieces of each pair's angle interval
         part = np.flatnonzero((status == 2) & ~np.isfinite(lb2)) if SUBDIVIDE > 1 else np.zeros(0, int)
@@ -445,14 +445,14 @@ class Problem:
             # the scales' linear terms (second order in the offset, field_order)
             k = np.flatnonzero(np.isfinite(lb2) & (np.maximum(lb1, lb2) <= cut))
             if len(k):
-                more = {}
+                more = None if got is None else {}
                 lbk = self._second_order(
                     lo[k], hi[k], br, ang_lo[k], ang_hi[k], status[k], tuple(x[k] for x in extra),
                     centres=tuple(x[k] for x in centres),
                     slides=None if slides is None else tuple(x[k] for x in slides), linear_scales=True,
                     weights_out=more)
-                if Wb is not None and "W" in more:
-                    Wb[k] = np.where((lbk > lb2[k])[:, None], more["W"], Wb[k])
+                if got is not None:
+                    got["W"][k] = np.where((lbk > lb2[k])[:, None], more["W"], got["W"][k])
                 lb2[k] = np.maximum(lb2[k], lbk)
         lb1 = np.maximum(lb1, lb2)
         ubx = None
@@ -467,7 +467,8 @@ class Problem:
         out = (lb1, bad, good, ubx)
         if not split:
             return out
-        return out + (split_scores(self, lo, hi, fr, contenders(self, Wb, per_link, value_c, lb1)),)
+        links = None if got is None else contenders(got["W"], per_link, value_c, lb1)
+        return out + (split_scores(self, lo, hi, fr, links),)
 
     def scaled_lip(self, p: Pair, si, sj):
         """Pair p's direction Lipschitz constant (B,) at the scales si, sj (B, 2): 2 L r / (L - r) with
@@ -552,8 +553,7 @@ def split_sensitivities(P: Problem):
         S[1:1 + P.m] = amp + 1e-9
     # per link, its pairs' part of the scales' cost (the offset's axes: split_scores with contenders)
     P.split_scale_weights = np.bincount([p.link_index for p in P.pairs],
-                                           [2 * (P.rho[p.i] + P.rho[p.j]) for p in P.pairs],
-                                           len(P.links))
+                                        [2 * (P.rho[p.i] + P.rho[p.j]) for p in P.pairs], len(P.links))
     tot = float(P.split_scale_weights.sum())
     if P.tau:  # every scale moves by d tau
         S[P.D - 1] = tot + 1e-9
@@ -575,19 +575,15 @@ SPLIT_RESOLUTION = 1e-12
 """Relative width (of the axis' domain) below which :func:`split_scores` no longer splits an axis."""
 
 
-def contenders(P: Problem, W, per_link, value_c, lb):
+def contenders(W, per_link, value_c, lb):
     """For a max objective, per box and link (B, nl), 1.0 for the links whose widths can raise the box's
     bound ``lb`` (B,), 0.0 for the others: the links of the bound's own weights ``W`` (from
     :func:`.second_order.second_order`, NaN rows where it does not apply) and those that may exceed
     ``lb`` somewhere in the box (the value at the centre ``value_c`` plus the first-order slack
     ``value_c`` - ``per_link``, mirrored above it). A link below the bound everywhere cannot raise it,
     so :func:`split_scores` counts only the contenders' widths (speed only: which axis a box is split
-    along). None for other objectives (every link counts with its weight)."""
-    if P.kind != "max":
-        return None
-    up = 2.0 * value_c - per_link >= lb[:, None]
-    if W is not None:
-        up |= np.isfinite(W) & (W > 0.0)
+    along; other objectives count every link with its weight)."""
+    up = (2.0 * value_c - per_link >= lb[:, None]) | (np.isfinite(W) & (W > 0.0))
     up[np.arange(len(up)), np.argmax(per_link, axis=1)] = True
     return up.astype(float)
 
