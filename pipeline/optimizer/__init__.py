@@ -21,6 +21,8 @@ Lower bounds over a box of pose variables (the best of them is kept; each is pro
   Jacobian of the link angles; for ``max`` per link and across the two largest links; with a Lagrangian
   term for the most nearly active link-angle limit,
 * constraints classified on the box: surely infeasible boxes are pruned.
+* for ``max`` under a field, each box's bound raised to the proved minimum of one link placed alone
+  (:mod:`.floors`), where the optimum is that link's own minimum.
 Upper bounds are actual poses (box centres) that close and meet every constraint.
 
 Certificate: the search stops when ``UB - LB <= gap * UB``, a relative test with no absolute slack. Every

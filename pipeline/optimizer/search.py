@@ -9,9 +9,10 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from ..errors import InfeasibleError, KinematicsError
-from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, region_symmetries, same_region
+from .bounds import DEFAULT_TIME_LIMIT, TWO_PI, ScaleError, region_symmetries, same_region
 from .pose import SPEC_FIELD, pose_json
 from .output_accuracy import P997_STOP, p997_search, problem_for
+from .floors import floor_problems, largest_link
 from .placement import into_offset_box
 from .problem import Problem
 
@@ -89,13 +90,28 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         raise KinematicsError(f"{getattr(mech, 'source', mech.name)}: links: {err}", err.links) from err
     P = problem_for(mech, lk, clearance, margin=margin, same_layer=same_layer, gap=gap)
     all_optima = P.m == 0 and P.uniform
+    sym = search_symmetries(P) if symmetries else []
+    P.symmetries = sym
+    LO, HI, BR = _initial_boxes(P, sym)
+    floors = floor_problems(P)
+    keep_heap()
+    pool = _Pool([P, *floors.values()], workers)
+    try:
+        return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
+                       batch=batch, time_limit=time_limit, deadline=deadline, stop_at=stop_at, t0=t0,
+                       progress=progress, floors=floors)
+    finally:
+        pool.close()
+
+
+def _initial_boxes(P: Problem, sym):
+    """The search's first boxes (LO, HI, branch set indices): per branch set, a grid over the input
+    domain that keeps the working range on its circuit (:func:`circuit_domains`), less what the
+    symmetries ``sym`` make redundant. Raises InfeasibleError when no circuit reaches the working range."""
     D = P.D
-    # initial grid, per branch set over the input domain that keeps the working range on its circuit
     splits = [16] + [16] * P.m + [4] * (P.D - 1 - P.m)
     cells = np.array(list(itertools.product(*[range(s) for s in splits])))
     domains = circuit_domains(P)
-    sym = search_symmetries(P) if symmetries else []
-    P.symmetries = sym
     for bi, dom in enumerate(domains):
         if dom is None:
             continue
@@ -113,17 +129,10 @@ def optimize(mech, gap: float = 1e-6, *, linkage=None, margin: float | None = No
         HIs.append(np.stack([axes[k][cells[:, k] + 1] for k in range(D)], -1))
         BRs.append(np.full(len(cells), bi))
     if not LOs:
+        mech = P.mech
         raise InfeasibleError(f"{mech.source}: motion: the working range {P.motion_range_deg} deg of "
                               f"{P.motion_link} is not reachable on any circuit of the mechanism", obj=mech)
-    LO, HI, BR = np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
-    keep_heap()
-    pool = _Pool(P, workers)
-    try:
-        return _search(P, mech, LO, HI, BR, pool, gap=gap, all_optima=all_optima, max_boxes=max_boxes,
-                       batch=batch, time_limit=time_limit, deadline=deadline, stop_at=stop_at, t0=t0,
-                       progress=progress)
-    finally:
-        pool.close()
+    return np.concatenate(LOs), np.concatenate(HIs), np.concatenate(BRs)
 
 
 HEAP = ((-1, 512 << 20), (-2, 64 << 20), (-3, 64 << 20))
@@ -157,47 +166,48 @@ def keep_heap() -> bool:
 
 
 class _Pool:
-    """Forked worker processes evaluating chunks of boxes (``_eval``) for one Problem; a no-op with one
-    worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process (a round's
+    """Forked worker processes evaluating chunks of boxes (``_eval``) for a search's Problems (its own and
+    its link floors', :mod:`.floors`); a no-op with one worker or where fork is unavailable. Rounds under ``min_boxes`` boxes stay in this process (a round's
     fixed cost, paid by each worker on its share, outweighs the gain below that: :data:`ROUND_PARTS`)."""
 
     min_boxes = 256
 
-    def __init__(self, P: Problem, workers: int | None):
+    def __init__(self, problems, workers: int | None):
         import os
 
         self.n = min(4, os.cpu_count() or 1) if workers is None else int(workers)
         self.pool = None
-        self.P = P
+        self.problems = list(problems)
 
     def _start(self):
-        """Fork the workers (lazily: small searches never pay for them). They inherit the Problem."""
+        """Fork the workers (lazily: small searches never pay for them). They inherit the Problems."""
         import multiprocessing as mp
 
         import threading
 
-        global _WORKER_PROBLEM
+        global _WORKER_PROBLEMS
         # fork only from a single-threaded, non-daemonic process: a daemonic worker (a Dask worker,
         # a multiprocessing pool's) may not have children, and forking a threaded process can deadlock
         if ("fork" not in mp.get_all_start_methods() or mp.current_process().daemon
                 or threading.active_count() > 1):
             self.n = 1
             return
-        _WORKER_PROBLEM = self.P
+        _WORKER_PROBLEMS = self.problems
         try:
             self.pool = mp.get_context("fork").Pool(self.n)
         finally:
-            _WORKER_PROBLEM = None
+            _WORKER_PROBLEMS = None
 
     def eval(self, P: Problem, LO, HI, BR, cut=math.inf):
-        if self.n <= 1 or len(LO) < self.min_boxes:
+        k = next((i for i, Q in enumerate(self.problems) if Q is P), None)
+        if self.n <= 1 or len(LO) < self.min_boxes or k is None:
             return _eval(P, LO, HI, BR, cut)
         if self.pool is None:
             self._start()
             if self.pool is None:
                 return _eval(P, LO, HI, BR, cut)
         parts = np.array_split(np.arange(len(LO)), self.n)
-        res = self.pool.map(_eval_worker, [(LO[k], HI[k], BR[k], cut) for k in parts])
+        res = self.pool.map(_eval_worker, [(k, LO[r], HI[r], BR[r], cut) for r in parts])
         return tuple(np.concatenate([r[i] for r in res]) for i in range(3))
 
     def close(self):
@@ -207,16 +217,20 @@ class _Pool:
             self.pool = None
 
 
-_WORKER_PROBLEM = None  # the Problem a forked worker inherits (set only while the pool forks)
+_WORKER_PROBLEMS = None  # the Problems a forked worker inherits (set only while the pool forks)
 
 
 def _eval_worker(args):
-    return _eval(_WORKER_PROBLEM, *args)
+    k, *rest = args
+    return _eval(_WORKER_PROBLEMS[k], *rest)
 
 
 def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, time_limit, deadline, stop_at,
-            t0, progress):
-    """The branch-and-bound loop of :func:`optimize` (see there)."""
+            t0, progress, floors=None, abandon_below=-math.inf, enough=math.inf):
+    """The branch-and-bound loop of :func:`optimize` (see there). ``floors``: {link: Problem} of the link
+    floors (:mod:`.floors`), run from round :data:`FLOOR_ROUNDS`. A floor's own search stops as soon as its
+    incumbent is below ``abandon_below`` (its bound can then no longer be of use) or its lower bound reaches
+    ``enough`` (what its use needs)."""
     # the initial grid in chunks, within the time limit (boxes not reached keep the bound -inf)
     LB = np.full(len(LO), -np.inf)
     UBX = np.full(len(LO), np.inf)
@@ -248,6 +262,8 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     rounds = next_local = 0
     every = LOCAL_EVERY
     calib = np.ones(P.D)  # the split scores' per-axis multipliers (_calibrate)
+    floor = -math.inf  # a proved lower bound of every box (the link floors, .floors)
+    tried: set = set()  # links whose floor was searched
     while True:
         cut = math.inf  # the pruning level (none before an incumbent)
         if np.isfinite(ub):
@@ -261,7 +277,17 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
             LO, HI, BR, LB, UBX, SC = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], SC[keep]
-        glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
+        glb = max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
+        if floors and rounds >= FLOOR_ROUNDS and best is not None and ub - glb > gap * abs(ub):
+            name = largest_link(P, best[0], P.branch_sets[best[1]])
+            if name not in tried:
+                tried.add(name)
+                f, used = _floor(P, floors[name], pool, glb, ub, gap, max(0, max_boxes - nbox), deadline, stop_at)
+                nbox += used
+                if f > floor:
+                    floor = f
+                    LB = np.maximum(LB, floor)
+                    glb = max(glb, min(floor, ub))
         if progress is not None:
             progress(ub * P.wscale, glb * P.wscale, nbox)
         if np.isfinite(ub) and ub - glb <= gap * abs(ub):
@@ -271,6 +297,9 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
                 break
         if not len(LB):
             stop = "every box pruned"
+            break
+        if ub < abandon_below or glb >= enough:
+            stop = "incumbent below the floor's use" if ub < abandon_below else "bound reached its use"
             break
         if nbox >= max_boxes:
             stop = f"box limit ({max_boxes} boxes) reached"
@@ -332,7 +361,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox, proved=False, stop=stop)}", obj=mech)
             err.proved = False
         raise err
-    glb = min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub)
+    glb = max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
         # certified: the short coordinate search (nearly every search ends here); open: the long one
@@ -435,6 +464,32 @@ def circuit_domains(P: Problem, n: int = 1440):
             lo[1], hi[1] = dom
             out.append((lo, hi))
     return out
+
+
+FLOOR_ROUNDS = 4
+"""A search of a ``max`` under a field that has not closed its gap after this many rounds searches the link
+floor (:mod:`.floors`) of the link largest at its incumbent (once per link): a search that certifies
+sooner pays nothing for it, and by then the incumbent is near the optimum (field four-bar 22: within
+1e-6 after 5 rounds), so the largest link there is the candidate for a link's own minimum."""
+
+
+def _floor(P: Problem, Pl: Problem, pool, glb: float, ub: float, gap: float, max_boxes: int, deadline, stop_at):
+    """A proved lower bound of link floor problem ``Pl`` (:mod:`.floors`) in ``P``'s units, from its own
+    search on the same ``pool``: to its gap (a quarter of ``P``'s), or until its bound is within half the
+    gap below ``P``'s incumbent ``ub`` (enough to close ``P``'s gap, and to prune every box), and abandoned
+    once its incumbent is below ``P``'s lower bound ``glb`` less half the gap (its minimum is then below
+    the optimum by more than the gap: no floor from it can close it). Returns (bound, boxes it used);
+    -inf when the link cannot be placed or its search cannot be certified at its scale (no floor, nothing
+    proved)."""
+    try:
+        lo, hi, br = _initial_boxes(Pl, [])
+        res = _search(Pl, Pl.mech, lo, hi, br, pool, gap=Pl.gap, all_optima=False, max_boxes=max_boxes,
+                      batch=512, time_limit=None, deadline=deadline, stop_at=stop_at, t0=time.perf_counter(),
+                      progress=None, abandon_below=glb * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale,
+                      enough=ub * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale)
+    except (InfeasibleError, ScaleError):
+        return -math.inf, 0
+    return res.lower_bound / P.wscale, res.boxes
 
 
 LOCAL_BOXES = 8
