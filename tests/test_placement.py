@@ -107,3 +107,87 @@ def test_tau_optimum_against_a_grid_over_the_offset(tmp_path):
     q = np.concatenate([res.q[:-1], res.to_json()["pose"]["offset"]])
     v = float(full.evaluate_points(q[None], res.branches)[0])
     assert v == pytest.approx(res.value, rel=1e-9)
+
+
+def _straddling_boxes(P, br, rng, n):
+    """Boxes of (psi, theta, tau) centred on the bed's limit tau = g.a of random closing poses (where an
+    optimum under a linear field sits), their tau half width a few times their pose widths' effect."""
+    from pipeline.optimizer.placement import corner
+
+    g = np.asarray(P.field.gradient, float)
+    q = rng.uniform(P.dlo, P.dhi, (4 * n, P.D))
+    sol = P.lk.solve(q[:, 1:1 + P.m], np.asarray(br, int))
+    ok = np.flatnonzero(np.asarray(sol.ok, bool))[:n]
+    turned = P.lk.place(sol.pos[ok], q[ok, 0], np.zeros((len(ok), 2)))
+    e_lo, e_hi = turned.min(axis=1), turned.max(axis=1)
+    c = q[ok].copy()
+    c[:, -1] = corner(P, e_lo, e_lo, e_hi, e_hi)[0] @ g
+    w = (P.dhi - P.dlo) * 10.0 ** rng.uniform(-4.0, -2.0, (len(c), 1))
+    return c - w / 2, c + w / 2
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_tau_bounds_count_only_the_feasible_part_of_a_box_across_the_bed_limit(tmp_path, seed):
+    """A box across the bed's limit in tau (tau = g.a of its poses) holds feasible poses only on one side:
+    its tau term over that part (placement.tau_classify's f_lo, f_hi) gives a bound never above the
+    full problem's value at feasible poses in the box, never below the bound over the whole interval,
+    and above it on many of them (those whose objective grows with tau, towards the limit)."""
+    P, full = _problems(tmp_path, seed)
+    g = np.asarray(P.field.gradient, float)
+    perp = np.array([-g[1], g[0]]) / np.hypot(*g)
+    span = float(np.hypot(*P.bed))
+    rng = np.random.default_rng(seed + 2)
+    checked = raised = bounded = 0
+    for br in P.branch_sets:
+        lo, hi = _straddling_boxes(P, br, rng, 100)
+        fr = P.box_frame(lo, hi, br)
+        s = P.box_scales(fr)
+        f_lo, f_hi = fr["tau"]
+        assert np.all((lo[:, -1] <= f_lo) & (f_lo <= f_hi) & (f_hi <= hi[:, -1]))
+        centres = tuple(fr[k] for k in ("cq", "cok", "cpos", "a_c"))
+        args = (lo, hi, br, fr["ang_lo"], fr["ang_hi"], fr["status"])
+        one = P._second_order(*args, s + fr["tau"], centres=centres, linear_scales=True)
+        both = P._second_order(*args, s, centres=centres, linear_scales=True)
+        fin = np.isfinite(one)
+        assert np.all(one[fin] >= both[fin] - 1e-12 * np.abs(both[fin]))
+        raised += int(np.sum(one[fin] > both[fin] + 1e-9 * np.abs(both[fin])))
+        bounded += int(fin.sum())
+        for b in np.flatnonzero(fin):
+            q = rng.uniform(lo[b], hi[b], (2000, P.D))
+            t = q[:, -1:] * g / float(g @ g) + rng.uniform(-span, span, (len(q), 1)) * perp
+            v4 = full.evaluate_points(np.column_stack([q[:, :-1], t]), br, internal=True)
+            if np.isfinite(v4).any():
+                checked += 1
+                assert one[b] <= v4.min(), (lo[b], hi[b], one[b], v4.min())
+                # every feasible pose's tau lies in the box's feasible part
+                k = np.isfinite(v4)
+                assert np.all((q[k, -1] >= f_lo[b] - 1e-12) & (q[k, -1] <= f_hi[b] + 1e-12))
+    assert checked >= 15 and raised >= 0.25 * bounded, (checked, raised, bounded)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_local_solve_candidates_keep_tau_inside_its_feasible_interval(tmp_path, seed):
+    """placement.into_offset_box under tau: a closing pose's tau moves to the nearest point of [g.a, g.b],
+    where every joint is inside the bed less its margin (so a pattern search's step of shape or turn
+    follows the bed's limit instead of leaving the feasible set); a tau already inside is unchanged."""
+    from pipeline.optimizer.placement import into_offset_box
+
+    P, _ = _problems(tmp_path, seed)
+    rng = np.random.default_rng(seed + 3)
+    X, Y = P.bed
+    m = P.margin
+    moved = 0
+    for br in P.branch_sets:
+        q = rng.uniform(P.dlo, P.dhi, (3000, P.D))
+        r = into_offset_box(P, q, br)
+        assert np.array_equal(r[:, :-1], q[:, :-1])
+        pos, ok = P.poses(r, br)
+        lo, hi = pos.min(axis=1), pos.max(axis=1)
+        fits = ok & np.all(hi - lo <= np.array([X, Y]) - 2 * m, axis=1)
+        inside = np.all((lo >= m - 1e-9) & (hi <= np.array([X, Y]) - m + 1e-9), axis=1)
+        assert np.all(inside[fits])
+        pos0, _ = P.poses(q, br)
+        was = np.all((pos0.min(axis=1) >= m) & (pos0.max(axis=1) <= np.array([X, Y]) - m), axis=1) & ok
+        assert np.array_equal(r[was], q[was])
+        moved += int(np.sum(fits & ~was))
+    assert moved >= 100, moved

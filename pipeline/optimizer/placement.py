@@ -91,11 +91,13 @@ def tau_offset(P, pos, tau):
 
 def tau_classify(P, blo, bhi, tau_lo, tau_hi):
     """For boxes with turned joint boxes [blo, bhi] (B, J, 2, before the offset) and tau in
-    [tau_lo, tau_hi] (B,): (surely infeasible (B,), tau feasible for every pose (B,), and the offsets'
-    enclosure t_lo, t_hi (B, 2)). Per pose, tau must lie in [g.a, g.b] (:func:`tau_offset`); over the
-    box a and b range over the intervals of :func:`corner`, so g.a and g.b over their g-projections.
-    Infeasible: tau_lo above the largest g.b, or tau_hi below the smallest g.a, by more than the bed
-    test's tolerance (1e-9 mm per axis: |g|_1 1e-9 in tau). The offsets lie in the union of the offset
+    [tau_lo, tau_hi] (B,): (surely infeasible (B,), tau feasible for every pose (B,), the offsets'
+    enclosure t_lo, t_hi (B, 2), and the feasible part of the tau interval f_lo, f_hi (B,)). Per pose,
+    tau must lie in [g.a, g.b] (:func:`tau_offset`); over the box a and b range over the intervals of
+    :func:`corner`, so g.a and g.b over their g-projections. Infeasible: tau_lo above the largest g.b,
+    or tau_hi below the smallest g.a, by more than the bed test's tolerance (1e-9 mm per axis: |g|_1
+    1e-9 in tau); every feasible pose of the box has tau in [smallest g.a, largest g.b] widened by that
+    tolerance (f_lo, f_hi, clipped to the box's interval). The offsets lie in the union of the offset
     boxes: per axis [m - max of the lowest coordinate, X - m - min of the highest]."""
     g = np.asarray(P.field.gradient, float)
     lmin, lmax = blo.min(axis=1), bhi.min(axis=1)
@@ -110,7 +112,9 @@ def tau_classify(P, blo, bhi, tau_lo, tau_hi):
     good = (tau_lo >= a_hi) & (tau_hi <= b_lo)
     m = P.margin
     X = np.array(P.bed)
-    return bad, good, m - lmax, X - m - hmin
+    f_lo = np.minimum(np.maximum(tau_lo, a_lo - tol), tau_hi)
+    f_hi = np.maximum(np.minimum(tau_hi, b_hi + tol), f_lo)
+    return bad, good, m - lmax, X - m - hmin, f_lo, f_hi
 
 
 def tau_scales(P, blo, bhi, tau_lo, tau_hi):
@@ -141,14 +145,15 @@ def clipped_scales(P, blo, bhi):
 
 def into_offset_box(P, q, br):
     """Poses q (K, D) with the offset (x, y) moved to the nearest point of its offset box (module doc),
-    where the offset is a search variable (radial and grid fields; q unchanged otherwise, and where the
-    box is empty or the pose does not close). The local solves' candidates (:func:`.search._polish`):
+    where the offset is a search variable (radial and grid fields), or tau to the nearest point of its
+    feasible interval [g.a, g.b] (:func:`tau_offset`; q unchanged otherwise, and where the box is empty or
+    the pose does not close). The local solves' candidates (:func:`.search._polish`):
     at an optimum with joints on the bed margin along both axes (two edges active) a pattern search in
     (psi, theta, x, y) stalls, every step along an axis leaving the bed; with the offset kept in its box
     a change of shape or turn is tried with the offset that follows the edges. Feasibility is still
     decided by :meth:`.problem.Problem.evaluate_points`."""
     q = np.array(q, float)
-    if P.uniform or P.corner or P.tau:
+    if P.uniform or P.corner:
         return q
     sol = P.lk.solve(q[:, 1:1 + P.m], np.asarray(br, int))
     ok = np.asarray(sol.ok, bool)
@@ -156,6 +161,14 @@ def into_offset_box(P, q, br):
         return q
     turned = P.lk.place(sol.pos[ok], q[ok, 0], np.zeros((int(ok.sum()), 2)))
     e_lo, e_hi = turned.min(axis=1), turned.max(axis=1)
+    if P.tau:  # an optimum under a linear field sits at tau = g.a: a step of shape or turn follows it
+        g = np.asarray(P.field.gradient, float)
+        ta = corner(P, e_lo, e_lo, e_hi, e_hi)[0] @ g
+        tb = corner(P, e_lo, e_lo, e_hi, e_hi, -g)[0] @ g
+        fits = ta <= tb
+        rows = np.flatnonzero(ok)[fits]
+        q[rows, -1] = np.clip(q[rows, -1], ta[fits], tb[fits])
+        return q
     one = np.ones(2)  # the offset box's lowest and highest corners (corner's rule, per axis)
     lo = np.maximum(corner(P, e_lo, e_lo, e_hi, e_hi, one)[0], P.dlo[-2:])
     hi = np.minimum(corner(P, e_lo, e_lo, e_hi, e_hi, -one)[0], P.dhi[-2:])

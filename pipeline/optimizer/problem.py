@@ -347,15 +347,17 @@ class Problem:
         bad |= status == 0
         good &= status == 1
         return dict(iv=iv, status=status, ang_lo=ang_lo, ang_hi=ang_hi, plo=plo, phi_=phi_, blo=blo, bhi=bhi,
-                    cq=cq, cs=cs, cok=cok, cpos=cpos, a_c=a_c, bad=bad, good=good, turned=turned, lo=lo, hi=hi)
+                    cq=cq, cs=cs, cok=cok, cpos=cpos, a_c=a_c, bad=bad, good=good, turned=turned, lo=lo, hi=hi,
+                    tau=None if tau is None else (tau[4], tau[5]))
 
     def box_scales(self, fr):
         """The scales' ranges (s_lo, s_hi (B, J, 2)) over the boxes of frame ``fr`` (:meth:`box_frame`) and
         the joint boxes clipped to the bed less its margin (:func:`.placement.clipped_scales`); with tau
-        (:mod:`.placement`), intersected with the exact ranges in tau and the turned positions."""
+        (:mod:`.placement`), intersected with the exact ranges in tau (its feasible part) and the turned
+        positions."""
         s_lo, s_hi, clo, chi = clipped_scales(self, fr["blo"], fr["bhi"])
         if self.tau:
-            t_lo, t_hi = tau_scales(self, *fr["turned"], fr["lo"][:, -1], fr["hi"][:, -1])
+            t_lo, t_hi = tau_scales(self, *fr["turned"], *fr["tau"])
             s_lo, s_hi = np.maximum(s_lo, t_lo), np.minimum(s_hi, t_hi)
         return s_lo, s_hi, clo, chi
 
@@ -375,7 +377,8 @@ class Problem:
         if not self.uniform:
             # bound tightening: the scales range over the joint boxes clipped to the bed less its margin
             s_lo, s_hi, clo, chi = self.box_scales(fr)
-        extra = None if self.uniform else (s_lo, s_hi, clo, chi)
+        # with tau (.placement), its feasible part of each box's interval too (second_order)
+        extra = None if self.uniform else (s_lo, s_hi, clo, chi) + (fr["tau"] if self.tau else ())
         centres = (cq, cok, cpos, a_c)
         slides = (iv.slide_lo, iv.slide_hi) if self.line_terms else None
         # a max's bound's link weights: which links' widths the split counts (contenders)

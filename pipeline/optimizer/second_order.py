@@ -222,8 +222,15 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         near = more if P.field.kind == "radial" else None
         grid = more if P.field.kind == "grid" else None
         iso = Gf.shape[2] == 1
-        # the offset's half-widths: with tau (.placement) its one coordinate, g.do = dtau
-        hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) if P.tau else 0.5 * (hi[:, -2:] - lo[:, -2:])
+        # the offset's half-widths; with tau (.placement) its one coordinate, g.do = dtau, as the ends of
+        # its feasible part less the centre (every feasible pose of the box has tau there: a one-sided
+        # term where the box straddles the bed's limit, at which an optimum under a linear field sits)
+        if P.tau and len(scales) > 4:
+            hxy = np.stack([scales[4][idx] - c[:, -1], scales[5][idx] - c[:, -1]], -1)
+        elif P.tau:
+            hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) * np.array([-1.0, 1.0])
+        else:
+            hxy = 0.5 * (hi[:, -2:] - lo[:, -2:])
 
     D = dict(Fl=Fl, Sl=Sl, Ql=Ql, Pl=Pl, t=t, hpsi=hpsi)
     if P.m:
@@ -285,7 +292,8 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
             A = A + np.einsum("bjx,bjlx->bl", tau, d["U"])
             if P.tau:  # linear field: tau.sum(1) = (sum_k T_k) g, and (sum_k T_k) is d tau's coefficient
                 g = np.asarray(P.field.gradient, float)
-                xy = np.abs(tau.sum(1) @ g) / float(g @ g) * d["hxy"][:, 0]
+                ct = (tau.sum(1) @ g) / float(g @ g)  # the smallest of ct * dtau over the feasible part
+                xy = -np.minimum(ct * d["hxy"][:, 0], ct * d["hxy"][:, 1])
             else:
                 xy = np.sum(np.abs(tau.sum(1)) * d["hxy"], axis=1)
             extra = -pen - xy
