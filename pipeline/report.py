@@ -374,6 +374,10 @@ def report_document(out_dir: str | Path, *, draw: bool = True, timings: dict | N
     if srch:
         rows.append([_t("search"), _t(f"{srch.get('boxes', '-')} boxes, "
                                       f"{srch.get('branch_sets', '-')} branch combination(s) (run times: timings.json)")])
+        for k, fl in enumerate(srch.get("link_floors") or []):  # a link alone bounds a max (optimizer/floors.py)
+            rows.append([_t(f"link floor: the {fl.get('link')} link alone on the bed varies at least "
+                            f"({fl.get('boxes')} boxes, {fl.get('stop')})"),
+                         N.cell(f"search.link_floors.{k}.lower_bound", fl.get("lower_bound"), 8, " mm")])
     rows.insert(5, [_t("rotation psi (deg)"), N.cell("pose.psi_deg", ps.get("psi_deg"), 6)])
     for k, (inp, v) in enumerate((ps.get("inputs_deg") or {}).items()):
         rows.insert(6 + k, [_t(f"input {inp} (deg)"), N.cell(f"pose.inputs_deg.{inp}", v, 6)])

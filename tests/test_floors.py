@@ -75,6 +75,10 @@ def test_the_floor_certifies_a_grid_field_minimax_decided_by_one_link(tmp_path, 
     res = optimize(mech, workers=1, time_limit=None, max_boxes=40_000)
     assert res.certified, (res.gap, res.boxes)
     assert largest_link(res.problem, res.q, res.branches) == "rocker"
+    # the pose JSON says which floor was searched and what it proved
+    (fl,) = res.to_json()["search"]["link_floors"]
+    assert fl["link"] == "rocker" and fl["boxes"] > 0 and fl["stop"] in ("gap reached", "bound reached its use")
+    assert res.value * (1 - 1e-6) <= fl["lower_bound"] <= res.value and res.lower_bound >= fl["lower_bound"]
     monkeypatch.setattr(S, "FLOOR_ROUNDS", math.inf)
     bare = optimize(mech, workers=1, time_limit=None, max_boxes=40_000)
     assert not bare.certified
@@ -90,8 +94,8 @@ def test_a_floor_search_is_abandoned_when_its_link_cannot_reach_the_bound(tmp_pa
     floors = floor_problems(P)
     pool = _Pool([P, *floors.values()], 1)
     best = optimize(floors["crank"].mech, gap=1e-7, workers=1, time_limit=None, margin=P.margin).value
-    f, used = _floor(P, floors["crank"], pool, 10 * best, 10 * best, 1e-6, 10**6, None, math.inf)
-    assert used <= 1024 and f <= best
+    f, used, why = _floor(P, floors["crank"], pool, 10 * best, 10 * best, 1e-6, 10**6, None, math.inf)
+    assert used <= 1024 and f <= best and why == "incumbent below the floor's use"
     own = optimize(floors["rocker"].mech, gap=1e-8, workers=1, time_limit=None, margin=P.margin)
-    f, used = _floor(P, floors["rocker"], pool, 0.99 * own.value, own.value, 1e-6, 10**6, None, math.inf)
+    f, used, why = _floor(P, floors["rocker"], pool, 0.99 * own.value, own.value, 1e-6, 10**6, None, math.inf)
     assert own.value * (1 - 0.5e-6) <= f <= own.value

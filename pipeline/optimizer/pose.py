@@ -98,7 +98,8 @@ def pose_json(res) -> dict:
         "constraints": ev["constraints"],
         "pose": pose,
         "search": {"boxes": res.boxes, "seconds": res.seconds, "branch_sets": len(P.branch_sets),
-                   "symmetries": list(P.symmetries), "stop": res.stop},
+                   "symmetries": list(P.symmetries), "stop": res.stop,
+                   "link_floors": [dict(f) for f in res.floors]},
     }
     if res.optima:
         out["optimal_orientations"] = res.optima

@@ -43,6 +43,7 @@ class Result:
     seconds: float
     optima: list = dc_field(default_factory=list)  # single link: every optimal orientation (deg)
     stop: str = "gap reached"  # why the search ended: "gap reached", or the limit that stopped it
+    floors: list = dc_field(default_factory=list)  # the link floors searched (.floors): link, bound, boxes, stop
 
     def to_json(self) -> dict:
         return pose_json(self)
@@ -263,7 +264,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     every = LOCAL_EVERY
     calib = np.ones(P.D)  # the split scores' per-axis multipliers (_calibrate)
     floor = -math.inf  # a proved lower bound of every box (the link floors, .floors)
-    tried: set = set()  # links whose floor was searched
+    tried: list = []  # the link floors searched: {link, lower_bound (mm), boxes, stop}
     while True:
         cut = math.inf  # the pruning level (none before an incumbent)
         if np.isfinite(ub):
@@ -280,9 +281,10 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         glb = max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
         if floors and rounds >= FLOOR_ROUNDS and best is not None and ub - glb > gap * abs(ub):
             name = largest_link(P, best[0], P.branch_sets[best[1]])
-            if name not in tried:
-                tried.add(name)
-                f, used = _floor(P, floors[name], pool, glb, ub, gap, max(0, max_boxes - nbox), deadline, stop_at)
+            if all(t["link"] != name for t in tried):
+                f, used, why = _floor(P, floors[name], pool, glb, ub, gap, max(0, max_boxes - nbox), deadline, stop_at)
+                tried.append({"link": name, "lower_bound": f * P.wscale if math.isfinite(f) else None,
+                              "boxes": used, "stop": why})
                 nbox += used
                 if f > floor:
                     floor = f
@@ -379,7 +381,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
         glb, res_gap, certified, stop = 0.0, 1.0, False, P997_STOP
     pos = _final_positions(P, q, P.branch_sets[bi])
     res = Result(mech, P, q, P.branch_sets[bi], ub * P.wscale, glb * P.wscale, res_gap, certified, pos, nbox,
-                 time.perf_counter() - t0, stop=stop)
+                 time.perf_counter() - t0, stop=stop, floors=tried)
     if all_optima:
         res.optima = _clusters(LO, HI, UBX, ub, gap, P.wscale)
     return res
@@ -478,18 +480,18 @@ def _floor(P: Problem, Pl: Problem, pool, glb: float, ub: float, gap: float, max
     search on the same ``pool``: to its gap (a quarter of ``P``'s), or until its bound is within half the
     gap below ``P``'s incumbent ``ub`` (enough to close ``P``'s gap, and to prune every box), and abandoned
     once its incumbent is below ``P``'s lower bound ``glb`` less half the gap (its minimum is then below
-    the optimum by more than the gap: no floor from it can close it). Returns (bound, boxes it used);
-    -inf when the link cannot be placed or its search cannot be certified at its scale (no floor, nothing
-    proved)."""
+    the optimum by more than the gap: no floor from it can close it). Returns (bound, boxes it used, why
+    its search stopped); the bound -inf when the link cannot be placed or its search cannot be certified
+    at its scale (no floor, nothing proved)."""
     try:
         lo, hi, br = _initial_boxes(Pl, [])
         res = _search(Pl, Pl.mech, lo, hi, br, pool, gap=Pl.gap, all_optima=False, max_boxes=max_boxes,
                       batch=512, time_limit=None, deadline=deadline, stop_at=stop_at, t0=time.perf_counter(),
                       progress=None, abandon_below=glb * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale,
                       enough=ub * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale)
-    except (InfeasibleError, ScaleError):
-        return -math.inf, 0
-    return res.lower_bound / P.wscale, res.boxes
+    except (InfeasibleError, ScaleError) as err:
+        return -math.inf, 0, f"no floor: {err}"
+    return res.lower_bound / P.wscale, res.boxes, res.stop
 
 
 LOCAL_BOXES = 8
