@@ -414,6 +414,31 @@ def test_calibration_rescales_each_axis_by_its_measured_gain_over_its_score():
     np.testing.assert_array_equal(m, calib0)
 
 
+class _OneHalf:
+    """A stand-in pool: a bisection along axis 0 raises the bound of its upper half from -1 to 0 and leaves
+    the lower half's at -1 (the box's own); one along axis 1 raises both halves to -0.7."""
+
+    def eval(self, P, LO, HI, BR, cut=math.inf):
+        w = HI - LO
+        lb = np.where(w[:, 0] < 1.0, np.where(LO[:, 0] >= 0.5, 0.0, -1.0), np.where(w[:, 1] < 1.0, -0.7, -1.0))
+        return lb, np.full(len(LO), np.inf), np.zeros(LO.shape)
+
+
+def test_calibration_counts_a_split_that_prunes_one_half(tmp_path):
+    """search._calibrate rates an axis by the mean of its two halves' rises (PROBE_MIX): a split that
+    lifts one half by 1 and leaves the other where the box was gains 0.5, above a split that lifts both
+    by 0.3, where the smaller half alone rated it 0 (then the floor multiplier: the axis was never split
+    again, and random field four-bar 13 stalled)."""
+    from pipeline.optimizer.search import PROBE_MIX, _calibrate
+
+    n = 4
+    m, _ = _calibrate(None, _OneHalf(), np.zeros((n, 2)), np.ones((n, 2)), np.zeros(n, int), -np.ones(n),
+                      np.ones((n, 2)), math.inf, np.ones(2))
+    gains = np.array([PROBE_MIX * 1.0, 0.3])
+    np.testing.assert_allclose(m, gains / gains.max())
+    assert m[0] == 1.0  # the one-half split is the better one
+
+
 def test_calibrated_splits_certify_a_grid_field_fourbar_in_far_fewer_boxes(tmp_path):
     """Random field four-bar 5 (grid, weighted): its static split scores rated the offset's axes far above
     the input, whose splits gained most; with the calibrated scores (PROBE_EVERY) the search certifies

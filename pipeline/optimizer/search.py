@@ -580,6 +580,16 @@ after). Not for a uniform field (psi and the input only), where the static score
 the Stephenson six-bars 3x the boxes at their slowest (19,664 to 64,124)."""
 
 
+PROBE_MIX = 0.5
+"""An axis' gain in :func:`_calibrate` is (1 - PROBE_MIX) times its smaller half's rise plus PROBE_MIX times
+its larger half's: the mean. The smaller half alone (as before) rated 0 a split that prunes one half and
+leaves the other's bound where it was, which halves what is left to search as surely: an axis rated 0
+gets the floor multiplier and is then never split, nor measured again. Random field four-bar 13 with
+an initial grid of two cells in x and y kept its y boxes 95 mm wide and its bound stuck for 200,000 boxes
+(292,468 to the gap; 44,528 with the mean). On the bench's 30 field four-bars: 1,072k boxes in all with
+the smaller half, 951k with one sixth of the larger, 896k with the mean, 909k with the larger alone."""
+
+
 def _levels(n: int, batch: int) -> int:
     """Bisections per selected box in a round of ``n`` (1: in two; k: in 2^k parts): as many as keep the
     round within ``ROUND_PARTS * batch`` boxes, at least 1 and at most :data:`MAX_LEVELS`."""
@@ -592,8 +602,8 @@ def _levels(n: int, batch: int) -> int:
 def _calibrate(P, pool, lo, hi, br, lb, score, cut, calib):
     """Per-axis multipliers of the split scores (:data:`PROBE_EVERY`): boxes [lo, hi] (branch sets ``br``,
     bounds ``lb``, scores ``score`` (n, D)) are bisected along each axis and their halves bounded; an
-    axis' gain is the smaller half's bound (capped at the pruning level ``cut``, past which a half is
-    pruned) above the box's, and its multiplier is its gains' sum over its scores' sum, relative to the
+    axis' gain is its halves' bounds (capped at the pruning level ``cut``, past which a half is pruned),
+    mixed by :data:`PROBE_MIX`, above the box's, and its multiplier is its gains' sum over its scores' sum, relative to the
     largest axis' (at least 1e-3 of it, so that every axis stays splittable). No gain anywhere, or no
     finite bound: ``calib`` is kept. Returns (multipliers (D,), boxes bounded)."""
     n, D = lo.shape
@@ -606,7 +616,8 @@ def _calibrate(P, pool, lo, hi, br, lb, score, cut, calib):
         L += [lo, l2]
         H += [h1, hi]
     v = pool.eval(P, np.concatenate(L), np.concatenate(H), np.tile(br, 2 * D), cut)[0].reshape(D, 2, n)
-    half = np.minimum(np.min(v, axis=1), cut)  # (D, n)
+    v = np.minimum(v, cut)
+    half = (1.0 - PROBE_MIX) * v.min(axis=1) + PROBE_MIX * v.max(axis=1)  # (D, n)
     ok = np.isfinite(lb) & np.all(np.isfinite(half), axis=0)
     gain = np.maximum(half[:, ok] - lb[ok], 0.0).sum(axis=1)
     cost = score[ok].sum(axis=0)
