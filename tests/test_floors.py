@@ -94,8 +94,8 @@ def test_a_floor_search_is_abandoned_when_its_link_cannot_reach_the_bound(tmp_pa
     floors = floor_problems(P)
     pool = _Pool([P, *floors.values()], 1)
     best = optimize(floors["crank"].mech, gap=1e-7, workers=1, time_limit=None, margin=P.margin).value
-    f, used, why = _floor(P, floors["crank"], pool, 10 * best, 10 * best, 1e-6, 10**6, None, math.inf)
+    f, used, why = _floor(floors["crank"], pool, 10 * best, 10 * best, 1e-6, 10**6, None, math.inf)
     assert used <= 1024 and f <= best and why == "incumbent below the floor's use"
     own = optimize(floors["rocker"].mech, gap=1e-8, workers=1, time_limit=None, margin=P.margin)
-    f, used, why = _floor(P, floors["rocker"], pool, 0.99 * own.value, own.value, 1e-6, 10**6, None, math.inf)
+    f, used, why = _floor(floors["rocker"], pool, 0.99 * own.value, own.value, 1e-6, 10**6, None, math.inf)
     assert own.value * (1 - 0.5e-6) <= f <= own.value

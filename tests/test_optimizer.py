@@ -424,7 +424,7 @@ class _OneHalf:
         return lb, np.full(len(LO), np.inf), np.zeros(LO.shape)
 
 
-def test_calibration_counts_a_split_that_prunes_one_half(tmp_path):
+def test_calibration_counts_a_split_that_prunes_one_half():
     """search._calibrate rates an axis by the mean of its two halves' rises (PROBE_MIX): a split that
     lifts one half by 1 and leaves the other where the box was gains 0.5, above a split that lifts both
     by 0.3, where the smaller half alone rated it 0 (then the floor multiplier: the axis was never split

@@ -39,12 +39,12 @@ def floor_problems(P: Problem) -> dict:
     link's minimum bounds little; a uniform field, whose per-link tables are already exact
     (:class:`.link_table.LinkTable`); prismatic joints, whose rails add terms of several links; a single
     link, which is its own floor). The problems keep the main problem's bed margin and a quarter of its gap
-    (a floor must come within the gap of the optimum)."""
+    (a floor must come within the gap of the optimum); like the main problem they are maxima, whose
+    search units are mm (``wscale`` 1)."""
     from ..kinematics import Linkage
 
     mech = P.mech
-    if (P.kind != "max" or P.uniform or P.m == 0 or P.line_terms or getattr(mech, "prismatic", None)
-            or getattr(mech, "accuracy", None) is not None):
+    if P.kind != "max" or P.uniform or P.m == 0 or getattr(mech, "prismatic", None):
         return {}
     out = {}
     for name, link in mech.links.items():

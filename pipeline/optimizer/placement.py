@@ -29,7 +29,7 @@ import numpy as np
 
 from .bounds import EPS
 
-__all__ = ["corner", "corner_offset", "tau_mode", "tau_domain", "tau_offset", "tau_classify", "tau_scales",
+__all__ = ["corner", "corner_offset", "tau_mode", "tau_domain", "tau_corners", "tau_offset", "tau_classify", "tau_scales",
            "clipped_scales", "into_offset_box"]
 
 
@@ -72,15 +72,19 @@ def tau_domain(P) -> tuple[float, float]:
     return float(ends.min(0).sum()) - w, float(ends.max(0).sum()) + w
 
 
+def tau_corners(P, lo, hi):
+    """The offset box's g-minimising and g-maximising corners a, b (K, 2) of turned joint extents [lo, hi]
+    (K, 2): tau = g.t is feasible (every joint in the bed less its margin) iff it lies in [g.a, g.b]."""
+    return corner(P, lo, lo, hi, hi)[0], corner(P, lo, lo, hi, hi, -np.asarray(P.field.gradient, float))[0]
+
+
 def tau_offset(P, pos, tau):
     """The offset t (K, 2) with g.t = tau (K,) for turned positions (K, J, 2): on the offset box's diagonal
     from its g-minimising corner a to its g-maximising corner b, t = a + lambda (b - a); inside the box
     (every joint in the bed less its margin) iff tau lies in [g.a, g.b]. Where the box has no extent
     along g (g.a = g.b), t = a + (tau - g.a) g / |g|^2 (outside the box unless tau = g.a)."""
     g = np.asarray(P.field.gradient, float)
-    lo, hi = pos.min(axis=1), pos.max(axis=1)
-    a = corner(P, lo, lo, hi, hi)[0]
-    b = corner(P, lo, lo, hi, hi, -g)[0]
+    a, b = tau_corners(P, pos.min(axis=1), pos.max(axis=1))
     ta, tb = a @ g, b @ g
     span = tb - ta
     wide = span > 0.0
@@ -163,8 +167,7 @@ def into_offset_box(P, q, br):
     e_lo, e_hi = turned.min(axis=1), turned.max(axis=1)
     if P.tau:  # an optimum under a linear field sits at tau = g.a: a step of shape or turn follows it
         g = np.asarray(P.field.gradient, float)
-        ta = corner(P, e_lo, e_lo, e_hi, e_hi)[0] @ g
-        tb = corner(P, e_lo, e_lo, e_hi, e_hi, -g)[0] @ g
+        ta, tb = (c @ g for c in tau_corners(P, e_lo, e_hi))
         fits = ta <= tb
         rows = np.flatnonzero(ok)[fits]
         q[rows, -1] = np.clip(q[rows, -1], ta[fits], tb[fits])

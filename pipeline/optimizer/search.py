@@ -265,6 +265,9 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
     calib = np.ones(P.D)  # the split scores' per-axis multipliers (_calibrate)
     floor = -math.inf  # a proved lower bound of every box (the link floors, .floors)
     tried: list = []  # the link floors searched: {link, lower_bound (mm), boxes, stop}
+
+    def lower():  # the search's lower bound: its boxes', the pruned boxes', the floor's (all below ub)
+        return max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
     while True:
         cut = math.inf  # the pruning level (none before an incumbent)
         if np.isfinite(ub):
@@ -278,18 +281,19 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             if not keep.all():
                 pruned_lb = min(pruned_lb, float(np.min(LB[~keep])))
             LO, HI, BR, LB, UBX, SC = LO[keep], HI[keep], BR[keep], LB[keep], UBX[keep], SC[keep]
-        glb = max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
-        if floors and rounds >= FLOOR_ROUNDS and best is not None and ub - glb > gap * abs(ub):
+        glb = lower()
+        if (floors and len(tried) < len(floors) and rounds >= FLOOR_ROUNDS and best is not None
+                and ub - glb > gap * abs(ub)):
             name = largest_link(P, best[0], P.branch_sets[best[1]])
             if all(t["link"] != name for t in tried):
-                f, used, why = _floor(P, floors[name], pool, glb, ub, gap, max(0, max_boxes - nbox), deadline, stop_at)
-                tried.append({"link": name, "lower_bound": f * P.wscale if math.isfinite(f) else None,
-                              "boxes": used, "stop": why})
+                f, used, why = _floor(floors[name], pool, glb, ub, gap, max(0, max_boxes - nbox), deadline, stop_at)
+                tried.append({"link": name, "lower_bound": f if math.isfinite(f) else None, "boxes": used,
+                              "stop": why})
                 nbox += used
                 if f > floor:
                     floor = f
                     LB = np.maximum(LB, floor)
-                    glb = max(glb, min(floor, ub))
+                    glb = lower()
         if progress is not None:
             progress(ub * P.wscale, glb * P.wscale, nbox)
         if np.isfinite(ub) and ub - glb <= gap * abs(ub):
@@ -363,7 +367,7 @@ def _search(P, mech, LO, HI, BR, pool, *, gap, all_optima, max_boxes, batch, tim
             err = InfeasibleError(f"{src}: {_infeasibility_message(P, nbox, proved=False, stop=stop)}", obj=mech)
             err.proved = False
         raise err
-    glb = max(min(float(np.min(LB)) if len(LB) else np.inf, pruned_lb, ub), min(floor, ub))
+    glb = lower()
     q, bi = best
     if ub - glb > 0.01 * gap * abs(ub):  # worth a few evaluations only when the bound is not already tight
         # certified: the short coordinate search (nearly every search ends here); open: the long one
@@ -475,23 +479,23 @@ sooner pays nothing for it, and by then the incumbent is near the optimum (field
 1e-6 after 5 rounds), so the largest link there is the candidate for a link's own minimum."""
 
 
-def _floor(P: Problem, Pl: Problem, pool, glb: float, ub: float, gap: float, max_boxes: int, deadline, stop_at):
-    """A proved lower bound of link floor problem ``Pl`` (:mod:`.floors`) in ``P``'s units, from its own
-    search on the same ``pool``: to its gap (a quarter of ``P``'s), or until its bound is within half the
-    gap below ``P``'s incumbent ``ub`` (enough to close ``P``'s gap, and to prune every box), and abandoned
-    once its incumbent is below ``P``'s lower bound ``glb`` less half the gap (its minimum is then below
-    the optimum by more than the gap: no floor from it can close it). Returns (bound, boxes it used, why
-    its search stopped); the bound -inf when the link cannot be placed or its search cannot be certified
-    at its scale (no floor, nothing proved)."""
+def _floor(Pl: Problem, pool, glb: float, ub: float, gap: float, max_boxes: int, deadline, stop_at):
+    """A proved lower bound (mm) of link floor problem ``Pl`` (:mod:`.floors`) for a search (a max: its
+    units are mm) with lower bound ``glb``, incumbent ``ub`` and gap ``gap``, from the floor's own search
+    on the same ``pool``: to its gap (a quarter of ``gap``), or until its bound is within half the gap
+    below ``ub`` (enough to close the search's gap, and to prune every box), and abandoned once its
+    incumbent is below ``glb`` less half the gap (its minimum is then below the optimum by more than the
+    gap: no floor from it can close it). Returns (bound, boxes it used, why its search stopped); the
+    bound -inf when the link cannot be placed or its search cannot be certified at its scale (no floor,
+    nothing proved)."""
     try:
         lo, hi, br = _initial_boxes(Pl, [])
         res = _search(Pl, Pl.mech, lo, hi, br, pool, gap=Pl.gap, all_optima=False, max_boxes=max_boxes,
                       batch=512, time_limit=None, deadline=deadline, stop_at=stop_at, t0=time.perf_counter(),
-                      progress=None, abandon_below=glb * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale,
-                      enough=ub * P.wscale * (1.0 - 0.5 * gap) / Pl.wscale)
+                      progress=None, abandon_below=glb * (1.0 - 0.5 * gap), enough=ub * (1.0 - 0.5 * gap))
     except (InfeasibleError, ScaleError) as err:
         return -math.inf, 0, f"no floor: {err}"
-    return res.lower_bound / P.wscale, res.boxes, res.stop
+    return res.lower_bound, res.boxes, res.stop
 
 
 LOCAL_BOXES = 8

@@ -223,12 +223,11 @@ def second_order(P, lo, hi, br, ang_lo, ang_hi, status, scales=None, centres=Non
         grid = more if P.field.kind == "grid" else None
         iso = Gf.shape[2] == 1
         # the offset's half-widths; with tau (.placement) its one coordinate, g.do = dtau, as the ends of
-        # its feasible part less the centre (every feasible pose of the box has tau there: a one-sided
-        # term where the box straddles the bed's limit, at which an optimum under a linear field sits)
-        if P.tau and len(scales) > 4:
+        # its feasible part (``scales[4:6]``, :func:`.placement.tau_classify`) less the centre: every
+        # feasible pose of the box has tau there (one-sided where the box straddles the bed's limit, at
+        # which an optimum under a linear field sits)
+        if P.tau:
             hxy = np.stack([scales[4][idx] - c[:, -1], scales[5][idx] - c[:, -1]], -1)
-        elif P.tau:
-            hxy = 0.5 * (hi[:, -1:] - lo[:, -1:]) * np.array([-1.0, 1.0])
         else:
             hxy = 0.5 * (hi[:, -2:] - lo[:, -2:])
 
